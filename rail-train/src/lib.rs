@@ -1,0 +1,2 @@
+//! rail-train: SAC, risk-prioritized replay, the RAIL training loop and evaluation.
+#![forbid(unsafe_code)]
