@@ -1,0 +1,315 @@
+//! The softmax linear contextual bandit that picks a shield and its gain.
+//!
+//! Arm `k` scores the cue vector linearly, `z_k = theta_k . c_t`, and is drawn with
+//! probability `p_k = exp(z_k / T) / sum_j exp(z_j / T)`. The temperature `T` anneals
+//! geometrically with every update down to a floor, so selection sharpens as evidence
+//! accumulates but never becomes a hard argmax (which would chatter at boundaries).
+//!
+//! Update (local: only the chosen arm moves):
+//! `theta_k <- clip(theta_k + eta (f - b) c_t, -theta_max, theta_max)`,
+//! with feedback `f = 1[no takeover within Delta] - lambda |a~ - a|` and a baseline `b`.
+//! The paper's rule is the case `b = 0`; with `b = 0` a failure (`f <= 0`) barely
+//! moves the arm away, so the default `b = 0.5` makes success pull the arm toward
+//! contexts like `c_t` and failure push it away by the same amount. Clipping keeps the
+//! parameters bounded under any feedback sequence.
+
+use crate::config::{ConfigError, ConfigErrorKind};
+use crate::rng::Pcg32;
+
+/// One arm: a shield of the library and the gain it acts with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Arm {
+    /// Index into the shield set.
+    pub shield: u8,
+    /// Gain in `[0, 1]`.
+    pub gain: f32,
+}
+
+/// Validated bandit parameters for `K` arms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct BanditConfig<const K: usize = 9> {
+    /// The arms.
+    pub arms: [Arm; K],
+    /// Initial parameters `theta_k`, one row per arm, one column per cue.
+    pub theta0: [[f32; 3]; K],
+    /// Learning rate `eta`.
+    pub learning_rate: f32,
+    /// Feedback baseline `b`.
+    pub baseline: f32,
+    /// Bound on every `|theta_kj|`.
+    pub theta_max: f32,
+    /// Initial softmax temperature.
+    pub temperature: f32,
+    /// Temperature floor.
+    pub temperature_min: f32,
+    /// Factor applied to the temperature after each update, in `(0, 1]`.
+    pub temperature_decay: f32,
+    /// Effort penalty `lambda` per unit of `|a~ - a|`.
+    pub effort_penalty: f32,
+    /// Feedback horizon `Delta`, ticks: a decision succeeds if no takeover follows within it.
+    pub horizon: u16,
+    /// Seed of the sampling generator.
+    pub seed: u64,
+}
+
+/// Gains of the default arms, low to high.
+pub const DEFAULT_GAINS: [f32; 3] = [0.35, 0.65, 1.0];
+
+impl BanditConfig<9> {
+    /// The default library of nine arms: each of the three standard shields at the three
+    /// [`DEFAULT_GAINS`], arm `k = 3 * shield + gain_level`. Each arm starts with a prior
+    /// weight of 2 on the cue its shield answers (steering guard <- curvature, brake bias
+    /// <- TTC, speed cap <- OOD) and zero elsewhere, so the shield matching the dominant
+    /// cue is favoured before any feedback.
+    pub fn standard() -> Self {
+        let arms = core::array::from_fn(|k| Arm { shield: (k / 3) as u8, gain: DEFAULT_GAINS[k % 3] });
+        let theta0 = core::array::from_fn(|k| {
+            let mut t = [0.0; 3];
+            t[k / 3] = 2.0;
+            t
+        });
+        Self {
+            arms,
+            theta0,
+            learning_rate: 0.1,
+            baseline: 0.5,
+            theta_max: 8.0,
+            temperature: 1.0,
+            temperature_min: 0.1,
+            temperature_decay: 0.999,
+            effort_penalty: 0.1,
+            horizon: 20,
+            seed: 0x5241_494c, // "RAIL"
+        }
+    }
+}
+
+impl Default for BanditConfig<9> {
+    fn default() -> Self {
+        Self::standard()
+    }
+}
+
+impl<const K: usize> BanditConfig<K> {
+    /// Check every parameter; `shields` is the size of the shield set the arms index
+    /// and `ring` the capacity of the pending-decision ring.
+    pub fn validate(&self, shields: usize, ring: usize) -> Result<(), ConfigError> {
+        use ConfigErrorKind::*;
+        let e = ConfigError::new;
+        if K == 0 || K > 255 {
+            return Err(e("bandit.arms", OutOfRange));
+        }
+        for arm in &self.arms {
+            if usize::from(arm.shield) >= shields {
+                return Err(e("bandit.arms.shield", OutOfRange));
+            }
+            if !(arm.gain >= 0.0 && arm.gain <= 1.0) {
+                return Err(e("bandit.arms.gain", OutOfRange));
+            }
+        }
+        if !(self.theta_max.is_finite() && self.theta_max > 0.0) {
+            return Err(e("bandit.theta_max", NotPositive));
+        }
+        if !self.theta0.iter().flatten().all(|t| t.is_finite() && t.abs() <= self.theta_max) {
+            return Err(e("bandit.theta0", OutOfRange));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate >= 0.0 && self.learning_rate <= 10.0) {
+            return Err(e("bandit.learning_rate", OutOfRange));
+        }
+        if !(self.baseline.is_finite() && self.baseline.abs() <= 10.0) {
+            return Err(e("bandit.baseline", OutOfRange));
+        }
+        if !(self.temperature_min.is_finite() && self.temperature_min >= 1e-3) {
+            return Err(e("bandit.temperature_min", OutOfRange));
+        }
+        if !(self.temperature.is_finite() && self.temperature >= self.temperature_min && self.temperature <= 1e3) {
+            return Err(e("bandit.temperature", OutOfRange));
+        }
+        if !(self.temperature_decay > 0.0 && self.temperature_decay <= 1.0) {
+            return Err(e("bandit.temperature_decay", OutOfRange));
+        }
+        if !(self.effort_penalty.is_finite() && self.effort_penalty >= 0.0 && self.effort_penalty <= 10.0) {
+            return Err(e("bandit.effort_penalty", OutOfRange));
+        }
+        if self.horizon == 0 || usize::from(self.horizon) > ring {
+            return Err(e("bandit.horizon", OutOfRange));
+        }
+        Ok(())
+    }
+}
+
+/// The bandit's mutable state: parameters, temperature and generator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct BanditState<const K: usize = 9> {
+    theta: [[f32; 3]; K],
+    temperature: f32,
+    rng: Pcg32,
+    updates: u32,
+}
+
+/// Scores and the sampled arm of one selection.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Selection {
+    /// The chosen arm.
+    pub arm: u8,
+    /// Its probability under the softmax.
+    pub probability: f32,
+}
+
+impl<const K: usize> BanditState<K> {
+    /// Fresh state from a validated config.
+    pub fn new(cfg: &BanditConfig<K>) -> Self {
+        Self { theta: cfg.theta0, temperature: cfg.temperature, rng: Pcg32::new(cfg.seed, 0x6261_6e64), updates: 0 }
+    }
+
+    /// Parameters, one row per arm.
+    pub fn theta(&self) -> &[[f32; 3]; K] {
+        &self.theta
+    }
+
+    /// Current temperature.
+    pub fn temperature(&self) -> f32 {
+        self.temperature
+    }
+
+    /// Number of updates so far.
+    pub fn updates(&self) -> u32 {
+        self.updates
+    }
+
+    /// Linear scores `z_k = theta_k . c` of every arm.
+    #[inline]
+    pub fn scores(&self, c: &[f32; 3]) -> [f32; K] {
+        let mut z = [0.0f32; K];
+        for (zk, t) in z.iter_mut().zip(&self.theta) {
+            *zk = t[0] * c[0] + t[1] * c[1] + t[2] * c[2];
+        }
+        z
+    }
+
+    /// Draw an arm from the softmax of `scores / T`.
+    ///
+    /// Shifted by the maximum score so `exp` never overflows; a non-finite score (only
+    /// possible from a non-finite context, which the controller never passes) falls
+    /// back to arm 0's weight of zero.
+    #[inline]
+    pub fn sample(&mut self, scores: &[f32; K]) -> Selection {
+        let mut zmax = f32::NEG_INFINITY;
+        for z in scores {
+            if *z > zmax {
+                zmax = *z;
+            }
+        }
+        let inv_t = 1.0 / self.temperature;
+        let mut w = [0.0f32; K];
+        let mut total = 0.0f32;
+        for (wk, z) in w.iter_mut().zip(scores) {
+            let x = libm::expf((z - zmax) * inv_t);
+            *wk = if x.is_finite() { x } else { 0.0 };
+            total += *wk;
+        }
+        if !(total > 0.0) {
+            return Selection { arm: 0, probability: 1.0 / K as f32 };
+        }
+        let u = self.rng.next_f32() * total;
+        let mut acc = 0.0f32;
+        let mut arm = 0usize;
+        // The last arm with positive weight catches rounding at the top end.
+        for (k, wk) in w.iter().enumerate() {
+            if *wk > 0.0 {
+                arm = k;
+                acc += *wk;
+                if u < acc {
+                    break;
+                }
+            }
+        }
+        let probability = w.get(arm).copied().unwrap_or(0.0) / total;
+        Selection { arm: arm as u8, probability }
+    }
+
+    /// Move arm `arm` by `eta (f - b) c`, clip, and anneal the temperature.
+    #[inline]
+    pub fn update(&mut self, cfg: &BanditConfig<K>, arm: u8, c: &[f32; 3], feedback: f32) {
+        let step = cfg.learning_rate * (feedback - cfg.baseline);
+        if let Some(t) = self.theta.get_mut(usize::from(arm)) {
+            for (tj, cj) in t.iter_mut().zip(c) {
+                let x = *tj + step * cj;
+                *tj = crate::math::clamp_nan_lo(x, -cfg.theta_max, cfg.theta_max);
+                // clamp_nan_lo maps NaN to -theta_max; NaN is impossible with validated
+                // config and unit-range context, but a bounded value is still the promise.
+            }
+        }
+        let t = self.temperature * cfg.temperature_decay;
+        self.temperature = if t > cfg.temperature_min { t } else { cfg.temperature_min };
+        self.updates = self.updates.saturating_add(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standard_arms_layout() {
+        let c = BanditConfig::standard();
+        assert_eq!(c.arms[0], Arm { shield: 0, gain: 0.35 });
+        assert_eq!(c.arms[5], Arm { shield: 1, gain: 1.0 });
+        assert_eq!(c.arms[7], Arm { shield: 2, gain: 0.65 });
+        assert_eq!(c.theta0[4], [0.0, 2.0, 0.0]);
+        assert!(c.validate(3, 64).is_ok());
+        assert!(c.validate(2, 64).is_err(), "arm indexes a missing shield");
+        assert!(c.validate(3, 8).is_err(), "horizon longer than the ring");
+    }
+
+    #[test]
+    fn scores_hand_computed() {
+        let s = BanditState::new(&BanditConfig::standard());
+        let z = s.scores(&[0.1, 0.5, 0.2]);
+        assert_eq!(z[0], 0.2);
+        assert_eq!(z[4], 1.0);
+        assert!((z[8] - 0.4).abs() < 1e-7);
+    }
+
+    #[test]
+    fn sampling_follows_the_softmax() {
+        let cfg = BanditConfig::standard();
+        let mut s = BanditState::new(&cfg);
+        let z = s.scores(&[0.0, 1.0, 0.0]); // brake arms score 2, others 0
+        let mut counts = [0u32; 9];
+        let n = 20_000;
+        for _ in 0..n {
+            counts[s.sample(&z).arm as usize] += 1;
+        }
+        // p(brake arm) = e^2 / (3 e^2 + 6) for each of the three
+        let p = libm::expf(2.0) / (3.0 * libm::expf(2.0) + 6.0);
+        for k in 3..6 {
+            let f = counts[k] as f32 / n as f32;
+            assert!((f - p).abs() < 0.015, "arm {k}: {f} vs {p}");
+        }
+    }
+
+    #[test]
+    fn update_is_local_bounded_and_anneals() {
+        let cfg = BanditConfig::standard();
+        let mut s = BanditState::new(&cfg);
+        let before = *s.theta();
+        s.update(&cfg, 4, &[0.2, 1.0, 0.0], 1.0);
+        // step = 0.1 * (1 - 0.5) = 0.05
+        assert!((s.theta()[4][0] - 0.01).abs() < 1e-7);
+        assert!((s.theta()[4][1] - 2.05).abs() < 1e-6);
+        for k in (0..9).filter(|k| *k != 4) {
+            assert_eq!(s.theta()[k], before[k]);
+        }
+        assert!((s.temperature() - 0.999).abs() < 1e-7);
+        for _ in 0..100_000 {
+            s.update(&cfg, 4, &[1.0, 1.0, 1.0], 1.0);
+        }
+        assert!(s.theta()[4].iter().all(|t| t.abs() <= cfg.theta_max));
+        assert_eq!(s.temperature(), cfg.temperature_min);
+    }
+}

@@ -1,0 +1,231 @@
+//! LiDAR observation-shift cue: is this scan plausible under the clean-sensor model?
+//!
+//! `r_ood = logistic((sqrt((z-mu)^T (Sigma + eps I)^-1 (z-mu)) - mu_m) / delta_m)`.
+//!
+//! The inverse is never formed at run time. Calibration (rail-std) factors
+//! `Sigma + eps I = L L^T` (Cholesky) and stores the lower-triangular whitening factor
+//! `W = L^-1`; then `(z-mu)^T (Sigma + eps I)^-1 (z-mu) = |W (z-mu)|^2`, one triangular
+//! matrix-vector product of `N (N + 1) / 2` multiply-adds (2,628 for 72 beams).
+
+use super::CueReading;
+use crate::config::{ConfigError, ConfigErrorKind};
+use crate::math::{dot, logistic};
+
+/// The clean-scan model of an `N`-beam LiDAR: mean, whitening factor and the centre and
+/// scale of the Mahalanobis distance.
+///
+/// Row `i` of `whitening` holds row `i` of the lower-triangular `W = L^-1`; entries
+/// above the diagonal are ignored (and kept zero by [`OodModel::new`]).
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct OodModel<const N: usize = 72> {
+    mean: [f32; N],
+    whitening: [[f32; N]; N],
+    mu_m: f32,
+    delta_m: f32,
+    range_tolerance: f32,
+}
+
+impl<const N: usize> OodModel<N> {
+    /// A model from calibrated parts.
+    ///
+    /// Rejects non-finite entries, a non-positive diagonal (a whitening factor
+    /// `L^-1` of a positive-definite matrix has a positive diagonal), and `delta_m <= 0`.
+    /// Entries above the diagonal are set to zero.
+    pub fn new(
+        mean: [f32; N],
+        mut whitening: [[f32; N]; N],
+        mu_m: f32,
+        delta_m: f32,
+    ) -> Result<Self, ConfigError> {
+        if N == 0 {
+            return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
+        }
+        if !mean.iter().all(|m| m.is_finite()) {
+            return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
+        }
+        for (i, row) in whitening.iter_mut().enumerate() {
+            for (j, w) in row.iter_mut().enumerate() {
+                if j > i {
+                    *w = 0.0;
+                } else if !w.is_finite() {
+                    return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NonFinite));
+                } else if j == i && *w <= 0.0 {
+                    return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NotPositive));
+                }
+            }
+        }
+        if !mu_m.is_finite() {
+            return Err(ConfigError::new("ood.mu_m", ConfigErrorKind::NonFinite));
+        }
+        if !delta_m.is_finite() {
+            return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NonFinite));
+        }
+        if delta_m <= 0.0 {
+            return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
+        }
+        Ok(Self { mean, whitening, mu_m, delta_m, range_tolerance: 1e-3 })
+    }
+
+    /// An uncalibrated placeholder: every beam independent with mean `mean` and standard
+    /// deviation `std`, centre `sqrt(N)` (the expected distance of an in-distribution
+    /// scan) and scale `sqrt(N) / 4`.
+    ///
+    /// Only for bring-up and tests: calibrate a real model from clean scans with
+    /// rail-std before trusting the OOD cue.
+    pub fn isotropic(mean: f32, std: f32) -> Result<Self, ConfigError> {
+        if !(std > 0.0 && std.is_finite()) {
+            return Err(ConfigError::new("ood.std", ConfigErrorKind::NotPositive));
+        }
+        if !mean.is_finite() {
+            return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
+        }
+        if N == 0 {
+            return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
+        }
+        Ok(Self::isotropic_unchecked(mean, std))
+    }
+
+    /// [`OodModel::isotropic`] for arguments the caller knows to be valid (finite mean,
+    /// positive finite std, `N > 0`), so constant defaults need no panic path.
+    pub(crate) fn isotropic_unchecked(mean: f32, std: f32) -> Self {
+        let mut whitening = [[0.0f32; N]; N];
+        for (i, row) in whitening.iter_mut().enumerate() {
+            if let Some(d) = row.get_mut(i) {
+                *d = 1.0 / std;
+            }
+        }
+        let s = libm::sqrtf(N as f32);
+        Self { mean: [mean; N], whitening, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
+    }
+
+    /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
+    pub fn with_range_tolerance(mut self, tol: f32) -> Result<Self, ConfigError> {
+        if !(tol >= 0.0 && tol <= 0.5) {
+            return Err(ConfigError::new("ood.range_tolerance", ConfigErrorKind::OutOfRange));
+        }
+        self.range_tolerance = tol;
+        Ok(self)
+    }
+
+    /// Clean-scan mean `mu`.
+    pub fn mean(&self) -> &[f32; N] {
+        &self.mean
+    }
+
+    /// Lower-triangular whitening factor `W = L^-1`, row by row.
+    pub fn whitening(&self) -> &[[f32; N]; N] {
+        &self.whitening
+    }
+
+    /// Centre `mu_m` of the Mahalanobis distance.
+    pub fn mu_m(&self) -> f32 {
+        self.mu_m
+    }
+
+    /// Scale `delta_m` of the Mahalanobis distance.
+    pub fn delta_m(&self) -> f32 {
+        self.delta_m
+    }
+
+    /// Tolerance around `[0, 1]` for a range reading.
+    pub fn range_tolerance(&self) -> f32 {
+        self.range_tolerance
+    }
+
+    /// Mahalanobis distance `|W (z - mu)|` of a scan, or `None` if any range is
+    /// non-finite or outside `[0, 1]` (beyond the tolerance).
+    #[inline]
+    pub fn distance(&self, ranges: &[f32; N]) -> Option<f32> {
+        let lo = -self.range_tolerance;
+        let hi = 1.0 + self.range_tolerance;
+        let mut e = [0.0f32; N];
+        let mut bad = false;
+        for ((e, z), m) in e.iter_mut().zip(ranges).zip(&self.mean) {
+            // `!(..)` so NaN counts as bad; keep scanning instead of branching out early:
+            // the loop stays branch-free and vectorises.
+            bad |= !(*z >= lo && *z <= hi);
+            *e = z - m;
+        }
+        if bad {
+            return None;
+        }
+        let mut d2 = 0.0f32;
+        for (i, row) in self.whitening.iter().enumerate() {
+            if let (Some((w, _)), Some((x, _))) = (row.split_at_checked(i + 1), e.split_at_checked(i + 1)) {
+                let y = dot(w, x);
+                d2 += y * y;
+            }
+        }
+        Some(libm::sqrtf(d2))
+    }
+
+    /// The OOD cue of a scan.
+    #[inline]
+    pub fn evaluate(&self, ranges: &[f32; N]) -> CueReading {
+        match self.distance(ranges) {
+            Some(d) => CueReading::ok(logistic((d - self.mu_m) / self.delta_m)),
+            None => CueReading::FAULT,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model4() -> OodModel<4> {
+        // Sigma = diag(0.04, 0.01, 0.25, 1): W = diag(5, 10, 2, 1); one off-diagonal term.
+        let mut w = [[0.0f32; 4]; 4];
+        w[0][0] = 5.0;
+        w[1][1] = 10.0;
+        w[2][2] = 2.0;
+        w[3][3] = 1.0;
+        w[3][0] = 0.5;
+        w[0][3] = 99.0; // above the diagonal: ignored and zeroed
+        OodModel::new([0.5; 4], w, 1.0, 0.5).unwrap()
+    }
+
+    #[test]
+    fn distance_hand_computed() {
+        let m = model4();
+        assert_eq!(m.whitening()[0][3], 0.0);
+        // e = [0.1, -0.1, 0.5, 0.0]; y = [0.5, -1.0, 1.0, 0.05]; |y|^2 = 2.2525
+        let d = m.distance(&[0.6, 0.4, 1.0, 0.5]).unwrap();
+        assert!((d - libm::sqrtf(2.2525)).abs() < 1e-6, "{d}");
+        let r = m.evaluate(&[0.6, 0.4, 1.0, 0.5]);
+        let want = 1.0 / (1.0 + libm::expf(-(libm::sqrtf(2.2525) - 1.0) / 0.5));
+        assert!((r.risk - want).abs() < 1e-6);
+        assert!(!r.fault);
+    }
+
+    #[test]
+    fn mean_scan_has_zero_distance() {
+        let m = model4();
+        assert_eq!(m.distance(&[0.5; 4]), Some(0.0));
+    }
+
+    #[test]
+    fn bad_ranges_are_faults() {
+        let m = model4();
+        for bad in [f32::NAN, f32::INFINITY, -0.5, 1.5] {
+            let mut z = [0.5; 4];
+            z[2] = bad;
+            assert_eq!(m.evaluate(&z), CueReading::FAULT);
+        }
+        // inside the tolerance is fine
+        assert!(!m.evaluate(&[1.0005, 0.5, 0.5, -0.0005]).fault);
+    }
+
+    #[test]
+    fn rejects_bad_models() {
+        let w = [[0.0f32; 2]; 2];
+        assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 1.0).is_err(), "zero diagonal");
+        let mut w = [[1.0f32, 0.0], [0.0, 1.0]];
+        assert!(OodModel::<2>::new([f32::NAN, 0.0], w, 1.0, 1.0).is_err());
+        assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 0.0).is_err());
+        w[1][0] = f32::INFINITY;
+        assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 1.0).is_err());
+        assert!(OodModel::<2>::isotropic(0.5, 0.0).is_err());
+    }
+}

@@ -1,0 +1,1 @@
+//! Fixed-size MLP inference for a trained actor (filled in by the training work).
