@@ -1,0 +1,2 @@
+//! C ABI for rail-core (in progress).
+#![no_std]

@@ -1,0 +1,2 @@
+//! The shared synthetic input stream (in progress).
+#![no_std]
