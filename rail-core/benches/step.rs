@@ -1,1 +1,96 @@
-fn main() {}
+//! Latency of one `Rail::step` (72 beams, 9 arms) and of each stage.
+//!
+//! `cargo bench -p rail-core --bench step`; add `RUSTFLAGS="-C target-cpu=native"` to
+//! let the whitening product use the host's full vector width.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use rail_core::bandit::BanditState;
+use rail_core::shield::{ShieldContext, ShieldSet, StandardShields};
+use rail_core::{noisy_or, Action, BanditConfig, CueInputs, CurvatureCue, OodModel, Rail, RailConfig, StepInput, Threat, TtcCue};
+use std::hint::black_box;
+
+/// A dense (full lower triangle) whitening factor, so the benchmark pays for every
+/// multiply-add a calibrated model costs.
+fn dense_model() -> OodModel<72> {
+    let mut w = [[0.0f32; 72]; 72];
+    for (i, row) in w.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate().take(i + 1) {
+            *x = if i == j { 4.0 } else { 0.01 * libm::sinf((i * 72 + j) as f32) };
+        }
+    }
+    OodModel::new([0.6; 72], w, 8.5, 2.0).unwrap()
+}
+
+fn inputs(risky: bool) -> StepInput<72> {
+    let mut cues = CueInputs::<72>::clear(12.0);
+    cues.ranges = core::array::from_fn(|i| 0.55 + 0.1 * libm::cosf(i as f32));
+    cues.kappa_plan = 0.01;
+    cues.yaw_rate = 0.12;
+    cues.threat = Some(if risky { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
+    StepInput { cues, action: Action::new(0.05, 0.4), human: None }
+}
+
+fn bench(c: &mut Criterion) {
+    let mut cfg = RailConfig::<72>::default();
+    cfg.ood = dense_model();
+    let mut g = c.benchmark_group("step");
+    for (name, risky) in [("nominal", false), ("engaged", true)] {
+        let mut rail: Box<Rail> = Box::new(Rail::new(cfg.clone()).unwrap());
+        let inp = inputs(risky);
+        // Warm into the regime (EMA and rate limiter settled).
+        for _ in 0..50 {
+            rail.step(&inp);
+            rail.feedback(false);
+        }
+        assert_eq!(rail.step(&inp).audit.arm.is_some(), risky);
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let out = rail.step(black_box(&inp));
+                rail.feedback(false);
+                black_box(out)
+            })
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("stage");
+    let inp = inputs(true);
+    let model = dense_model();
+    g.bench_function("cue_ood_72", |b| b.iter(|| black_box(&model).evaluate(black_box(&inp.cues.ranges))));
+    let curv = CurvatureCue::default();
+    g.bench_function("cue_curvature", |b| b.iter(|| curv.evaluate(black_box(0.01), black_box(0.12), black_box(12.0))));
+    let ttc = TtcCue::default();
+    g.bench_function("cue_ttc", |b| b.iter(|| ttc.evaluate(black_box(inp.cues.threat.as_ref()))));
+    let w = [0.3f32, 0.4, 0.3];
+    g.bench_function("irs_noisy_or", |b| b.iter(|| noisy_or(black_box(&w), black_box(&[0.2, 0.9, 0.4]))));
+    let bcfg = BanditConfig::standard();
+    let mut bandit = BanditState::new(&bcfg);
+    g.bench_function("bandit_select_9", |b| {
+        b.iter(|| {
+            let z = bandit.scores(black_box(&[0.2, 0.9, 0.4]));
+            bandit.sample(&z)
+        })
+    });
+    g.bench_function("bandit_update", |b| b.iter(|| bandit.update(&bcfg, black_box(4), black_box(&[0.2, 0.9, 0.4]), black_box(1.0))));
+    let shields = StandardShields::default();
+    let ctx = ShieldContext::from_inputs(&inp.cues, 70.0);
+    g.bench_function("shield_all_3", |b| {
+        b.iter(|| {
+            let a = black_box(inp.action);
+            (shields.apply(0, a, &ctx, 0.65), shields.apply(1, a, &ctx, 0.65), shields.apply(2, a, &ctx, 0.65))
+        })
+    });
+    g.finish();
+
+    println!("size_of::<Rail<72, 9>>() = {} bytes", core::mem::size_of::<Rail>());
+    println!("size_of::<RailConfig<72, 9>>() = {} bytes", core::mem::size_of::<RailConfig>());
+    println!("size_of::<RailState<9, 64>>() = {} bytes", core::mem::size_of::<rail_core::RailState>());
+    println!("size_of::<AuditRecord<9>>() = {} bytes", core::mem::size_of::<rail_core::AuditRecord>());
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = bench
+}
+criterion_main!(benches);

@@ -14,13 +14,17 @@ use crate::math::{dot, logistic};
 /// The clean-scan model of an `N`-beam LiDAR: mean, whitening factor and the centre and
 /// scale of the Mahalanobis distance.
 ///
-/// Row `i` of `whitening` holds row `i` of the lower-triangular `W = L^-1`; entries
-/// above the diagonal are ignored (and kept zero by [`OodModel::new`]).
+/// The factor is given row by row (row `i` of the lower-triangular `W = L^-1`; entries
+/// above the diagonal are ignored) and stored transposed, column by column: the product
+/// `y = W e` then runs as `N` axpy updates `y[j..] += W[j.., j] e_j`, which vectorise on
+/// any SIMD width while every `y_i` still sums its terms in the same order (`j`
+/// ascending) on every target, so results stay bit-identical between host and MCU.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct OodModel<const N: usize = 72> {
     mean: [f32; N],
-    whitening: [[f32; N]; N],
+    /// `columns[j][i] = W[i][j]`, zero for `i < j`.
+    columns: [[f32; N]; N],
     mu_m: f32,
     delta_m: f32,
     range_tolerance: f32,
@@ -64,7 +68,15 @@ impl<const N: usize> OodModel<N> {
         if delta_m <= 0.0 {
             return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
         }
-        Ok(Self { mean, whitening, mu_m, delta_m, range_tolerance: 1e-3 })
+        let mut columns = [[0.0f32; N]; N];
+        for (i, row) in whitening.iter().enumerate() {
+            for (j, w) in row.iter().enumerate() {
+                if let Some(c) = columns.get_mut(j).and_then(|col| col.get_mut(i)) {
+                    *c = *w;
+                }
+            }
+        }
+        Ok(Self { mean, columns, mu_m, delta_m, range_tolerance: 1e-3 })
     }
 
     /// An uncalibrated placeholder: every beam independent with mean `mean` and standard
@@ -89,14 +101,14 @@ impl<const N: usize> OodModel<N> {
     /// [`OodModel::isotropic`] for arguments the caller knows to be valid (finite mean,
     /// positive finite std, `N > 0`), so constant defaults need no panic path.
     pub(crate) fn isotropic_unchecked(mean: f32, std: f32) -> Self {
-        let mut whitening = [[0.0f32; N]; N];
-        for (i, row) in whitening.iter_mut().enumerate() {
-            if let Some(d) = row.get_mut(i) {
+        let mut columns = [[0.0f32; N]; N];
+        for (i, col) in columns.iter_mut().enumerate() {
+            if let Some(d) = col.get_mut(i) {
                 *d = 1.0 / std;
             }
         }
         let s = libm::sqrtf(N as f32);
-        Self { mean: [mean; N], whitening, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
+        Self { mean: [mean; N], columns, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
     }
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
@@ -113,9 +125,23 @@ impl<const N: usize> OodModel<N> {
         &self.mean
     }
 
-    /// Lower-triangular whitening factor `W = L^-1`, row by row.
-    pub fn whitening(&self) -> &[[f32; N]; N] {
-        &self.whitening
+    /// Lower-triangular whitening factor `W = L^-1`, row by row (a copy, for saving and
+    /// inspection; the hot loop uses the transposed storage).
+    pub fn whitening(&self) -> [[f32; N]; N] {
+        let mut w = [[0.0f32; N]; N];
+        for (j, col) in self.columns.iter().enumerate() {
+            for (i, c) in col.iter().enumerate() {
+                if let Some(x) = w.get_mut(i).and_then(|row| row.get_mut(j)) {
+                    *x = *c;
+                }
+            }
+        }
+        w
+    }
+
+    /// Entry `W[i][j]` of the whitening factor (0 above the diagonal or out of range).
+    pub fn whitening_at(&self, i: usize, j: usize) -> f32 {
+        self.columns.get(j).and_then(|c| c.get(i)).copied().unwrap_or(0.0)
     }
 
     /// Centre `mu_m` of the Mahalanobis distance.
@@ -150,14 +176,15 @@ impl<const N: usize> OodModel<N> {
         if bad {
             return None;
         }
-        let mut d2 = 0.0f32;
-        for (i, row) in self.whitening.iter().enumerate() {
-            if let (Some((w, _)), Some((x, _))) = (row.split_at_checked(i + 1), e.split_at_checked(i + 1)) {
-                let y = dot(w, x);
-                d2 += y * y;
+        let mut y = [0.0f32; N];
+        for (j, (col, ej)) in self.columns.iter().zip(&e).enumerate() {
+            if let (Some(ys), Some(cs)) = (y.get_mut(j..), col.get(j..)) {
+                for (yi, ci) in ys.iter_mut().zip(cs) {
+                    *yi += ci * ej;
+                }
             }
         }
-        Some(libm::sqrtf(d2))
+        Some(libm::sqrtf(dot(&y, &y)))
     }
 
     /// The OOD cue of a scan.
