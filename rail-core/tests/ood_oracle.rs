@@ -31,3 +31,20 @@ proptest! {
         } }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+    /// Row and column layouts sum every term in the same order: bit-identical distances,
+    /// so the host (columns) and the Cortex-M build (rows) agree.
+    #[test]
+    fn both_layouts_agree_bit_for_bit(w in prop::collection::vec(-2.0f32..2.0, 72 * 72),
+                                      z in prop::collection::vec(0.0f32..=1.0, 72)) {
+        let mut rows = [[0.0f32; 72]; 72];
+        for i in 0..72 { for j in 0..=i { rows[i][j] = if i == j { w[i * 72 + j].abs() + 0.1 } else { w[i * 72 + j] }; } }
+        let a = OodModel::<72>::new([0.5; 72], rows, 8.0, 2.0).unwrap();
+        let b = a.clone().with_other_layout();
+        let z: [f32; 72] = z.try_into().unwrap();
+        prop_assert_eq!(a.distance(&z).unwrap().to_bits(), b.distance(&z).unwrap().to_bits());
+        prop_assert_eq!(a.whitening(), b.whitening());
+    }
+}

@@ -11,20 +11,31 @@ use super::CueReading;
 use crate::config::{ConfigError, ConfigErrorKind};
 use crate::math::{dot, logistic};
 
+/// Column storage where the target has vector units worth feeding; row storage on
+/// 32-bit Arm (Cortex-M), whose scalar FPU wants the fewest multiply-adds.
+const DEFAULT_BY_COLUMNS: bool = !cfg!(target_arch = "arm");
+
 /// The clean-scan model of an `N`-beam LiDAR: mean, whitening factor and the centre and
 /// scale of the Mahalanobis distance.
 ///
 /// The factor is given row by row (row `i` of the lower-triangular `W = L^-1`; entries
-/// above the diagonal are ignored) and stored transposed, column by column: the product
-/// `y = W e` then runs as `N` axpy updates `y[j..] += W[j.., j] e_j`, which vectorise on
-/// any SIMD width while every `y_i` still sums its terms in the same order (`j`
-/// ascending) on every target, so results stay bit-identical between host and MCU.
+/// above the diagonal are ignored). Every `y_i = sum_j W_ij e_j` is summed in the same
+/// order, `j` ascending from `0.0`, on every target, so the host and the MCU agree bit
+/// for bit; only the memory layout differs:
+/// - on vector hosts the factor is stored by columns and the product runs as `N`
+///   full-length axpy updates `y += W[.., j] e_j` (the zeros above the diagonal add
+///   exact zeros, so the sum is unchanged), which vectorise across `i` with a fixed trip
+///   count;
+/// - on 32-bit Arm (Cortex-M, scalar FPU) it is stored by rows and each `y_i` is one
+///   sequential dot product over the `i + 1` non-zero entries, the fewest instructions.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct OodModel<const N: usize = 72> {
     mean: [f32; N],
-    /// `columns[j][i] = W[i][j]`, zero for `i < j`.
-    columns: [[f32; N]; N],
+    /// `factor[j][i] = W[i][j]` when `by_columns`, else `factor[i][j] = W[i][j]`; zero
+    /// above the diagonal either way.
+    factor: [[f32; N]; N],
+    by_columns: bool,
     mu_m: f32,
     delta_m: f32,
     range_tolerance: f32,
@@ -68,15 +79,41 @@ impl<const N: usize> OodModel<N> {
         if delta_m <= 0.0 {
             return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
         }
-        let mut columns = [[0.0f32; N]; N];
-        for (i, row) in whitening.iter().enumerate() {
-            for (j, w) in row.iter().enumerate() {
-                if let Some(c) = columns.get_mut(j).and_then(|col| col.get_mut(i)) {
-                    *c = *w;
-                }
+        let mut m = Self { mean, factor: whitening, by_columns: false, mu_m, delta_m, range_tolerance: 1e-3 };
+        if DEFAULT_BY_COLUMNS {
+            m.transpose_storage();
+        }
+        Ok(m)
+    }
+
+    /// Switch between row and column storage (same values, same results).
+    fn transpose_storage(&mut self) {
+        for i in 0..N {
+            for j in 0..i {
+                let (a, b) = (self.entry(i, j), self.entry(j, i));
+                self.set_entry(i, j, b);
+                self.set_entry(j, i, a);
             }
         }
-        Ok(Self { mean, columns, mu_m, delta_m, range_tolerance: 1e-3 })
+        self.by_columns = !self.by_columns;
+    }
+
+    fn entry(&self, r: usize, c: usize) -> f32 {
+        self.factor.get(r).and_then(|x| x.get(c)).copied().unwrap_or(0.0)
+    }
+
+    fn set_entry(&mut self, r: usize, c: usize, v: f32) {
+        if let Some(x) = self.factor.get_mut(r).and_then(|x| x.get_mut(c)) {
+            *x = v;
+        }
+    }
+
+    /// The same model with the other memory layout (row storage on a vector host,
+    /// column storage on Arm), to check that both layouts give bit-identical distances.
+    #[doc(hidden)]
+    pub fn with_other_layout(mut self) -> Self {
+        self.transpose_storage();
+        self
     }
 
     /// An uncalibrated placeholder: every beam independent with mean `mean` and standard
@@ -101,14 +138,15 @@ impl<const N: usize> OodModel<N> {
     /// [`OodModel::isotropic`] for arguments the caller knows to be valid (finite mean,
     /// positive finite std, `N > 0`), so constant defaults need no panic path.
     pub(crate) fn isotropic_unchecked(mean: f32, std: f32) -> Self {
-        let mut columns = [[0.0f32; N]; N];
-        for (i, col) in columns.iter_mut().enumerate() {
-            if let Some(d) = col.get_mut(i) {
+        let mut factor = [[0.0f32; N]; N];
+        for (i, row) in factor.iter_mut().enumerate() {
+            if let Some(d) = row.get_mut(i) {
                 *d = 1.0 / std;
             }
         }
         let s = libm::sqrtf(N as f32);
-        Self { mean: [mean; N], columns, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
+        // Diagonal: the same in either layout.
+        Self { mean: [mean; N], factor, by_columns: DEFAULT_BY_COLUMNS, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
     }
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
@@ -129,11 +167,9 @@ impl<const N: usize> OodModel<N> {
     /// inspection; the hot loop uses the transposed storage).
     pub fn whitening(&self) -> [[f32; N]; N] {
         let mut w = [[0.0f32; N]; N];
-        for (j, col) in self.columns.iter().enumerate() {
-            for (i, c) in col.iter().enumerate() {
-                if let Some(x) = w.get_mut(i).and_then(|row| row.get_mut(j)) {
-                    *x = *c;
-                }
+        for (i, row) in w.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = self.whitening_at(i, j);
             }
         }
         w
@@ -141,7 +177,11 @@ impl<const N: usize> OodModel<N> {
 
     /// Entry `W[i][j]` of the whitening factor (0 above the diagonal or out of range).
     pub fn whitening_at(&self, i: usize, j: usize) -> f32 {
-        self.columns.get(j).and_then(|c| c.get(i)).copied().unwrap_or(0.0)
+        if self.by_columns {
+            self.entry(j, i)
+        } else {
+            self.entry(i, j)
+        }
     }
 
     /// Centre `mu_m` of the Mahalanobis distance.
@@ -177,11 +217,19 @@ impl<const N: usize> OodModel<N> {
             return None;
         }
         let mut y = [0.0f32; N];
-        for (j, (col, ej)) in self.columns.iter().zip(&e).enumerate() {
-            if let (Some(ys), Some(cs)) = (y.get_mut(j..), col.get(j..)) {
-                for (yi, ci) in ys.iter_mut().zip(cs) {
-                    *yi += ci * ej;
+        if self.by_columns {
+            for (col, ej) in self.factor.iter().zip(&e) {
+                for (yi, wij) in y.iter_mut().zip(col) {
+                    *yi += wij * ej;
                 }
+            }
+        } else {
+            for (i, (yi, row)) in y.iter_mut().zip(&self.factor).enumerate() {
+                let mut acc = 0.0f32;
+                for (wij, ej) in row.iter().zip(&e).take(i + 1) {
+                    acc += wij * ej;
+                }
+                *yi = acc;
             }
         }
         Some(libm::sqrtf(dot(&y, &y)))
