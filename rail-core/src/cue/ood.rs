@@ -22,10 +22,10 @@ const DEFAULT_BY_COLUMNS: bool = !cfg!(target_arch = "arm");
 /// above the diagonal are ignored). Every `y_i = sum_j W_ij e_j` is summed in the same
 /// order, `j` ascending from `0.0`, on every target, so the host and the MCU agree bit
 /// for bit; only the memory layout differs:
-/// - on vector hosts the factor is stored by columns and the product runs as `N`
-///   full-length axpy updates `y += W[.., j] e_j` (the zeros above the diagonal add
-///   exact zeros, so the sum is unchanged), which vectorise across `i` with a fixed trip
-///   count;
+/// - on vector hosts the factor is stored by columns and the product runs tile by tile:
+///   16 outputs stay in vector registers while the columns up to the tile's last row
+///   stream past (the zeros above the diagonal inside a tile add exact zeros, so the
+///   sums are unchanged);
 /// - on 32-bit Arm (Cortex-M, scalar FPU) it is stored by rows and each `y_i` is one
 ///   sequential dot product over the `i + 1` non-zero entries, the fewest instructions.
 #[derive(Clone, Debug, PartialEq)]
@@ -218,9 +218,28 @@ impl<const N: usize> OodModel<N> {
         }
         let mut y = [0.0f32; N];
         if self.by_columns {
+            // Register tiling: 16 outputs at a time stay in vector registers while the
+            // columns stream past; within a tile each y_i still sums j = 0, 1, ... in
+            // order, and stops at the tile's last row (the rest is above the diagonal).
+            let (tiles, tail) = y.as_chunks_mut::<16>();
+            let mut i0 = 0usize;
+            for tile in tiles.iter_mut() {
+                let mut acc = [0.0f32; 16];
+                for (col, ej) in self.factor.iter().zip(&e).take(i0 + 16) {
+                    if let Some(w) = col.get(i0..).and_then(|c| c.first_chunk::<16>()) {
+                        for (a, wij) in acc.iter_mut().zip(w) {
+                            *a += wij * ej;
+                        }
+                    }
+                }
+                *tile = acc;
+                i0 += 16;
+            }
             for (col, ej) in self.factor.iter().zip(&e) {
-                for (yi, wij) in y.iter_mut().zip(col) {
-                    *yi += wij * ej;
+                if let Some(w) = col.get(i0..) {
+                    for (yi, wij) in tail.iter_mut().zip(w) {
+                        *yi += wij * ej;
+                    }
                 }
             }
         } else {
