@@ -38,6 +38,9 @@
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
+// `!(x <= limit)` is how the core says "out of range or NaN" in one comparison; the
+// suggested rewrites would silently accept NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 
 #[cfg(test)]
 extern crate std;

@@ -151,7 +151,7 @@ impl<const N: usize> OodModel<N> {
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
     pub fn with_range_tolerance(mut self, tol: f32) -> Result<Self, ConfigError> {
-        if !(tol >= 0.0 && tol <= 0.5) {
+        if !(0.0..=0.5).contains(&tol) {
             return Err(ConfigError::new("ood.range_tolerance", ConfigErrorKind::OutOfRange));
         }
         self.range_tolerance = tol;
