@@ -2,23 +2,36 @@
 //! watches a long run over clean and faulty inputs.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only the thread under test counts: the test harness allocates on its own threads
+    // (output capture, progress reports) at times of its choosing.
+    static WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note_alloc() {
+    if WATCHED.with(|w| w.get()) {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 // SAFETY: forwards to the system allocator unchanged, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        note_alloc();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        note_alloc();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -49,14 +62,20 @@ fn step_and_feedback_never_allocate() {
         let human = (i % 250 == 0).then_some(Action::new(0.0, -1.0));
         inputs.push((StepInput { cues, action, human }, i % 170 == 0));
     }
-    let before = ALLOCS.load(Ordering::SeqCst);
     let mut engaged = 0u32;
+    // Self-check: the counter sees an allocation made on this thread.
+    WATCHED.with(|w| w.set(true));
+    let before = ALLOCS.load(Ordering::SeqCst);
+    drop(std::hint::black_box(vec![1u8; 16]));
+    assert_eq!(ALLOCS.load(Ordering::SeqCst) - before, 1, "the counting allocator works");
+    let before = ALLOCS.load(Ordering::SeqCst);
     for (inp, takeover) in &inputs {
         let out = rail.step(inp);
         engaged += out.audit.arm.is_some() as u32;
         rail.feedback(*takeover);
     }
     let after = ALLOCS.load(Ordering::SeqCst);
+    WATCHED.with(|w| w.set(false));
     assert_eq!(after - before, 0, "step/feedback allocated");
     assert!(engaged > 100, "the run exercised the shield path ({engaged} ticks)");
 }

@@ -11,9 +11,44 @@ use super::CueReading;
 use crate::config::{ConfigError, ConfigErrorKind};
 use crate::math::{dot, logistic};
 
-/// Column storage where the target has vector units worth feeding; row storage on
-/// 32-bit Arm (Cortex-M), whose scalar FPU wants the fewest multiply-adds.
-const DEFAULT_BY_COLUMNS: bool = !cfg!(target_arch = "arm");
+/// Column storage with register tiling everywhere except soft-float Arm (Cortex-M3),
+/// where every multiply-add is a library call and the row form does the fewest.
+/// Measured under QEMU on the M4F: tiled columns of 8 take 7,280 instructions for the
+/// 72-beam product, serial rows 12,920 (BENCHMARKS.md).
+const DEFAULT_BY_COLUMNS: bool = !cfg!(all(target_arch = "arm", not(target_abi = "eabihf")));
+
+/// Outputs per register tile: 16 fill four SSE or one AVX-512 register on a host; the
+/// M4F has 32 single-precision registers, and 16 accumulators spill.
+const TILE: usize = if cfg!(target_arch = "arm") { 8 } else { 16 };
+
+/// `y = W e` for column storage (`factor[j][i] = W[i][j]`), `T` outputs at a time: a tile
+/// of accumulators stays in registers while the columns up to the tile's last row
+/// stream past. Within a tile each `y_i` sums `j = 0, 1, ...` in order from `0.0`, the
+/// same order as the row form; zeros above the diagonal inside a tile add exact zeros.
+#[inline]
+fn tiled_product<const N: usize, const T: usize>(factor: &[[f32; N]; N], e: &[f32; N], y: &mut [f32; N]) {
+    let (tiles, tail) = y.as_chunks_mut::<T>();
+    let mut i0 = 0usize;
+    for tile in tiles.iter_mut() {
+        let mut acc = [0.0f32; T];
+        for (col, ej) in factor.iter().zip(e).take(i0 + T) {
+            if let Some(w) = col.get(i0..).and_then(|c| c.first_chunk::<T>()) {
+                for (a, wij) in acc.iter_mut().zip(w) {
+                    *a += wij * ej;
+                }
+            }
+        }
+        *tile = acc;
+        i0 += T;
+    }
+    for (col, ej) in factor.iter().zip(e) {
+        if let Some(w) = col.get(i0..) {
+            for (yi, wij) in tail.iter_mut().zip(w) {
+                *yi += wij * ej;
+            }
+        }
+    }
+}
 
 /// The clean-scan model of an `N`-beam LiDAR: mean, whitening factor and the centre and
 /// scale of the Mahalanobis distance.
@@ -22,12 +57,11 @@ const DEFAULT_BY_COLUMNS: bool = !cfg!(target_arch = "arm");
 /// above the diagonal are ignored). Every `y_i = sum_j W_ij e_j` is summed in the same
 /// order, `j` ascending from `0.0`, on every target, so the host and the MCU agree bit
 /// for bit; only the memory layout differs:
-/// - on vector hosts the factor is stored by columns and the product runs tile by tile:
-///   16 outputs stay in vector registers while the columns up to the tile's last row
-///   stream past (the zeros above the diagonal inside a tile add exact zeros, so the
-///   sums are unchanged);
-/// - on 32-bit Arm (Cortex-M, scalar FPU) it is stored by rows and each `y_i` is one
-///   sequential dot product over the `i + 1` non-zero entries, the fewest instructions.
+/// - normally the factor is stored by columns and the product runs tile by tile: 16
+///   (host) or 8 (Cortex-M4F) outputs stay in registers while the columns up to the
+///   tile's last row stream past;
+/// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one sequential
+///   dot product over the `i + 1` non-zero entries, the fewest library calls.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct OodModel<const N: usize = 72> {
@@ -108,8 +142,8 @@ impl<const N: usize> OodModel<N> {
         }
     }
 
-    /// The same model with the other memory layout (row storage on a vector host,
-    /// column storage on Arm), to check that both layouts give bit-identical distances.
+    /// The same model with the other memory layout (row storage where columns are the
+    /// default and vice versa), to check that both layouts give bit-identical distances.
     #[doc(hidden)]
     pub fn with_other_layout(mut self) -> Self {
         self.transpose_storage();
@@ -218,30 +252,7 @@ impl<const N: usize> OodModel<N> {
         }
         let mut y = [0.0f32; N];
         if self.by_columns {
-            // Register tiling: 16 outputs at a time stay in vector registers while the
-            // columns stream past; within a tile each y_i still sums j = 0, 1, ... in
-            // order, and stops at the tile's last row (the rest is above the diagonal).
-            let (tiles, tail) = y.as_chunks_mut::<16>();
-            let mut i0 = 0usize;
-            for tile in tiles.iter_mut() {
-                let mut acc = [0.0f32; 16];
-                for (col, ej) in self.factor.iter().zip(&e).take(i0 + 16) {
-                    if let Some(w) = col.get(i0..).and_then(|c| c.first_chunk::<16>()) {
-                        for (a, wij) in acc.iter_mut().zip(w) {
-                            *a += wij * ej;
-                        }
-                    }
-                }
-                *tile = acc;
-                i0 += 16;
-            }
-            for (col, ej) in self.factor.iter().zip(&e) {
-                if let Some(w) = col.get(i0..) {
-                    for (yi, wij) in tail.iter_mut().zip(w) {
-                        *yi += wij * ej;
-                    }
-                }
-            }
+            tiled_product::<N, TILE>(&self.factor, &e, &mut y);
         } else {
             for (i, (yi, row)) in y.iter_mut().zip(&self.factor).enumerate() {
                 let mut acc = 0.0f32;
