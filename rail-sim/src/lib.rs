@@ -1,6 +1,152 @@
 //! rail-sim: a fast kinematic traffic simulator standing in for MetaDrive.
+//!
+//! RAIL is trained, attacked and tested in this world. It reproduces the parts of
+//! MetaDrive (0.4, "PG" maps) that the paper's experiments rely on: procedurally
+//! generated multi-lane roads, IDM/MOBIL traffic, accident scenes, a 72-beam LiDAR, the
+//! MetaDrive reward and the SafeMetaDrive cost, and the 10 Hz `[-1, 1]^2` action space;
+//! and it adds what RAIL needs: the exact inputs of rail-core's cues, tamper hooks for
+//! the attack models, a privileged expert, cheap cloning for look-ahead, and top-down
+//! SVG pictures. Everything is deterministic: the same seed and the same actions give
+//! bit-identical trajectories (all trigonometry goes through `libm`, all randomness
+//! through the crate's own seeded [`rng::Rng`]). A step with 20+ vehicles and the LiDAR
+//! on takes a few microseconds (see BENCHMARKS.md).
+//!
+//! ```
+//! use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
+//!
+//! let mut env = DrivingEnv::new(SimConfig::default()).expect("the defaults are valid");
+//! let mut obs = vec![0.0f32; OBS_DIM];
+//! env.reset(Scenes::test().seed(0), &mut obs);
+//! for _ in 0..100 {
+//!     let a = env.expert_action();            // the privileged expert
+//!     let cues = env.cue_inputs();            // what rail-core's cues consume
+//!     assert!(cues.ranges.iter().all(|r| (0.0..=1.0).contains(r)));
+//!     let out = env.step(&[a.steer, a.accel], &mut obs);
+//!     if out.done() {
+//!         break;
+//!     }
+//! }
+//! ```
+//!
+//! # The model
+//!
+//! * **Roads** ([`map`], [`geometry`]): a 50 m first straight and `map_blocks` sampled
+//!   blocks (straight, curve, X and T intersection, roundabout, in-ramp, out-ramp, fork)
+//!   with MetaDrive's parameter ranges and its default (V2) sampling weights. Lanes are
+//!   exact reference lines (segments and arcs; a parallel lane of an arc is an arc of
+//!   another radius), so Frenet projection is analytic. A lane graph holds successors and
+//!   left/right neighbours; the route runs from the spawn road to the last block's exit.
+//!   Blocks that would overlap earlier ones are re-sampled, as in MetaDrive.
+//! * **Ego** ([`vehicle`]): kinematic bicycle about the centre of gravity, 4.515 m x
+//!   1.852 m, axles 1.05 m / 1.17 m from the centre (MetaDrive's default vehicle),
+//!   steering +-0.35 rad, acceleration [-4.0, 2.5] m/s^2, 10 Hz, no reverse, top speed
+//!   80 km/h (configurable, e.g. HACO's 40 km/h).
+//! * **Traffic** ([`traffic`]): IDM with MetaDrive's `IDMPolicy` constants (1 m/s^2,
+//!   5 m/s^2, 10 m, 1.5 s, exponent 10, 30 km/h desired speed +-10 %) and MOBIL lane
+//!   changes (politeness 0.3, threshold 0.2 m/s^2, new follower braking <= 2 m/s^2),
+//!   spawned per lane as MetaDrive does (`ceil(density * slots)` of the 10 m slots), in
+//!   MetaDrive's "trigger" mode (a block's vehicles wait until the ego is one block
+//!   away), picking a random successor at every fork; a fraction are slow movers. Static
+//!   accident scenes ([`objects`]) with `accident_prob` per block: a broken-down car with
+//!   a warning triangle, a cone taper, a barrier with cones.
+//! * **Collisions** ([`collision`]): oriented boxes, separating-axis test; out of road
+//!   when the ego's centre or any corner leaves the lanes and junction areas (MetaDrive:
+//!   off the lanes, or touching a solid edge line / the sidewalk); success 5 m before the
+//!   end of the route; timeout after `horizon` = 1000 steps.
+//! * **Sensors** ([`lidar`], [`perception`], [`observation`]): 72 beams over 360 deg,
+//!   60 m, on vehicles and objects, normalised to [0, 1]; the perceived-object list
+//!   (ground truth within LiDAR range) from which the TTC cue's threat is computed;
+//!   MetaDrive's `LidarStateObservation` layout (ego state and side detectors, two
+//!   navigation checkpoints, lane features, LiDAR), 95 values in [0, 1].
+//! * **Reward and cost** ([`driving`]): `1.0 * route progress (m) + 0.1 * speed /
+//!   max_speed` per step; a terminal event replaces it: success +10, out of road -5,
+//!   crash with a vehicle -5, crash with an object -5; cost 1 on a crash or
+//!   out-of-road step.
+//! * **Splits** ([`scenes`]): training scenes 100..150, validation 500..550, test
+//!   1000..1100; a scene (map, objects, traffic) is a pure function of its seed.
+//!
+//! # Hooks for RAIL, the simulated human and the attacks
+//!
+//! [`DrivingEnv::cue_inputs`] builds `rail_core::CueInputs<72>` from the *perceived*
+//! objects and the *current* scan. An attack tampers after [`Env::step`] through
+//! [`DrivingEnv::lidar_mut`], [`DrivingEnv::perception_mut`] or
+//! [`DrivingEnv::inject_phantom`] (which also ray-casts the phantom into the scan), then
+//! refreshes the observation with [`DrivingEnv::write_observation`]; sensing is
+//! recomputed from the truth every step. [`DrivingEnv::expert_action`] is the privileged
+//! [`Expert`]; the truth is in [`DrivingEnv::ego`], [`DrivingEnv::traffic`],
+//! [`DrivingEnv::objects`]; `clone()` is cheap (the scene is shared) and
+//! [`DrivingEnv::predict_danger`] rolls a copy forward. The simulated human ([`human`])
+//! and the attack models ([`attack`]) are built on these hooks.
+//!
+//! # The expert
+//!
+//! [`Expert`] is privileged (true lanes, route, vehicles and objects): pure-pursuit lane
+//! keeping, a cruise speed limited by a curvature and junction preview, IDM-style
+//! following of the nearest occupant on its current and target lanes plus anything in
+//! its swept corridor, lane changes toward the lane that keeps the route and is free of
+//! standing obstacles and slow cars (gated by front and rear gaps), and yielding at
+//! merges (roundabout entries) to vehicles on the other branch arriving within 2.5 s of
+//! it. It completes 87 of the 100 test scenes at the default density (BENCHMARKS.md).
+//!
+//! # Crossing lanes
+//!
+//! Where lanes cross without being linked (junction connectors, a roundabout entry over
+//! the outer ring lanes), a vehicle is also entered in the lane index of the lanes it
+//! physically overlaps, so their traffic sees it; between two traffic streams only the
+//! one with right of way (the ring, then the lower lane id) is entered on the other, so
+//! two streams can never wait for each other. The ego is entered on every lane it
+//! overlaps (traffic yields to it); the expert does not wait for overlap entries but
+//! yields by its merge rule and its corridor check.
+//!
+//! # Deliberate deviations from MetaDrive
+//!
+//! * One-way world: only the lanes in the ego's direction exist (MetaDrive also builds
+//!   the opposite carriageway, which its ego may not enter anyway: crossing the yellow
+//!   line is out of road), so there is no oncoming traffic, and junctions have no
+//!   crossing traffic from the side roads. Junction exits off the route are 40 m stubs
+//!   where traffic leaves; the junction interior is one paved rectangle.
+//! * The lane count is constant (MetaDrive's junctions may add or drop a lane); a fork
+//!   splits the rightmost lane into a right branch of the same width.
+//! * The roundabout is the route's path (entry bend, ring, exit bend) plus the rest of
+//!   the ring, on which traffic circulates; the other entries and exits are not built.
+//!   Its radii are re-sampled until the ring keeps clear of its own entry.
+//! * Traffic vehicles all have the ego's size; traffic never collides with traffic
+//!   (IDM and MOBIL keep it apart; only ego collisions are checked); traffic sees the
+//!   ego where it was one step earlier (one lane-index rebuild per step).
+//! * IDM stops short of `s0` behind a standing obstacle (it cannot reverse after its
+//!   last, slightly too strong braking): 7.1 m instead of 10 m with these constants.
+//! * Accident scenes are not placed in junctions or roundabouts, nor where they would
+//!   block the only lane the route can continue on.
+//! * The speed reward uses `max_speed_kmh` (80 km/h) like MetaDrive's `max_speed_km_h`;
+//!   the lateral factor of MetaDrive's reward is off, as in its default config.
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
 
+pub mod attack;
+pub mod collision;
+pub mod config;
+pub mod driving;
 pub mod env;
+pub mod expert;
+pub mod geometry;
+pub mod human;
+pub mod lidar;
+pub mod map;
+pub mod math;
+pub mod objects;
+pub mod observation;
+pub mod perception;
+pub mod render;
+pub mod rng;
+pub mod scenes;
+pub mod traffic;
+pub mod vehicle;
 
+pub use config::{ConfigError, SimConfig};
+pub use driving::{Danger, DrivingEnv, Scene, StepInfo};
 pub use env::{Env, StepOutcome};
+pub use expert::Expert;
+pub use lidar::{Scan, LIDAR_BEAMS};
+pub use observation::OBS_DIM;
+pub use perception::{PerceivedClass, PerceivedObject};
+pub use scenes::Scenes;

@@ -1,0 +1,67 @@
+//! Drive the privileged expert over a scene split and print its success rate.
+//!
+//! `cargo run --release -p rail-sim --example expert_eval -- [test|train|validation] [density|haco]`
+//! (`haco`: `SimConfig::haco()`, density 0.06 and the ego capped at 40 km/h).
+
+use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let split = match args.get(1).map(String::as_str) {
+        Some("train") => Scenes::train(),
+        Some("validation") => Scenes::validation(),
+        _ => Scenes::test(),
+    };
+    let mut cfg = SimConfig::default();
+    match args.get(2).map(String::as_str) {
+        Some("haco") => cfg = SimConfig::haco(),
+        Some(d) => cfg.traffic_density = d.parse().expect("density is a number or `haco`"),
+        None => {}
+    }
+    let verbose = std::env::var("VERBOSE").is_ok();
+    let mut env = DrivingEnv::new(cfg).expect("valid config");
+    let mut obs = vec![0.0f32; OBS_DIM];
+    let (mut ok, mut crash_v, mut crash_o, mut oor, mut timeout) = (0, 0, 0, 0, 0);
+    let mut steps_total = 0u64;
+    for seed in split.seeds() {
+        env.reset(seed, &mut obs);
+        loop {
+            let a = env.expert_action();
+            let out = env.step(&[a.steer, a.accel], &mut obs);
+            if out.done() {
+                let i = out.info;
+                steps_total += i.step as u64;
+                if i.success {
+                    ok += 1;
+                } else if i.crash_vehicle {
+                    crash_v += 1;
+                } else if i.crash_object {
+                    crash_o += 1;
+                } else if i.out_of_road {
+                    oor += 1;
+                } else {
+                    timeout += 1;
+                }
+                if verbose && !i.success {
+                    let kinds: Vec<_> = env.map().blocks.iter().map(|b| format!("{:?}", b.kind)).collect();
+                    println!(
+                        "seed {seed}: cv={} co={} oor={} to={} step {} completion {:.2} lane {:?} blocks {:?}",
+                        i.crash_vehicle, i.crash_object, i.out_of_road, i.timeout, i.step, i.route_completion,
+                        env.ego_location(), kinds
+                    );
+                }
+                break;
+            }
+        }
+    }
+    let n = split.count;
+    println!(
+        "split {} ({} scenes, density {}): success {}/{n} = {:.1} %; crash vehicle {crash_v}, crash object {crash_o}, out of road {oor}, timeout {timeout}; mean episode {:.0} steps",
+        split.name,
+        n,
+        env.config().traffic_density,
+        ok,
+        100.0 * ok as f64 / n as f64,
+        steps_total as f64 / n as f64
+    );
+}

@@ -1,0 +1,182 @@
+//! Simulator configuration (MetaDrive defaults) and its validation.
+
+use crate::map::{MapConfig, METADRIVE_BLOCK_WEIGHTS};
+
+/// A configuration value that cannot be used, naming the field and why.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid rail-sim config: `{field}` = {value}: {reason}")]
+pub struct ConfigError {
+    /// The offending field.
+    pub field: &'static str,
+    /// Its value, printed.
+    pub value: String,
+    /// What is wrong with it.
+    pub reason: &'static str,
+}
+
+/// Everything that shapes a driving scene and its reward. Validated once by
+/// [`SimConfig::validate`] (called by [`crate::DrivingEnv::new`]); the hot loop trusts it.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default))]
+pub struct SimConfig {
+    /// Sampled blocks after the first straight (MetaDrive `map = 3`).
+    pub map_blocks: usize,
+    /// Lanes per road (MetaDrive `lane_num = 3`).
+    pub lanes: u8,
+    /// Lane width, metres (MetaDrive 3.5).
+    pub lane_width: f64,
+    /// Sampling weights of straight, curve, X, T, roundabout, in-ramp, out-ramp, fork.
+    pub block_weights: [f64; 8],
+    /// Traffic vehicles per 10 m of lane (MetaDrive `traffic_density = 0.1`).
+    pub traffic_density: f64,
+    /// Probability that a block gets an accident scene (SafeMetaDrive's 0.8).
+    pub accident_prob: f64,
+    /// Fraction of traffic vehicles that are slow movers.
+    pub slow_mover_prob: f64,
+    /// Traffic's desired speed, km/h (MetaDrive `IDMPolicy.NORMAL_SPEED = 30`).
+    pub traffic_speed_kmh: f64,
+    /// Slow movers' desired speed, km/h.
+    pub slow_mover_speed_kmh: f64,
+    /// Episode length limit in steps (MetaDrive `horizon = 1000`).
+    pub horizon: u32,
+    /// LiDAR range, metres (the beam count is fixed at [`crate::LIDAR_BEAMS`]).
+    pub lidar_range: f64,
+    /// Ego top speed, km/h (MetaDrive's vehicles 80; HACO caps at 40).
+    pub ego_max_speed_kmh: f64,
+    /// Speed that normalises the speed reward and observation, km/h.
+    pub max_speed_kmh: f64,
+    /// Reward per metre of route progress (MetaDrive `driving_reward = 1.0`).
+    pub driving_reward: f64,
+    /// Reward per step at `max_speed_kmh` (MetaDrive `speed_reward = 0.1`).
+    pub speed_reward: f64,
+    /// Terminal reward on reaching the destination (`success_reward = 10`).
+    pub success_reward: f64,
+    /// Terminal penalty for leaving the road (`out_of_road_penalty = 5`).
+    pub out_of_road_penalty: f64,
+    /// Terminal penalty for hitting a vehicle (`crash_vehicle_penalty = 5`).
+    pub crash_vehicle_penalty: f64,
+    /// Terminal penalty for hitting an object (`crash_object_penalty = 5`).
+    pub crash_object_penalty: f64,
+    /// Cost of a crash or out-of-road step (SafeMetaDrive 1).
+    pub crash_cost: f64,
+    /// Control period, seconds (10 Hz).
+    pub dt: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            map_blocks: 3,
+            lanes: 3,
+            lane_width: 3.5,
+            block_weights: METADRIVE_BLOCK_WEIGHTS,
+            traffic_density: 0.1,
+            accident_prob: 0.8,
+            slow_mover_prob: 0.1,
+            traffic_speed_kmh: 30.0,
+            slow_mover_speed_kmh: 10.0,
+            horizon: 1000,
+            lidar_range: 60.0,
+            ego_max_speed_kmh: 80.0,
+            max_speed_kmh: 80.0,
+            driving_reward: 1.0,
+            speed_reward: 0.1,
+            success_reward: 10.0,
+            out_of_road_penalty: 5.0,
+            crash_vehicle_penalty: 5.0,
+            crash_object_penalty: 5.0,
+            crash_cost: 1.0,
+            dt: 0.1,
+        }
+    }
+}
+
+fn check(ok: bool, field: &'static str, value: impl core::fmt::Display, reason: &'static str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError { field, value: value.to_string(), reason })
+    }
+}
+
+fn finite_in(x: f64, lo: f64, hi: f64) -> bool {
+    x.is_finite() && x >= lo && x <= hi
+}
+
+impl SimConfig {
+    /// HACO's setting: traffic density 0.06 and the ego capped at 40 km/h.
+    pub fn haco() -> Self {
+        Self { traffic_density: 0.06, ego_max_speed_kmh: 40.0, ..Self::default() }
+    }
+
+    /// Check every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.map_blocks >= 1 && self.map_blocks <= 30, "map_blocks", self.map_blocks, "must be in 1..=30")?;
+        check(self.lanes >= 1 && self.lanes <= 5, "lanes", self.lanes, "must be in 1..=5 (MetaDrive's range)")?;
+        check(finite_in(self.lane_width, 2.5, 6.0), "lane_width", self.lane_width, "must be in [2.5, 6] m")?;
+        check(
+            self.block_weights.iter().all(|w| w.is_finite() && *w >= 0.0) && self.block_weights.iter().sum::<f64>() > 0.0,
+            "block_weights",
+            format!("{:?}", self.block_weights),
+            "must be finite, >= 0 and not all 0",
+        )?;
+        check(finite_in(self.traffic_density, 0.0, 1.0), "traffic_density", self.traffic_density, "must be in [0, 1]")?;
+        check(finite_in(self.accident_prob, 0.0, 1.0), "accident_prob", self.accident_prob, "must be in [0, 1]")?;
+        check(finite_in(self.slow_mover_prob, 0.0, 1.0), "slow_mover_prob", self.slow_mover_prob, "must be in [0, 1]")?;
+        check(finite_in(self.traffic_speed_kmh, 1.0, 150.0), "traffic_speed_kmh", self.traffic_speed_kmh, "must be in [1, 150]")?;
+        check(
+            finite_in(self.slow_mover_speed_kmh, 1.0, 150.0),
+            "slow_mover_speed_kmh",
+            self.slow_mover_speed_kmh,
+            "must be in [1, 150]",
+        )?;
+        check(self.horizon >= 1, "horizon", self.horizon, "must be at least 1 step")?;
+        check(finite_in(self.lidar_range, 1.0, 500.0), "lidar_range", self.lidar_range, "must be in [1, 500] m")?;
+        check(finite_in(self.ego_max_speed_kmh, 1.0, 250.0), "ego_max_speed_kmh", self.ego_max_speed_kmh, "must be in [1, 250]")?;
+        check(finite_in(self.max_speed_kmh, 1.0, 250.0), "max_speed_kmh", self.max_speed_kmh, "must be in [1, 250]")?;
+        for (f, v) in [
+            ("driving_reward", self.driving_reward),
+            ("speed_reward", self.speed_reward),
+            ("success_reward", self.success_reward),
+            ("out_of_road_penalty", self.out_of_road_penalty),
+            ("crash_vehicle_penalty", self.crash_vehicle_penalty),
+            ("crash_object_penalty", self.crash_object_penalty),
+            ("crash_cost", self.crash_cost),
+        ] {
+            check(v.is_finite(), f, v, "must be finite")?;
+        }
+        check(finite_in(self.dt, 0.001, 1.0), "dt", self.dt, "must be in [0.001, 1] s")?;
+        Ok(())
+    }
+
+    /// The map generator's part of the config.
+    pub fn map_config(&self) -> MapConfig {
+        MapConfig {
+            blocks: self.map_blocks,
+            lanes: self.lanes,
+            lane_width: self.lane_width,
+            block_weights: self.block_weights,
+            first_length: 50.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_are_named() {
+        SimConfig::default().validate().unwrap();
+        SimConfig::haco().validate().unwrap();
+        let e = SimConfig { traffic_density: -0.1, ..SimConfig::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "traffic_density");
+        assert!(e.to_string().contains("traffic_density") && e.to_string().contains("-0.1"));
+        let e = SimConfig { lane_width: f64::NAN, ..SimConfig::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "lane_width");
+        let e = SimConfig { block_weights: [0.0; 8], ..SimConfig::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "block_weights");
+        let e = SimConfig { horizon: 0, ..SimConfig::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "horizon");
+    }
+}

@@ -1,0 +1,391 @@
+//! The privileged scripted expert: lane keeping (pure pursuit), speed keeping with
+//! curvature preview, IDM-style following, and lane changes toward the lane that keeps
+//! the route and is free of obstacles and slow cars, gated by a gap check.
+//!
+//! It sees the truth (lanes, route, every vehicle and object), not the perceived list, so
+//! attacks do not fool it; the simulated human is built on it.
+
+use crate::driving::DrivingEnv;
+use crate::map::{LaneId, LaneKind, Map};
+use crate::traffic::{IdmParams, LaneIndex, Neighbour, Occ};
+use rail_core::Action;
+
+/// Expert parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Expert {
+    /// Cruise speed, m/s (capped at 95 % of the ego's top speed).
+    pub cruise: f64,
+    /// Lateral acceleration it allows in bends, m/s^2.
+    pub a_lat: f64,
+    /// Deceleration it plans with when previewing bends, m/s^2.
+    pub b_preview: f64,
+    /// Speed limit on junction connectors, m/s.
+    pub junction_speed: f64,
+    /// Its car-following model.
+    pub idm: IdmParams,
+}
+
+impl Default for Expert {
+    fn default() -> Self {
+        Self {
+            cruise: 50.0 / 3.6,
+            a_lat: 2.0,
+            b_preview: 2.0,
+            junction_speed: 8.0,
+            idm: IdmParams { a_max: 2.5, b: 3.0, s0: 4.0, t: 1.0, b_max: 4.0 },
+        }
+    }
+}
+
+/// Distance it treats as "as good as unlimited", metres.
+const FAR: f64 = 200.0;
+/// A lane that keeps the route for this long needs no lane change soon, metres.
+const ROUTE_OK: f64 = 80.0;
+/// Extra distance kept to static objects, metres.
+const STATIC_MARGIN: f64 = 4.0;
+
+fn next_on_route(map: &Map, l: LaneId) -> Option<LaneId> {
+    map.route_successor(l).or_else(|| map.lane(l).successors.first().copied())
+}
+
+#[inline]
+fn pow4(x: f64) -> f64 {
+    let x2 = x * x;
+    x2 * x2
+}
+
+impl Expert {
+    /// How far one can drive along the route staying on lane `id` from `s`.
+    fn feasible(&self, map: &Map, id: LaneId, s: f64) -> f64 {
+        map.route_run(id, s, FAR)
+    }
+
+    /// Nearest occupant ahead on `lane` (route successors after it), ego excluded.
+    ///
+    /// Vehicles that only overlap the lanes (crossing streams) are left to the yield rule
+    /// and the corridor check: waiting for them as leaders could deadlock with traffic
+    /// that yields to the ego.
+    fn leader(&self, map: &Map, index: &LaneIndex, lane: LaneId, s: f64) -> Option<Neighbour> {
+        index.leader_filtered(map, lane, s, Occ::Ego, 120.0, false, |l| next_on_route(map, l))
+    }
+
+    /// Is a lane change onto `nb` safe now?
+    pub fn gap_ok(&self, env: &DrivingEnv, nb: LaneId) -> bool {
+        let map = env.map();
+        let ego = env.ego();
+        let half = 0.5 * env.params().length;
+        let v = ego.speed;
+        let (s, _) = map.lane(nb).geom.frenet(ego.pose.pos);
+        let index = env.lane_index();
+        let front = self.leader(map, index, nb, s).is_none_or(|n| {
+            n.dist - half >= (0.5 * v + 1.5 * (v - n.speed).max(0.0)).max(5.0)
+        });
+        let back = index.follower(map, nb, s, Occ::Ego, 60.0).is_none_or(|n| {
+            let moving = !matches!(n.who, Some(Occ::Object(_)));
+            let need = if moving { (0.6 * n.speed + 2.0 * (n.speed - v).max(0.0)).max(5.0) } else { 1.0 };
+            n.dist - half >= need
+        });
+        front && back
+    }
+
+    /// Free distance on lane `id` before a standing or slow occupant, and how far the
+    /// route can be followed on it without a lane change.
+    pub fn lane_prospect(&self, env: &DrivingEnv, id: LaneId, cruise: f64) -> (f64, f64) {
+        let map = env.map();
+        let (s, _) = map.lane(id).geom.frenet(env.ego().pose.pos);
+        let feasible = self.feasible(map, id, s);
+        // A standing obstacle ends the lane; a slow car only slows it down (it can be
+        // followed), so it counts 30 m further away.
+        let free = match self.leader(map, env.lane_index(), id, s) {
+            Some(n) if n.speed < 0.5 => n.dist - 0.5 * env.params().length,
+            Some(n) if n.speed < cruise - 3.0 => n.dist - 0.5 * env.params().length + 30.0,
+            _ => FAR,
+        };
+        (free.min(FAR), feasible)
+    }
+
+    /// Score of driving on lane `id`: lanes that keep the route for long enough always
+    /// beat lanes that end soon; among them the free distance decides.
+    pub fn lane_score(&self, env: &DrivingEnv, id: LaneId, cruise: f64) -> f64 {
+        let (free, feasible) = self.lane_prospect(env, id, cruise);
+        if feasible >= ROUTE_OK {
+            1000.0 + free.min(feasible)
+        } else {
+            4.0 * feasible
+        }
+    }
+
+    /// The lane to steer to this step, and whether the current lane keeps the route.
+    pub fn target_lane(&self, env: &DrivingEnv, cruise: f64) -> (LaneId, f64) {
+        let map = env.map();
+        let loc = env.ego_location();
+        let lane = map.lane(loc.lane);
+        let here = self.lane_score(env, loc.lane, cruise);
+        if map.route_pos(lane.road).is_none() {
+            // Where connectors start together (a junction entry), the look-up may pick the
+            // one off the route: take the route's branch of the same predecessor.
+            for &p in &lane.predecessors {
+                if let Some(r) = map.route_successor(p) {
+                    return (r, here);
+                }
+            }
+        }
+        if lane.kind == LaneKind::Junction {
+            return (loc.lane, here);
+        }
+        let road = &map.roads[lane.road as usize];
+        let cur = lane.index as usize;
+        let hysteresis = if here >= 1000.0 { 15.0 } else { 0.0 };
+        let mut best = (cur, here + hysteresis);
+        for (j, &id) in road.lanes.iter().enumerate() {
+            if j == cur {
+                continue;
+            }
+            let sc = self.lane_score(env, id, cruise) - 8.0 * (j as f64 - cur as f64).abs();
+            if sc > best.1 {
+                best = (j, sc);
+            }
+        }
+        // Half-way through a change (displaced toward a neighbour and still heading that
+        // way): finish it unless the other lane became clearly worse.
+        let half_way = 0.3 * lane.width;
+        let s_here = loc.s.clamp(0.0, lane.length());
+        let herr = crate::math::wrap(env.ego().pose.heading - lane.geom.heading(s_here));
+        for (side, nb) in [(1.0, lane.left), (-1.0, lane.right)] {
+            if let Some(nb) = nb {
+                if loc.l * side > half_way && herr * side > 0.01 && map.lane(nb).road == lane.road {
+                    let sc = self.lane_score(env, nb, cruise);
+                    if sc + 20.0 >= here {
+                        return (nb, here);
+                    }
+                }
+            }
+        }
+        if best.0 == cur {
+            return (loc.lane, here);
+        }
+        let nb = if best.0 < cur { lane.left } else { lane.right };
+        // Never start a change toward an obstacle too close to finish the change before it.
+        let v = env.ego().speed;
+        let roomy = |nb: LaneId| self.lane_prospect(env, nb, cruise).0 > 15.0 + 2.0 * v || here < 1000.0;
+        match nb {
+            Some(nb) if roomy(nb) && self.gap_ok(env, nb) => (nb, here),
+            _ => (loc.lane, here),
+        }
+    }
+
+    /// Distance to the stop line of the next merge ahead on the route (a lane with
+    /// several predecessors, e.g. a roundabout entry) when a vehicle on another branch, or
+    /// one already in the merge zone, would arrive first or too soon after the ego: the
+    /// ego yields there. The stop line is where the ego's lane first touches a lane of the
+    /// other branch or of the road it merges into.
+    fn merge_conflict(&self, env: &DrivingEnv, start: LaneId, s0: f64) -> Option<f64> {
+        let map = env.map();
+        let v = env.ego().speed;
+        let half = 0.5 * env.params().length;
+        let index = env.lane_index();
+        let mut lane = start;
+        let mut base = -s0; // distance from the ego to the start of `lane`
+        for _ in 0..4 {
+            let l = map.lane(lane);
+            if base > 45.0 {
+                return None;
+            }
+            let next = next_on_route(map, lane)?;
+            let nl = map.lane(next);
+            if nl.predecessors.len() > 1 {
+                // Conflict lanes: every lane of the other branches and of the merged road.
+                let mut conflict: [u32; 16] = [u32::MAX; 16];
+                let mut nc = 0;
+                for &p in nl.predecessors.iter().filter(|&&p| map.lane(p).road != l.road) {
+                    for &c in &map.roads[map.lane(p).road as usize].lanes {
+                        if nc < 16 {
+                            conflict[nc] = c;
+                            nc += 1;
+                        }
+                    }
+                }
+                let conflict = &conflict[..nc];
+                // Stop line: first point of our lane inside a conflict lane (widened).
+                let len = l.length();
+                let mut stop = len;
+                let mut t = 0.0;
+                while t < len {
+                    let p = l.geom.point(t, 0.0);
+                    let inside = conflict.iter().chain(map.roads[nl.road as usize].lanes.iter()).any(|&c| {
+                        let cl = map.lane(c);
+                        let (s, d) = cl.geom.frenet(p);
+                        s >= 0.0 && s <= cl.length() && d.abs() < cl.width + 0.5 && !(c == next && s < 0.5)
+                    });
+                    if inside {
+                        stop = t;
+                        break;
+                    }
+                    t += 1.0;
+                }
+                let stop_dist = base + stop - half - 1.0;
+                if stop_dist < -0.5 * half {
+                    // Already in the merge zone: go on.
+                    return None;
+                }
+                // Time to reach the merge point pulling away at 1.5 m/s^2.
+                let d_m = (base + len).max(0.0);
+                let t_ego = (-v + libm::sqrt(v * v + 3.0 * d_m)) / 1.5;
+                let stoppable = stop_dist > v * v / (2.0 * 3.5) - 0.5;
+                if !stoppable {
+                    return None;
+                }
+                let arriving = conflict.iter().any(|&c| {
+                    let cl = map.lane(c);
+                    index.lane(c).iter().any(|o| {
+                        matches!(o.who, Occ::Traffic(_)) && {
+                            let to_end = cl.length() - o.s - o.half_len;
+                            let t_o = to_end.max(0.0) / o.speed.max(0.5);
+                            to_end < 40.0 && (t_o - t_ego).abs() < 2.5
+                        }
+                    })
+                });
+                if arriving {
+                    return Some(stop_dist.max(0.0) + half);
+                }
+            }
+            base += l.length();
+            lane = next;
+        }
+        None
+    }
+
+    /// The expert's action for the current state of `env`.
+    pub fn act(&self, env: &DrivingEnv) -> Action {
+        let map = env.map();
+        let ego = env.ego();
+        let p = env.params();
+        let v = ego.speed;
+        let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
+        let cruise = self.cruise.min(v_cap);
+        let (target, here_free) = self.target_lane(env, cruise);
+
+        // Lateral: pure pursuit on the target lane's centre line.
+        let tl = map.lane(target);
+        let (mut s, _) = tl.geom.frenet(ego.pose.pos);
+        let ld = (4.0 + 0.5 * v).clamp(5.0, 18.0);
+        s += ld;
+        let mut lane = target;
+        let mut guard = 0;
+        while s > map.lane(lane).length() && guard < 8 {
+            match next_on_route(map, lane) {
+                Some(n) => {
+                    s -= map.lane(lane).length();
+                    lane = n;
+                }
+                None => {
+                    s = map.lane(lane).length();
+                    break;
+                }
+            }
+            guard += 1;
+        }
+        let aim = map.lane(lane).geom.point(s, 0.0);
+        let q = ego.pose.to_local(aim);
+        let d2 = (q.x * q.x + q.y * q.y).max(1.0);
+        let kappa = 2.0 * q.y / d2;
+        let delta = libm::atan(kappa * p.wheelbase());
+        let steer = (delta / p.max_steer).clamp(-1.0, 1.0);
+
+        // Longitudinal: preview bends and junctions along the target lane.
+        let mut v_des = cruise;
+        let horizon = (v * v / (2.0 * self.b_preview) + 25.0).min(90.0);
+        let (s0, _) = tl.geom.frenet(ego.pose.pos);
+        let mut lane = target;
+        let mut s = s0.max(0.0);
+        let mut dist = 0.0;
+        let mut guard = 0;
+        while dist < horizon && guard < 64 {
+            let l = map.lane(lane);
+            let kap = l.geom.curvature().abs();
+            let mut v_allow = if kap > 1e-6 { libm::sqrt(self.a_lat / kap) } else { f64::INFINITY };
+            if l.kind == LaneKind::Junction {
+                v_allow = v_allow.min(self.junction_speed);
+            }
+            let reach = libm::sqrt(v_allow * v_allow + 2.0 * self.b_preview * (dist - 2.0).max(0.0));
+            v_des = v_des.min(reach);
+            let step = 4.0;
+            s += step;
+            dist += step;
+            if s > l.length() {
+                match next_on_route(map, lane) {
+                    Some(n) => {
+                        s -= l.length();
+                        lane = n;
+                    }
+                    None => break,
+                }
+            }
+            guard += 1;
+        }
+
+        // Leaders: on the current and the target lane, and anything in the swept corridor.
+        let half = 0.5 * p.length;
+        let loc = env.ego_location();
+        let index = env.lane_index();
+        let mut gap: Option<(f64, f64)> = None;
+        let mut take = |g: f64, speed: f64| {
+            if gap.is_none_or(|(g0, _)| g < g0) {
+                gap = Some((g, speed));
+            }
+        };
+        // While changing lanes the current lane's leader is left to the corridor check,
+        // so the ego can pull out from behind a standing obstacle.
+        // Static obstacles are kept STATIC_MARGIN further away, so there is room to steer
+        // around them from a standstill.
+        let margin = |n: &Neighbour| if matches!(n.who, Some(Occ::Object(_))) { STATIC_MARGIN } else { 0.0 };
+        if let Some(n) = self.leader(map, index, target, s0) {
+            take(n.dist - half - margin(&n), n.speed);
+        }
+        if target == loc.lane {
+            if let Some(n) = self.leader(map, index, loc.lane, loc.s) {
+                take(n.dist - half - margin(&n), n.speed);
+            }
+        }
+        // The lane ends before the route continues and the change has not happened yet.
+        let feasible_here = self.feasible(map, loc.lane, loc.s);
+        let on_route = map.route_pos(map.lane(loc.lane).road).is_some();
+        if on_route && here_free < 1000.0 && target == loc.lane && feasible_here < 80.0 {
+            take(feasible_here - half, 0.0);
+        }
+        if let Some(d) = self.merge_conflict(env, target, s0) {
+            take(d - half, 0.0);
+        }
+        let dir = ego.pose.dir();
+        let mut corridor = |pose: &crate::math::Pose, hx: f64, hy: f64, vel: crate::math::V2| {
+            let q = ego.pose.to_local(pose.pos);
+            if q.x <= 0.0 || q.x > 50.0 {
+                return;
+            }
+            let h = pose.dir();
+            let (c, sn) = (h.dot(dir).abs(), h.cross(dir).abs());
+            let ex = hx * c + hy * sn;
+            let ey = hx * sn + hy * c;
+            let path_y = 0.5 * kappa * q.x * q.x;
+            if (q.y - path_y).abs() < 0.5 * p.width + ey + 0.4 {
+                take(q.x - half - ex, vel.dot(dir).max(0.0));
+            }
+        };
+        for t in env.traffic().iter().filter(|t| t.active) {
+            corridor(&t.pose, 0.5 * t.length, 0.5 * t.width, t.vel);
+        }
+        for o in env.objects() {
+            corridor(&o.pose, o.obb.half.x + 0.5 * STATIC_MARGIN, o.obb.half.y, crate::math::V2::default());
+        }
+        let free = 1.0 - pow4(v / v_des.max(0.5));
+        let inter = match gap {
+            Some((g, vl)) => {
+                let ss = crate::traffic::idm_desired_gap(&self.idm, v, v - vl) / g.max(0.1);
+                ss * ss
+            }
+            None => 0.0,
+        };
+        let a = (self.idm.a_max * (free - inter)).clamp(-p.max_brake, p.max_accel);
+        Action::new(steer as f32, p.command_of(a))
+    }
+}

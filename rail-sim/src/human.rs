@@ -1,0 +1,656 @@
+//! The human in the loop: a simulated operator built on the privileged [`Expert`], and
+//! the port ([`HumanInput`]) through which a real operator (keyboard, wheel, browser)
+//! replaces it without any change to the training loop.
+//!
+//! # Model
+//!
+//! Each control tick the operator sees the state and the action about to be executed
+//! (in RAIL, `u_t` after the safety layer) and decides whether to drive itself. The
+//! [`SimulatedHuman`] triggers a takeover when
+//! - **danger**: continuing the executed action for [`HumanConfig::danger_horizon_steps`]
+//!   on a copy of the world (true traffic, no sensing) ends in a collision or road
+//!   departure; how it is continued is the [`DangerModel`] (default: the expert plus the
+//!   agent's current offset from it, closed loop), or
+//! - **deviation**: `||a - a_expert||` (Euclidean, both saturated) exceeds
+//!   [`HumanConfig::deviation_threshold`] for [`HumanConfig::deviation_patience_steps`]
+//!   consecutive ticks.
+//!
+//! An action within [`HumanConfig::trust_radius`] of the expert's never triggers: the
+//! human could not do better than the expert, so intervening would only add a takeover.
+//! A trigger at tick `t` is *committed*: control passes to the human at
+//! `t + reaction_delay_steps` even if the trigger has vanished by then (a human who has
+//! noticed something reacts). The human then drives with the expert's action for at
+//! least [`HumanConfig::min_takeover_steps`] ticks and hands back according to
+//! [`Handback`].
+//!
+//! # Takeover cost (HACO)
+//!
+//! At the first tick of each takeover the cost `1 - cos(a_agent, a_human)` is charged,
+//! with both actions saturated to `[-1, 1]^2`. When either vector has (near) zero length
+//! (`|a| |b| < 1e-6`), the angle is undefined and the cosine is taken as `1` (cost `0`),
+//! as in HACO's implementation. The cost lies in `[0, 2]`. See [`takeover_cost`].
+//!
+//! # Using it in a loop
+//!
+//! ```
+//! use rail_sim::human::{HumanConfig, Operator, SimulatedHuman};
+//! use rail_sim::{DrivingEnv, SimConfig};
+//!
+//! let mut env = DrivingEnv::new(SimConfig::default()).unwrap();
+//! let mut human = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+//! for _ in 0..5 {
+//!     let agent = env.expert_action();                 // stand-in for the policy / RAIL's u_t
+//!     let d = human.observe(&env, agent);
+//!     let executed = d.action.unwrap_or(agent);        // the human always wins
+//!     env.step_action(executed, None);
+//! }
+//! assert_eq!(human.stats().takeovers, 0);
+//! ```
+//!
+//! A real operator implements [`HumanInput`] (return `Some(action)` while the operator
+//! drives) and goes into the same [`Operator`]; the bookkeeping (first step, cost,
+//! counters) is shared. [`ChannelInput`] is a ready port for a source running on its
+//! own thread (keyboard, wheel, browser socket); [`FnInput`] wraps a closure (scripted
+//! operators, replayed logs); [`NoHuman`] never intervenes.
+
+use crate::driving::{Danger, DrivingEnv};
+use crate::expert::Expert;
+use rail_core::Action;
+
+/// How the danger predictor continues the agent's behaviour over the horizon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DangerModel {
+    /// The executed action is held constant ([`DrivingEnv::predict_danger`]). Simple, but
+    /// at a bend's entry even the expert's held (straight) action leaves the road, so it
+    /// flags calm situations; use a short horizon with it.
+    HeldAction,
+    /// The agent is modelled as the expert plus the constant offset it shows now,
+    /// `a_k = sat(expert(s_k) + (a - expert(s_0)))`, rolled out closed loop: a biased
+    /// driver (e.g. the expert under CAN injection) is predicted faithfully, and an agent
+    /// close to the expert is not blamed for bends. The default.
+    ExpertOffset,
+}
+
+/// When a takeover ends once its minimum length is reached.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Handback {
+    /// Exactly after [`HumanConfig::min_takeover_steps`] ticks.
+    AfterMinimum,
+    /// After the minimum, at the first tick whose agent action would trigger nothing
+    /// (neither danger nor a deviation beyond the threshold).
+    WhenSafe,
+}
+
+/// Parameters of the simulated human. Validated by [`HumanConfig::validate`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HumanConfig {
+    /// Look-ahead of the danger predictor, ticks (15 = 1.5 s at 10 Hz). `0` disables it.
+    pub danger_horizon_steps: u32,
+    /// How the predictor continues the agent's behaviour.
+    pub danger_model: DangerModel,
+    /// Euclidean distance `||a - a_expert||` above which the action counts as deviating.
+    /// `f32::INFINITY` disables the deviation trigger.
+    pub deviation_threshold: f32,
+    /// Consecutive deviating ticks needed to trigger (`>= 1`).
+    pub deviation_patience_steps: u32,
+    /// Actions this close to the expert's never trigger (`0 <= trust_radius`).
+    pub trust_radius: f32,
+    /// Ticks from the trigger to the first tick of human control.
+    pub reaction_delay_steps: u32,
+    /// Minimum length of a takeover, ticks (`>= 1`).
+    pub min_takeover_steps: u32,
+    /// How control is handed back.
+    pub handback: Handback,
+}
+
+impl Default for HumanConfig {
+    fn default() -> Self {
+        Self {
+            danger_horizon_steps: 15,
+            danger_model: DangerModel::ExpertOffset,
+            deviation_threshold: 0.4,
+            deviation_patience_steps: 3,
+            trust_radius: 0.05,
+            reaction_delay_steps: 2,
+            min_takeover_steps: 20,
+            handback: Handback::WhenSafe,
+        }
+    }
+}
+
+/// A human-model parameter that cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid human config: `{field}` = {value}: {reason}")]
+pub struct HumanConfigError {
+    /// The offending field.
+    pub field: &'static str,
+    /// Its value, printed.
+    pub value: String,
+    /// What is wrong with it.
+    pub reason: &'static str,
+}
+
+impl HumanConfig {
+    /// Check every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), HumanConfigError> {
+        let err = |field, value: String, reason| Err(HumanConfigError { field, value, reason });
+        if self.danger_horizon_steps > 1000 {
+            return err("danger_horizon_steps", self.danger_horizon_steps.to_string(), "must be at most 1000 ticks");
+        }
+        if self.deviation_threshold.is_nan() || self.deviation_threshold < 0.0 {
+            return err(
+                "deviation_threshold",
+                self.deviation_threshold.to_string(),
+                "must be >= 0 (or +inf to disable)",
+            );
+        }
+        if self.deviation_patience_steps == 0 {
+            return err("deviation_patience_steps", "0".into(), "must be at least 1 tick");
+        }
+        if !self.trust_radius.is_finite() || self.trust_radius < 0.0 {
+            return err("trust_radius", self.trust_radius.to_string(), "must be finite and >= 0");
+        }
+        if self.reaction_delay_steps > 100 {
+            return err("reaction_delay_steps", self.reaction_delay_steps.to_string(), "must be at most 100 ticks");
+        }
+        if self.min_takeover_steps == 0 {
+            return err("min_takeover_steps", "0".into(), "must be at least 1 tick");
+        }
+        Ok(())
+    }
+}
+
+/// HACO's takeover cost `1 - cos(agent, human)` of the saturated actions, in `[0, 2]`;
+/// `0` when either action has (near) zero length (`|a| |h| < 1e-6`), as in HACO.
+pub fn takeover_cost(agent: Action, human: Action) -> f32 {
+    let (a, h) = (agent.saturate(), human.saturate());
+    let dot = a.steer * h.steer + a.accel * h.accel;
+    let div = libm::hypotf(a.steer, a.accel) * libm::hypotf(h.steer, h.accel);
+    if div < 1e-6 {
+        return 0.0;
+    }
+    let cos = (dot / div).clamp(-1.0, 1.0);
+    1.0 - cos
+}
+
+/// Why the simulated human took over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TakeoverReason {
+    /// The executed action, held, leads to this event within the danger horizon.
+    Danger(Danger),
+    /// The executed action stayed too far from the expert's for the patience window.
+    Deviation,
+    /// A real operator (or any [`HumanInput`] that does not say why).
+    Operator,
+}
+
+/// What an operator sees at one tick.
+#[derive(Clone, Copy, Debug)]
+pub struct HumanView<'a> {
+    /// The world, as the operator sees it (the simulated human reads the truth).
+    pub env: &'a DrivingEnv,
+    /// The action about to be executed if the operator does nothing.
+    pub action: Action,
+    /// Control tick (steps taken in the episode).
+    pub tick: u32,
+}
+
+/// The real-human port: any source of operator actions.
+///
+/// `poll` is called once per control tick; it returns `Some(action)` while the operator
+/// drives and `None` otherwise. A keyboard, wheel or browser source implements this and
+/// replaces [`SimulatedHuman`] inside an [`Operator`] with no change to the loop.
+pub trait HumanInput {
+    /// The operator's action for this tick, if the operator is driving.
+    fn poll(&mut self, view: &HumanView<'_>) -> Option<Action>;
+    /// A new episode starts.
+    fn reset(&mut self) {}
+    /// Why the current takeover happened, if the source knows.
+    fn reason(&self) -> Option<TakeoverReason> {
+        None
+    }
+}
+
+impl<H: HumanInput + ?Sized> HumanInput for Box<H> {
+    fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
+        (**self).poll(view)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn reason(&self) -> Option<TakeoverReason> {
+        (**self).reason()
+    }
+}
+
+impl<H: HumanInput + ?Sized> HumanInput for &mut H {
+    fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
+        (**self).poll(view)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn reason(&self) -> Option<TakeoverReason> {
+        (**self).reason()
+    }
+}
+
+/// An operator who never intervenes.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoHuman;
+
+impl HumanInput for NoHuman {
+    fn poll(&mut self, _: &HumanView<'_>) -> Option<Action> {
+        None
+    }
+}
+
+/// A [`HumanInput`] from a closure (scripted operators in tests, replayed logs).
+pub struct FnInput<F>(pub F);
+
+impl<F: FnMut(&HumanView<'_>) -> Option<Action>> HumanInput for FnInput<F> {
+    fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
+        (self.0)(view)
+    }
+}
+
+/// A real-time source fed from another thread (a keyboard or wheel reader, a browser
+/// socket): it sends `Some(action)` while the operator drives and `None` on release;
+/// `poll` drains the channel and returns the latest state, so a slow or bursty source
+/// never blocks the control loop. A closed channel means "not driving".
+#[derive(Debug)]
+pub struct ChannelInput {
+    rx: std::sync::mpsc::Receiver<Option<Action>>,
+    latest: Option<Action>,
+}
+
+impl ChannelInput {
+    /// A source and the sender to hand to the input thread.
+    pub fn new() -> (Self, std::sync::mpsc::Sender<Option<Action>>) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        (Self { rx, latest: None }, tx)
+    }
+}
+
+impl HumanInput for ChannelInput {
+    fn poll(&mut self, _: &HumanView<'_>) -> Option<Action> {
+        loop {
+            match self.rx.try_recv() {
+                Ok(msg) => self.latest = msg,
+                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    self.latest = None;
+                    break;
+                }
+            }
+        }
+        self.latest
+    }
+    fn reset(&mut self) {
+        while self.rx.try_recv().is_ok() {}
+        self.latest = None;
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Watching,
+    /// Trigger seen; control passes at tick `at`.
+    Reacting {
+        at: u32,
+    },
+    /// Human drives since `since`.
+    Driving {
+        since: u32,
+    },
+}
+
+/// The simulated operator (see the module docs for the model).
+#[derive(Clone, Debug)]
+pub struct SimulatedHuman {
+    cfg: HumanConfig,
+    expert: Expert,
+    phase: Phase,
+    deviating_for: u32,
+    reason: Option<TakeoverReason>,
+}
+
+impl SimulatedHuman {
+    /// A simulated human with `cfg`; fails on an invalid config.
+    pub fn new(cfg: HumanConfig) -> Result<Self, HumanConfigError> {
+        cfg.validate()?;
+        Ok(Self { cfg, expert: Expert::default(), phase: Phase::Watching, deviating_for: 0, reason: None })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &HumanConfig {
+        &self.cfg
+    }
+
+    /// The human is driving now (after the last `poll`).
+    pub fn in_control(&self) -> bool {
+        matches!(self.phase, Phase::Driving { .. })
+    }
+
+    /// Would `action` trigger a takeover in this state (ignoring patience)? Returns the
+    /// reason and updates nothing. `expert` is the expert's action for the state.
+    pub fn trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
+        let a = action.saturate();
+        let dist = a.distance(&expert);
+        if dist <= self.cfg.trust_radius {
+            return None;
+        }
+        if self.cfg.danger_horizon_steps > 0 {
+            if let Some((_, d)) = self.predict(env, a, expert) {
+                return Some(TakeoverReason::Danger(d));
+            }
+        }
+        if dist > self.cfg.deviation_threshold {
+            return Some(TakeoverReason::Deviation);
+        }
+        None
+    }
+}
+
+impl SimulatedHuman {
+    /// The first predicted safety event (tick from 1, event) when the agent continues
+    /// from `action` (the expert's being `expert`) under the configured [`DangerModel`].
+    pub fn predict(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<(u32, Danger)> {
+        let h = self.cfg.danger_horizon_steps;
+        match self.cfg.danger_model {
+            DangerModel::HeldAction => env.predict_danger(action, h),
+            DangerModel::ExpertOffset => {
+                let off = (action.steer - expert.steer, action.accel - expert.accel);
+                let mut sim = env.clone();
+                sim.set_sensing(false);
+                let mut a = action;
+                for k in 1..=h {
+                    let i = sim.step_action(a, None).info;
+                    if i.crash_vehicle {
+                        return Some((k, Danger::CrashVehicle));
+                    }
+                    if i.crash_object {
+                        return Some((k, Danger::CrashObject));
+                    }
+                    if i.out_of_road {
+                        return Some((k, Danger::OutOfRoad));
+                    }
+                    if i.success || i.timeout {
+                        return None;
+                    }
+                    let e = self.expert.act(&sim);
+                    a = Action::new(e.steer + off.0, e.accel + off.1).saturate();
+                }
+                None
+            }
+        }
+    }
+}
+
+impl HumanInput for SimulatedHuman {
+    fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
+        let env = view.env;
+        let t = view.tick;
+        let expert = self.expert.act(env);
+        match self.phase {
+            Phase::Watching => {
+                let trig = self.trigger(env, view.action, expert);
+                // Danger triggers at once; a deviation must persist for the patience window.
+                let fire = match trig {
+                    Some(TakeoverReason::Deviation) => {
+                        self.deviating_for += 1;
+                        self.deviating_for >= self.cfg.deviation_patience_steps
+                    }
+                    Some(_) => true,
+                    None => {
+                        self.deviating_for = 0;
+                        false
+                    }
+                };
+                if !fire {
+                    return None;
+                }
+                self.reason = trig;
+                self.deviating_for = 0;
+                if self.cfg.reaction_delay_steps == 0 {
+                    self.phase = Phase::Driving { since: t };
+                    return Some(expert);
+                }
+                self.phase = Phase::Reacting { at: t + self.cfg.reaction_delay_steps };
+                None
+            }
+            Phase::Reacting { at } => {
+                if t >= at {
+                    self.phase = Phase::Driving { since: t };
+                    Some(expert)
+                } else {
+                    None
+                }
+            }
+            Phase::Driving { since } => {
+                let held = t.saturating_sub(since);
+                if held < self.cfg.min_takeover_steps {
+                    return Some(expert);
+                }
+                let release = match self.cfg.handback {
+                    Handback::AfterMinimum => true,
+                    Handback::WhenSafe => self.trigger(env, view.action, expert).is_none(),
+                };
+                if release {
+                    self.phase = Phase::Watching;
+                    self.reason = None;
+                    None
+                } else {
+                    Some(expert)
+                }
+            }
+        }
+    }
+
+    fn reset(&mut self) {
+        self.phase = Phase::Watching;
+        self.deviating_for = 0;
+        self.reason = None;
+    }
+
+    fn reason(&self) -> Option<TakeoverReason> {
+        self.reason
+    }
+}
+
+/// One tick's decision of an [`Operator`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HumanDecision {
+    /// The human drives this tick.
+    pub takeover: bool,
+    /// The human's action (`Some` exactly when `takeover`), as the source gave it; it
+    /// replaces the agent's (pass it to rail-core as `StepInput::human`, which flags and
+    /// saturates a bad one).
+    pub action: Option<Action>,
+    /// This is the first tick of a takeover.
+    pub first_step: bool,
+    /// Takeover cost charged this tick (non-zero only on a first step).
+    pub cost: f32,
+    /// Why, when the source says.
+    pub reason: Option<TakeoverReason>,
+}
+
+impl HumanDecision {
+    /// No intervention.
+    pub const NONE: HumanDecision =
+        HumanDecision { takeover: false, action: None, first_step: false, cost: 0.0, reason: None };
+}
+
+/// Takeover counters of one or more episodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TakeoverStats {
+    /// Number of takeovers (rising edges of human control).
+    pub takeovers: u32,
+    /// Ticks under human control.
+    pub takeover_steps: u32,
+    /// Sum of the takeover costs.
+    pub total_cost: f64,
+}
+
+/// Bookkeeping shared by every operator source: detects the first tick of a takeover,
+/// charges its cost and keeps the counters.
+#[derive(Clone, Debug, Default)]
+pub struct TakeoverLog {
+    driving: bool,
+    stats: TakeoverStats,
+}
+
+impl TakeoverLog {
+    /// Record one tick: the agent's (to-be-executed) action and the human's, if any.
+    pub fn record(&mut self, agent: Action, human: Option<Action>, reason: Option<TakeoverReason>) -> HumanDecision {
+        let Some(h) = human else {
+            self.driving = false;
+            return HumanDecision::NONE;
+        };
+        // Passed on as given: rail-core flags a non-finite or out-of-range human action
+        // (and the cost below saturates its own copy).
+        let first = !self.driving;
+        self.driving = true;
+        self.stats.takeover_steps += 1;
+        let cost = if first {
+            self.stats.takeovers += 1;
+            let c = takeover_cost(agent, h);
+            self.stats.total_cost += c as f64;
+            c
+        } else {
+            0.0
+        };
+        HumanDecision {
+            takeover: true,
+            action: Some(h),
+            first_step: first,
+            cost,
+            reason: Some(reason.unwrap_or(TakeoverReason::Operator)),
+        }
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> TakeoverStats {
+        self.stats
+    }
+
+    /// Forget the current takeover (episode boundary); counters are kept.
+    pub fn end_episode(&mut self) {
+        self.driving = false;
+    }
+
+    /// Zero the counters.
+    pub fn clear(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// An operator: a [`HumanInput`] source plus the takeover bookkeeping. This is what the
+/// training loop talks to; swap the source to go from simulated to real.
+#[derive(Clone, Debug)]
+pub struct Operator<H> {
+    input: H,
+    log: TakeoverLog,
+}
+
+impl<H: HumanInput> Operator<H> {
+    /// Wrap a source.
+    pub fn new(input: H) -> Self {
+        Self { input, log: TakeoverLog::default() }
+    }
+
+    /// One tick: show the state and the action about to be executed; the decision says
+    /// whether the human replaces it.
+    pub fn observe(&mut self, env: &DrivingEnv, action: Action) -> HumanDecision {
+        let view = HumanView { env, action, tick: env.steps() };
+        let human = self.input.poll(&view);
+        let reason = self.input.reason();
+        self.log.record(action, human, reason)
+    }
+
+    /// A new episode: the source resets and any takeover in progress ends (counters are
+    /// kept; see [`Self::clear_stats`]).
+    pub fn reset(&mut self) {
+        self.input.reset();
+        self.log.end_episode();
+    }
+
+    /// Counters since construction or the last [`Self::clear_stats`].
+    pub fn stats(&self) -> TakeoverStats {
+        self.log.stats()
+    }
+
+    /// Zero the counters.
+    pub fn clear_stats(&mut self) {
+        self.log.clear();
+    }
+
+    /// The source.
+    pub fn input(&self) -> &H {
+        &self.input
+    }
+
+    /// The source, mutably.
+    pub fn input_mut(&mut self) -> &mut H {
+        &mut self.input
+    }
+}
+
+/// The simulated operator with its bookkeeping.
+pub type SimulatedOperator = Operator<SimulatedHuman>;
+
+impl SimulatedOperator {
+    /// A simulated operator with `cfg`.
+    pub fn simulated(cfg: HumanConfig) -> Result<Self, HumanConfigError> {
+        Ok(Operator::new(SimulatedHuman::new(cfg)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cost_matches_hand_values() {
+        // Same direction: 0; opposite: 2; orthogonal: 1.
+        assert_eq!(takeover_cost(Action::new(0.5, 0.5), Action::new(0.2, 0.2)), 0.0);
+        assert!((takeover_cost(Action::new(1.0, 0.0), Action::new(-0.3, 0.0)) - 2.0).abs() < 1e-6);
+        assert!((takeover_cost(Action::new(1.0, 0.0), Action::new(0.0, 0.7)) - 1.0).abs() < 1e-6);
+        // 60 degrees apart: 1 - 0.5.
+        let h = Action::new(libm::cosf(core::f32::consts::FRAC_PI_3), libm::sinf(core::f32::consts::FRAC_PI_3));
+        assert!((takeover_cost(Action::new(1.0, 0.0), h) - 0.5).abs() < 1e-6);
+        // Zero vector: defined as 0.
+        assert_eq!(takeover_cost(Action::ZERO, Action::new(1.0, -1.0)), 0.0);
+        assert_eq!(takeover_cost(Action::new(1.0, -1.0), Action::ZERO), 0.0);
+        // Saturated first: (3, 0) acts as (1, 0); NaN channels become 0.
+        assert!((takeover_cost(Action::new(3.0, 0.0), Action::new(0.0, 1.0)) - 1.0).abs() < 1e-6);
+        assert_eq!(takeover_cost(Action::new(f32::NAN, f32::NAN), Action::new(0.0, 1.0)), 0.0);
+    }
+
+    #[test]
+    fn bad_config_is_named() {
+        assert!(HumanConfig::default().validate().is_ok());
+        let e = HumanConfig { min_takeover_steps: 0, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "min_takeover_steps");
+        let e = HumanConfig { deviation_threshold: f32::NAN, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "deviation_threshold");
+        assert!(HumanConfig { deviation_threshold: f32::INFINITY, ..Default::default() }.validate().is_ok());
+    }
+
+    #[test]
+    fn log_charges_only_first_steps() {
+        let mut log = TakeoverLog::default();
+        let a = Action::new(1.0, 0.0);
+        assert_eq!(log.record(a, None, None), HumanDecision::NONE);
+        let d = log.record(a, Some(Action::new(0.0, 1.0)), None);
+        assert!(d.takeover && d.first_step && (d.cost - 1.0).abs() < 1e-6);
+        let d = log.record(a, Some(Action::new(-1.0, 0.0)), None);
+        assert!(d.takeover && !d.first_step && d.cost == 0.0);
+        log.record(a, None, None);
+        let d = log.record(a, Some(Action::new(-1.0, 0.0)), None);
+        assert!(d.first_step && (d.cost - 2.0).abs() < 1e-6);
+        let s = log.stats();
+        assert_eq!((s.takeovers, s.takeover_steps), (2, 3));
+        assert!((s.total_cost - 3.0).abs() < 1e-6);
+    }
+}
