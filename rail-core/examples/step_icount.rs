@@ -2,8 +2,8 @@
 //! counting under `valgrind --tool=callgrind` (deterministic, unlike wall time):
 //!
 //! ```text
-//! cargo build --release -p rail-core --example step_loop
-//! valgrind --tool=callgrind target/release/examples/step_loop 1000 engaged
+//! cargo build --release -p rail-core --example step_icount
+//! valgrind --tool=callgrind target/release/examples/step_icount 1000 engaged
 //! ```
 //! and the difference between two tick counts divided by the difference in ticks is the
 //! cost of one tick.
