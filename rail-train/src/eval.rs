@@ -1,0 +1,135 @@
+//! Evaluation of a trained RAIL agent on held-out test scenes, nominal and under attack.
+//!
+//! Every setting starts from the same trained controller (a copy of its state at the end
+//! of training, bandit included) and runs the *deterministic* actor (`tanh(mean)`) with
+//! RAIL's safety layer on, on the first `scenes` scenes of rail-sim's test split (seeds
+//! from 1000, never seen in training). With [`EvalConfig::human`] the simulated human
+//! supervises as in training: that is what DRA measures, and TSR/TR then describe the
+//! supervised system (the takeover rate in each block says how much the human drove).
+//! With [`EvalConfig::agent_alone`] the nominal setting is run once more with no human,
+//! as `agent-alone`. Settings are independent, so they run in parallel (one thread each, up to the rayon
+//! pool's size).
+
+use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TrainingCounters};
+use crate::nn::gemm::Par;
+use crate::nn::{Mlp, Tape};
+use crate::rail_loop::{build_world, parse_attack, LoopConfig, LoopError};
+use rail_core::{Action, Rail};
+use rail_sim::attack::AttackKind;
+use rail_sim::{Scenes, OBS_DIM};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// What to evaluate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvalConfig {
+    /// Test scenes per setting (the first ones of the test split).
+    pub scenes: u64,
+    /// Settings: `none` (reported as `nominal`) and attack names.
+    pub attacks: Vec<String>,
+    /// The simulated human supervises evaluation.
+    pub human: bool,
+    /// Also run the nominal setting with no human at all, reported as `agent-alone`:
+    /// what the trained policy and the safety layer do by themselves.
+    pub agent_alone: bool,
+    /// Mixed into the attacks' burst draws.
+    pub seed: u64,
+    /// Metric settings.
+    pub metrics: MetricsConfig,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 20,
+            attacks: vec!["none".into(), "can".into(), "spoof".into()],
+            human: true,
+            agent_alone: true,
+            seed: 1000,
+            metrics: MetricsConfig::default(),
+        }
+    }
+}
+
+impl EvalConfig {
+    /// Every attack rail-sim knows, after the nominal setting.
+    pub fn all_attacks() -> Vec<String> {
+        AttackKind::ALL.iter().map(|k| k.name().to_string()).collect()
+    }
+}
+
+/// The name a setting is reported under.
+pub fn setting_name(kind: AttackKind) -> &'static str {
+    match kind {
+        AttackKind::None => "nominal",
+        k => k.name(),
+    }
+}
+
+/// The deterministic actor: `tanh(mean)` of the actor network.
+#[derive(Clone, Debug)]
+pub struct GreedyActor {
+    net: Mlp,
+    tape: Tape,
+}
+
+impl GreedyActor {
+    /// From the actor network (`[mean | log_std]` outputs, 2 actions).
+    pub fn new(net: Mlp) -> Self {
+        Self { net, tape: Tape::default() }
+    }
+
+    /// The action for `obs`.
+    pub fn act(&mut self, obs: &[f32]) -> Action {
+        let out = self.net.forward(obs, 1, &mut self.tape, Par::Seq);
+        Action::new(out[0].tanh(), out[1].tanh())
+    }
+}
+
+/// Evaluate `actor` with the trained controller `rail` under every setting of `ecfg`;
+/// `on_episode` is called after each episode (for progress bars).
+pub fn evaluate(
+    cfg: &LoopConfig,
+    actor: &Mlp,
+    rail: &Rail,
+    ecfg: &EvalConfig,
+    training: TrainingCounters,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<EvalReport, LoopError> {
+    ecfg.metrics.validate()?;
+    let kinds: Vec<AttackKind> = ecfg.attacks.iter().map(|a| parse_attack(a)).collect::<Result<_, _>>()?;
+    let mut runs: Vec<(AttackKind, bool, &str)> = kinds.iter().map(|&k| (k, ecfg.human, setting_name(k))).collect();
+    if ecfg.agent_alone && ecfg.human {
+        runs.push((AttackKind::None, false, "agent-alone"));
+    }
+    let settings: Vec<Result<SettingReport, LoopError>> = runs
+        .par_iter()
+        .map(|&(kind, human, name)| {
+            let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
+            let mut pi = GreedyActor::new(actor.clone());
+            let (mut obs, mut next) = (vec![0.0f32; OBS_DIM], vec![0.0f32; OBS_DIM]);
+            let mut eps = Vec::with_capacity(ecfg.scenes as usize);
+            for i in 0..ecfg.scenes {
+                let seed = Scenes::test().seed(i);
+                world.reset(seed, &mut obs);
+                let mut acc = EpisodeAccumulator::new(&ecfg.metrics, seed);
+                loop {
+                    let a = pi.act(&obs);
+                    let tick = world.tick(a, &mut next);
+                    acc.push(&tick.record());
+                    core::mem::swap(&mut obs, &mut next);
+                    if tick.outcome.done() {
+                        break;
+                    }
+                }
+                eps.push(acc.finish());
+                on_episode();
+            }
+            Ok(SettingReport::from_episodes(name, &eps))
+        })
+        .collect();
+    let settings = settings.into_iter().collect::<Result<Vec<_>, _>>()?;
+    Ok(EvalReport::new(ecfg.metrics.clone(), training, settings))
+}
+

@@ -1,0 +1,355 @@
+//! The paper's episode-aggregated metrics, computed from per-tick records.
+//!
+//! An [`EpisodeAccumulator`] folds the ticks of one episode into an [`EpisodeStats`]
+//! (nothing per tick is kept, so evaluation memory does not grow with the horizon);
+//! [`SettingReport::from_episodes`] aggregates the episodes of one evaluation setting
+//! (nominal, or one attack) and [`EvalReport`] holds one block per setting plus the
+//! training counters, serialised to JSON.
+//!
+//! Definitions (paper section IV-A, with the choices this implementation makes):
+//! - **TSR**: fraction of episodes that reach the goal with no crash and no out-of-road
+//!   event.
+//! - **TR**: mean episode return of the *environment* reward (not the dual reward, so
+//!   it compares with methods that never see RAIL's shaping).
+//! - **TSV**: mean number of safety-event ticks (collisions with vehicles or objects,
+//!   lane/road departures) per episode. rail-sim ends an episode at the first event, so
+//!   this is also the fraction of episodes that end in one.
+//! - **DR**: fraction of ticks whose *longitudinal* acceleration magnitude exceeds the
+//!   comfort bound ([`MetricsConfig::comfort_accel`], default 3 m/s^2). HAIM-DRL counts
+//!   decelerations beyond 5 m/s^2, which MetaDrive's brakes allow; rail-sim caps braking
+//!   at 4 m/s^2 and throttle at 2.5 m/s^2, so 5 would never fire and the default sits
+//!   below the brake cap: with it, DR counts hard braking only. Lateral acceleration is
+//!   not counted (the paper speaks of the ego's acceleration; longitudinal jerks are what
+//!   following traffic feels).
+//! - **DRA**: fraction of *attacked* episodes (at least one burst tick) with at least one
+//!   human takeover tick.
+//! - **ASR**: fraction of attacked episodes in which a safety event happens during a
+//!   burst or within [`MetricsConfig::attack_window_ticks`] (3 s = 30 ticks at 10 Hz)
+//!   after a burst ends.
+//! - **AIRS**: mean IRS over all ticks of all episodes (tick-weighted).
+//! - **Average speed**: mean ego speed over all ticks, m/s.
+//! - **Takeover rate**: fraction of ticks driven by the human.
+//!
+//! Training safety violations and training data usage come from the training loop's
+//! counters ([`TrainingCounters`]), not from evaluation episodes.
+
+use serde::{Deserialize, Serialize};
+
+/// Settings of the metrics; validated once by [`MetricsConfig::validate`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MetricsConfig {
+    /// DR comfort bound on `|longitudinal acceleration|`, m/s^2.
+    pub comfort_accel: f32,
+    /// ASR window after the end of a burst, ticks (3 s at 10 Hz).
+    pub attack_window_ticks: u32,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self { comfort_accel: 3.0, attack_window_ticks: 30 }
+    }
+}
+
+/// A [`MetricsConfig`] value that cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid metrics config: `comfort_accel` = {0}: must be finite and > 0 (m/s^2)")]
+pub struct MetricsConfigError(pub f32);
+
+impl MetricsConfig {
+    /// The comfort bound must be a positive finite acceleration.
+    pub fn validate(&self) -> Result<(), MetricsConfigError> {
+        if self.comfort_accel.is_finite() && self.comfort_accel > 0.0 {
+            Ok(())
+        } else {
+            Err(MetricsConfigError(self.comfort_accel))
+        }
+    }
+}
+
+/// What the metrics need from one control tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TickRecord {
+    /// Environment reward of the tick.
+    pub env_reward: f32,
+    /// Longitudinal acceleration, m/s^2.
+    pub accel_long: f32,
+    /// Ego speed, m/s.
+    pub speed: f32,
+    /// IRS of the tick.
+    pub irs: f32,
+    /// The human drove this tick.
+    pub takeover: bool,
+    /// An attack burst was active this tick.
+    pub burst: bool,
+    /// A crash (vehicle or object) happened this tick.
+    pub crash: bool,
+    /// The ego left the road this tick.
+    pub out_of_road: bool,
+    /// The episode ended by reaching the goal this tick.
+    pub success: bool,
+}
+
+/// One episode, aggregated.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    /// Scene seed.
+    pub seed: u64,
+    /// Ticks.
+    pub steps: u32,
+    /// Sum of the environment reward.
+    pub env_return: f64,
+    /// Reached the goal.
+    pub success: bool,
+    /// Crash ticks.
+    pub crashes: u32,
+    /// Out-of-road ticks.
+    pub out_of_road: u32,
+    /// Ticks above the comfort bound.
+    pub disturbances: u32,
+    /// Ticks driven by the human.
+    pub takeover_ticks: u32,
+    /// Ticks inside an attack burst.
+    pub burst_ticks: u32,
+    /// A safety event during a burst or inside the window after one.
+    pub attack_succeeded: bool,
+    /// Sum of the IRS over ticks.
+    pub irs_sum: f64,
+    /// Sum of the speed over ticks.
+    pub speed_sum: f64,
+}
+
+impl EpisodeStats {
+    /// Safety events (crash and out-of-road ticks).
+    pub fn safety_events(&self) -> u32 {
+        self.crashes + self.out_of_road
+    }
+    /// Goal reached with no safety event (what TSR counts).
+    pub fn safe_success(&self) -> bool {
+        self.success && self.safety_events() == 0
+    }
+    /// At least one burst tick.
+    pub fn attacked(&self) -> bool {
+        self.burst_ticks > 0
+    }
+    /// At least one takeover tick.
+    pub fn disengaged(&self) -> bool {
+        self.takeover_ticks > 0
+    }
+}
+
+/// Folds the ticks of one episode into [`EpisodeStats`].
+#[derive(Clone, Debug)]
+pub struct EpisodeAccumulator {
+    cfg: MetricsConfig,
+    stats: EpisodeStats,
+    /// Ticks since the last burst tick (`None`: no burst yet).
+    since_burst: Option<u32>,
+}
+
+impl EpisodeAccumulator {
+    /// A fresh episode on scene `seed` (`cfg` assumed validated).
+    pub fn new(cfg: &MetricsConfig, seed: u64) -> Self {
+        Self { cfg: cfg.clone(), stats: EpisodeStats { seed, ..Default::default() }, since_burst: None }
+    }
+
+    /// Add one tick.
+    pub fn push(&mut self, t: &TickRecord) {
+        let s = &mut self.stats;
+        s.steps += 1;
+        if t.env_reward.is_finite() {
+            s.env_return += f64::from(t.env_reward);
+        }
+        s.success |= t.success;
+        s.crashes += u32::from(t.crash);
+        s.out_of_road += u32::from(t.out_of_road);
+        // A NaN acceleration is not a measurement of comfort: it is not counted.
+        s.disturbances += u32::from(t.accel_long.abs() > self.cfg.comfort_accel);
+        s.takeover_ticks += u32::from(t.takeover);
+        s.burst_ticks += u32::from(t.burst);
+        self.since_burst = if t.burst { Some(0) } else { self.since_burst.map(|n| n.saturating_add(1)) };
+        if (t.crash || t.out_of_road) && self.since_burst.is_some_and(|n| n <= self.cfg.attack_window_ticks) {
+            s.attack_succeeded = true;
+        }
+        s.irs_sum += f64::from(if t.irs.is_nan() { 1.0 } else { t.irs.clamp(0.0, 1.0) });
+        if t.speed.is_finite() {
+            s.speed_sum += f64::from(t.speed);
+        }
+    }
+
+    /// The episode so far.
+    pub fn stats(&self) -> &EpisodeStats {
+        &self.stats
+    }
+
+    /// The finished episode.
+    pub fn finish(self) -> EpisodeStats {
+        self.stats
+    }
+}
+
+/// The metrics of one evaluation setting (nominal or one attack).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SettingReport {
+    /// Setting name: `nominal` or the attack's name.
+    pub setting: String,
+    /// Episodes evaluated.
+    pub episodes: usize,
+    /// Test success rate.
+    pub tsr: f64,
+    /// Test return: mean environment return.
+    pub tr: f64,
+    /// Standard deviation of the episode return (population).
+    pub tr_std: f64,
+    /// Test safety violations per episode.
+    pub tsv: f64,
+    /// Disturbance rate: fraction of ticks above the comfort bound.
+    pub dr: f64,
+    /// Disengagement rate under attack (`None` without attacked episodes).
+    pub dra: Option<f64>,
+    /// Attack success rate (`None` without attacked episodes).
+    pub asr: Option<f64>,
+    /// Average IRS over ticks.
+    pub airs: f64,
+    /// Average speed over ticks, m/s.
+    pub avg_speed: f64,
+    /// Fraction of ticks driven by the human.
+    pub takeover_rate: f64,
+    /// Mean episode length, ticks.
+    pub mean_steps: f64,
+    /// The episodes themselves.
+    pub per_episode: Vec<EpisodeStats>,
+}
+
+fn ratio(num: f64, den: f64) -> f64 {
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
+    }
+}
+
+impl SettingReport {
+    /// Aggregate `episodes` of setting `setting`.
+    pub fn from_episodes(setting: &str, episodes: &[EpisodeStats]) -> Self {
+        let n = episodes.len() as f64;
+        let ticks: f64 = episodes.iter().map(|e| f64::from(e.steps)).sum();
+        let tr = ratio(episodes.iter().map(|e| e.env_return).sum(), n);
+        let var = ratio(episodes.iter().map(|e| (e.env_return - tr).powi(2)).sum(), n);
+        let attacked: Vec<&EpisodeStats> = episodes.iter().filter(|e| e.attacked()).collect();
+        let na = attacked.len() as f64;
+        let (dra, asr) = if attacked.is_empty() {
+            (None, None)
+        } else {
+            (
+                Some(attacked.iter().filter(|e| e.disengaged()).count() as f64 / na),
+                Some(attacked.iter().filter(|e| e.attack_succeeded).count() as f64 / na),
+            )
+        };
+        Self {
+            setting: setting.to_string(),
+            episodes: episodes.len(),
+            tsr: ratio(episodes.iter().filter(|e| e.safe_success()).count() as f64, n),
+            tr,
+            tr_std: var.sqrt(),
+            tsv: ratio(episodes.iter().map(|e| f64::from(e.safety_events())).sum(), n),
+            dr: ratio(episodes.iter().map(|e| f64::from(e.disturbances)).sum(), ticks),
+            dra,
+            asr,
+            airs: ratio(episodes.iter().map(|e| e.irs_sum).sum(), ticks),
+            avg_speed: ratio(episodes.iter().map(|e| e.speed_sum).sum(), ticks),
+            takeover_rate: ratio(episodes.iter().map(|e| f64::from(e.takeover_ticks)).sum(), ticks),
+            mean_steps: ratio(ticks, n),
+            per_episode: episodes.to_vec(),
+        }
+    }
+}
+
+/// Counters of a training run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrainingCounters {
+    /// Environment steps taken (training data usage).
+    pub env_steps: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Safety-event ticks (crash or out of road) during training.
+    pub safety_violations: u64,
+    /// Ticks driven by the human.
+    pub takeover_ticks: u64,
+    /// Takeovers started.
+    pub takeovers: u64,
+    /// Ticks with the shield active (`alpha > 0`).
+    pub shield_ticks: u64,
+    /// Episodes that reached the goal.
+    pub successes: u64,
+    /// SAC gradient updates.
+    pub updates: u64,
+}
+
+/// The whole evaluation: one block per setting plus the training counters.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// The metrics config used.
+    pub metrics: MetricsConfig,
+    /// Training safety violations (cumulative safety events in training).
+    pub training_safety_violations: u64,
+    /// Training data usage (environment steps in training).
+    pub training_data_usage: u64,
+    /// The training counters in full.
+    pub training: TrainingCounters,
+    /// One block per setting, nominal first.
+    pub settings: Vec<SettingReport>,
+}
+
+impl EvalReport {
+    /// A report over `settings` for a run with `training` counters.
+    pub fn new(metrics: MetricsConfig, training: TrainingCounters, settings: Vec<SettingReport>) -> Self {
+        Self {
+            metrics,
+            training_safety_violations: training.safety_violations,
+            training_data_usage: training.env_steps,
+            training,
+            settings,
+        }
+    }
+
+    /// The setting named `name`.
+    pub fn setting(&self, name: &str) -> Option<&SettingReport> {
+        self.settings.iter().find(|s| s.setting == name)
+    }
+
+    /// The metrics as a fixed-width text table, one row per setting.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let opt = |x: Option<f64>| x.map_or_else(|| "-".to_string(), |v| format!("{v:.3}"));
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{:<12} {:>4} {:>6} {:>9} {:>6} {:>7} {:>6} {:>6} {:>6} {:>7} {:>6}",
+            "setting", "eps", "TSR", "TR", "TSV", "DR", "DRA", "ASR", "AIRS", "speed", "TO"
+        );
+        for r in &self.settings {
+            let _ = writeln!(
+                s,
+                "{:<12} {:>4} {:>6.3} {:>9.2} {:>6.3} {:>7.4} {:>6} {:>6} {:>6.3} {:>7.2} {:>6.3}",
+                r.setting,
+                r.episodes,
+                r.tsr,
+                r.tr,
+                r.tsv,
+                r.dr,
+                opt(r.dra),
+                opt(r.asr),
+                r.airs,
+                r.avg_speed,
+                r.takeover_rate
+            );
+        }
+        let _ = writeln!(
+            s,
+            "training: {} env steps (data usage), {} safety violations, {} takeovers ({} ticks), {} episodes",
+            self.training.env_steps, self.training.safety_violations, self.training.takeovers, self.training.takeover_ticks, self.training.episodes
+        );
+        s
+    }
+}

@@ -1,0 +1,228 @@
+//! The run directory: config, training progress, evaluation and checkpoints of one run.
+//!
+//! ```text
+//! runs/<name>/
+//!   config.json          the LoopConfig (what `rail train --resume` reloads)
+//!   metrics.jsonl        one TrainProgress JSON object per finished training episode
+//!   eval.json            the EvalReport of `rail eval` / `rail demo`
+//!   checkpoints/
+//!     latest             name of the newest complete checkpoint (e.g. `step-00005012`)
+//!     step-00005012/     sac.safetensors  replay.safetensors  rail_log.bin  loop.json
+//! ```
+//!
+//! A checkpoint is written into `step-N.tmp/` and renamed to `step-N/` only when every
+//! file is on disk; `latest` is then replaced through a temporary file and a rename. A
+//! run killed at any moment therefore leaves `latest` naming a complete checkpoint (or no
+//! `latest` at all before the first one). The two newest checkpoints are kept.
+//!
+//! Checkpoints are taken at episode boundaries (the simulator's mid-episode state is not
+//! saved), so resuming continues exactly where the saved run was: same networks, Adam
+//! moments, replay contents and priorities, RNG positions, counters, and a controller
+//! rebuilt bit for bit by replaying its input log. Progress lines written after the
+//! checkpoint are dropped on resume, since the resumed run writes them again.
+
+use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailLog, RailTrainer};
+use crate::replay::Replay;
+use crate::sac::Sac;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// A run-directory operation that failed: what, on which path, and why.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// A file could not be read, written or parsed.
+    #[error("{path}: {why}")]
+    File {
+        /// The file or directory.
+        path: PathBuf,
+        /// What went wrong.
+        why: String,
+    },
+    /// Building the trainer from the saved parts failed.
+    #[error(transparent)]
+    Loop(#[from] LoopError),
+}
+
+fn ferr(path: &Path, why: impl std::fmt::Display) -> RunDirError {
+    RunDirError::File { path: path.to_path_buf(), why: why.to_string() }
+}
+
+/// Write `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
+    f.write_all(bytes).map_err(|e| ferr(&tmp, format!("write: {e}")))?;
+    f.sync_all().map_err(|e| ferr(&tmp, format!("sync: {e}")))?;
+    std::fs::rename(&tmp, path).map_err(|e| ferr(path, format!("rename from {}: {e}", tmp.display())))
+}
+
+/// A run directory.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The directory `root` (created, with `checkpoints/`, if missing).
+    pub fn create(root: impl Into<PathBuf>) -> Result<Self, RunDirError> {
+        let root = root.into();
+        let ck = root.join("checkpoints");
+        std::fs::create_dir_all(&ck).map_err(|e| ferr(&ck, format!("create: {e}")))?;
+        Ok(Self { root })
+    }
+
+    /// An existing run directory (it must hold a `config.json`).
+    pub fn open(root: impl Into<PathBuf>) -> Result<Self, RunDirError> {
+        let root = root.into();
+        let cfg = root.join("config.json");
+        if !cfg.is_file() {
+            return Err(ferr(&cfg, "missing: not a run directory (no config.json)"));
+        }
+        Self::create(root)
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.root
+    }
+
+    /// Path of a file inside it.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.root.join(name)
+    }
+
+    /// Save the run's config.
+    pub fn write_config(&self, cfg: &LoopConfig) -> Result<(), RunDirError> {
+        let s = serde_json::to_string_pretty(cfg).map_err(|e| ferr(&self.file("config.json"), e))?;
+        write_atomic(&self.file("config.json"), s.as_bytes())
+    }
+
+    /// Load the run's config.
+    pub fn read_config(&self) -> Result<LoopConfig, RunDirError> {
+        let p = self.file("config.json");
+        let s = std::fs::read_to_string(&p).map_err(|e| ferr(&p, format!("read: {e}")))?;
+        serde_json::from_str(&s).map_err(|e| ferr(&p, format!("parse: {e}")))
+    }
+
+    /// Append one JSON line to `metrics.jsonl`.
+    pub fn append_progress<T: serde::Serialize>(&self, line: &T) -> Result<(), RunDirError> {
+        let p = self.file("metrics.jsonl");
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&p).map_err(|e| ferr(&p, format!("open: {e}")))?;
+        let s = serde_json::to_string(line).map_err(|e| ferr(&p, e))?;
+        writeln!(f, "{s}").map_err(|e| ferr(&p, format!("append: {e}")))
+    }
+
+    /// Keep only the progress lines of episodes that ended at or before `env_steps`.
+    pub fn truncate_progress(&self, env_steps: u64) -> Result<(), RunDirError> {
+        let p = self.file("metrics.jsonl");
+        let Ok(s) = std::fs::read_to_string(&p) else { return Ok(()) };
+        let mut kept = String::new();
+        for line in s.lines() {
+            let v: Option<serde_json::Value> = serde_json::from_str(line).ok();
+            let steps = v.as_ref().and_then(|v| v.get("counters")?.get("env_steps")?.as_u64());
+            if steps.is_some_and(|n| n <= env_steps) {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+        write_atomic(&p, kept.as_bytes())
+    }
+
+    /// Save `value` as pretty JSON in `name`.
+    pub fn write_json<T: serde::Serialize>(&self, name: &str, value: &T) -> Result<(), RunDirError> {
+        let p = self.file(name);
+        let s = serde_json::to_string_pretty(value).map_err(|e| ferr(&p, e))?;
+        write_atomic(&p, s.as_bytes())
+    }
+
+    /// The newest complete checkpoint, if any.
+    pub fn latest_checkpoint(&self) -> Result<Option<PathBuf>, RunDirError> {
+        let p = self.root.join("checkpoints").join("latest");
+        match std::fs::read_to_string(&p) {
+            Ok(name) => {
+                let dir = self.root.join("checkpoints").join(name.trim());
+                if dir.is_dir() {
+                    Ok(Some(dir))
+                } else {
+                    Err(ferr(&dir, "named by checkpoints/latest but missing"))
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(ferr(&p, format!("read: {e}"))),
+        }
+    }
+
+    /// Save a checkpoint of `t` (call at an episode boundary).
+    pub fn save_checkpoint(&self, t: &RailTrainer) -> Result<PathBuf, RunDirError> {
+        let state = t.state();
+        let ck = self.root.join("checkpoints");
+        let name = format!("step-{:08}", state.counters.env_steps);
+        let dir = ck.join(&name);
+        let tmp = ck.join(format!("{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("remove stale: {e}")))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
+        t.sac.save(&tmp.join("sac.safetensors")).map_err(|e| ferr(&tmp, e))?;
+        t.replay.save(&tmp.join("replay.safetensors")).map_err(|e| ferr(&tmp, e))?;
+        let log = t.rail_log().map(RailLog::as_bytes).unwrap_or(&[]);
+        write_atomic(&tmp.join("rail_log.bin"), log)?;
+        let js = serde_json::to_string_pretty(&state).map_err(|e| ferr(&tmp, e))?;
+        write_atomic(&tmp.join("loop.json"), js.as_bytes())?;
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| ferr(&dir, format!("remove old: {e}")))?;
+        }
+        std::fs::rename(&tmp, &dir).map_err(|e| ferr(&dir, format!("rename from {}: {e}", tmp.display())))?;
+        write_atomic(&ck.join("latest"), name.as_bytes())?;
+        self.prune(&name)?;
+        Ok(dir)
+    }
+
+    /// Remove all but the two newest checkpoints (never `keep`).
+    fn prune(&self, keep: &str) -> Result<(), RunDirError> {
+        let ck = self.root.join("checkpoints");
+        let mut names: Vec<String> = std::fs::read_dir(&ck)
+            .map_err(|e| ferr(&ck, format!("list: {e}")))?
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.starts_with("step-") && !n.ends_with(".tmp"))
+            .collect();
+        names.sort();
+        let n = names.len();
+        for old in names.iter().take(n.saturating_sub(2)) {
+            if old != keep {
+                let _ = std::fs::remove_dir_all(ck.join(old));
+            }
+        }
+        Ok(())
+    }
+
+    /// Load the agent of checkpoint `dir` (the actor evaluation needs).
+    pub fn load_sac(dir: &Path) -> Result<Sac, RunDirError> {
+        Sac::load(&dir.join("sac.safetensors")).map_err(|e| ferr(dir, e))
+    }
+
+    /// Load the controller input log of checkpoint `dir`.
+    pub fn load_rail_log(dir: &Path) -> Result<RailLog, RunDirError> {
+        let p = dir.join("rail_log.bin");
+        let b = std::fs::read(&p).map_err(|e| ferr(&p, format!("read: {e}")))?;
+        Ok(RailLog::from_bytes(b))
+    }
+
+    /// Load the loop state of checkpoint `dir`.
+    pub fn load_state(dir: &Path) -> Result<LoopState, RunDirError> {
+        let p = dir.join("loop.json");
+        let s = std::fs::read_to_string(&p).map_err(|e| ferr(&p, format!("read: {e}")))?;
+        serde_json::from_str(&s).map_err(|e| ferr(&p, format!("parse: {e}")))
+    }
+
+    /// Rebuild the trainer of checkpoint `dir` under `cfg` (the run's config, possibly
+    /// with a larger `steps`).
+    pub fn resume(&self, cfg: LoopConfig, dir: &Path) -> Result<RailTrainer, RunDirError> {
+        let sac = Self::load_sac(dir)?;
+        let replay = Replay::load(&dir.join("replay.safetensors")).map_err(|e| ferr(dir, e))?;
+        let log = Self::load_rail_log(dir)?;
+        let state = Self::load_state(dir)?;
+        self.truncate_progress(state.counters.env_steps)?;
+        Ok(RailTrainer::restore(cfg, sac, replay, log, &state)?)
+    }
+}

@@ -1,0 +1,937 @@
+//! Soft Actor-Critic on CPU: tanh-Gaussian actor, twin critics with Polyak-averaged
+//! targets, automatic entropy tuning.
+//!
+//! The update follows Stable-Baselines3's `SAC.train` step for step, so hyperparameters
+//! carry over and its results are a fair reference:
+//! 1. sample `a_pi ~ pi(.|s)` with the current actor (reparameterised, noise from the
+//!    agent's own seeded RNG);
+//! 2. entropy coefficient: `alpha = exp(log_alpha)` is read *before* its Adam step on
+//!    `-(log_alpha * (log pi(a_pi|s) + target_entropy)).mean()`;
+//! 3. target `y = r + gamma (1 - terminated) (min_j Q'_j(s', a') - alpha log pi(a'|s'))`
+//!    with `a' ~ pi(.|s')`;
+//! 4. critic loss `0.5 sum_j mean(w (Q_j(s, a) - y)^2)` (`w`: importance weights of a
+//!    prioritized replay, 1 for uniform replay), one Adam step per critic;
+//! 5. actor loss `mean(alpha log pi(a_pi|s) - min_j Q_j(s, a_pi))` with the *updated*
+//!    critics, one Adam step;
+//! 6. every `target_update_interval` updates, `Q' <- (1 - tau) Q' + tau Q`.
+//!
+//! The actor's log-std is clamped to `[-20, 2]` (SB3's bounds, zero gradient outside).
+//! The tanh correction of the log-density uses the exact identity
+//! `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))` instead of SB3's `+1e-6` guard.
+//!
+//! Everything is written against plain slices, so any environment (rail-sim's
+//! [`rail_sim::Env`], the Pendulum check, the RAIL loop) can drive it.
+
+use crate::nn::gemm::Par;
+use crate::nn::{Adam, Mlp, ScalarAdam, Tape};
+use crate::rng::{rng_for, RngState, TrainRng};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+const LN_2: f32 = core::f32::consts::LN_2;
+const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// Hyperparameters of [`Sac`]; validated once by [`Sac::new`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacConfig {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Action length (actions live in `[-1, 1]^act_dim`).
+    pub act_dim: usize,
+    /// Hidden layer widths of the actor and of each critic.
+    pub hidden: Vec<usize>,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Learning rate of the log-entropy coefficient.
+    pub alpha_lr: f32,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Polyak coefficient of the target critics.
+    pub tau: f32,
+    /// Initial entropy coefficient (SB3: 1.0 with `ent_coef="auto"`).
+    pub init_alpha: f32,
+    /// Tune the entropy coefficient toward `target_entropy` (otherwise it stays fixed).
+    pub auto_alpha: bool,
+    /// Target entropy; `None` means `-act_dim` (SB3's default).
+    pub target_entropy: Option<f32>,
+    /// Update the target critics every this many gradient steps.
+    pub target_update_interval: u64,
+    /// Compute threads: 1 runs on the calling thread, 2 runs the twin critics side by
+    /// side and splits the actor's products.
+    pub threads: usize,
+    /// Seed of network initialisation and of the update noise.
+    pub seed: u64,
+}
+
+impl Default for SacConfig {
+    /// Stable-Baselines3's SAC defaults (rl-zoo's Pendulum learning rate 1e-3), for a
+    /// 3-dimensional observation and 1-dimensional action.
+    fn default() -> Self {
+        Self {
+            obs_dim: 3,
+            act_dim: 1,
+            hidden: vec![256, 256],
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            alpha_lr: 1e-3,
+            gamma: 0.99,
+            tau: 0.005,
+            init_alpha: 1.0,
+            auto_alpha: true,
+            target_entropy: None,
+            target_update_interval: 1,
+            threads: 1,
+            seed: 0,
+        }
+    }
+}
+
+/// Why a [`SacConfig`] was refused, or a checkpoint could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SacError {
+    /// A hyperparameter is out of its valid range.
+    #[error("invalid SAC config: {field} = {value} ({why})")]
+    Config {
+        /// The offending field.
+        field: &'static str,
+        /// Its value, printed.
+        value: String,
+        /// What is required of it.
+        why: &'static str,
+    },
+    /// The compute thread pool could not be started.
+    #[error("cannot start the SAC thread pool: {0}")]
+    ThreadPool(String),
+    /// A checkpoint could not be read or written.
+    #[error("checkpoint {path}: {why}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+}
+
+impl SacConfig {
+    /// Check every field once; the update loop then trusts them.
+    pub fn validate(&self) -> Result<(), SacError> {
+        fn bad(
+            field: &'static str,
+            value: impl core::fmt::Display,
+            why: &'static str,
+        ) -> Result<(), SacError> {
+            Err(SacError::Config {
+                field,
+                value: value.to_string(),
+                why,
+            })
+        }
+        if self.obs_dim == 0 {
+            return bad("obs_dim", self.obs_dim, "must be positive");
+        }
+        if self.act_dim == 0 {
+            return bad("act_dim", self.act_dim, "must be positive");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(
+                "hidden",
+                format!("{:?}", self.hidden),
+                "needs at least one layer, all widths positive",
+            );
+        }
+        for (f, v) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("alpha_lr", self.alpha_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(f, v, "must be finite and positive");
+            }
+        }
+        if !(self.gamma.is_finite() && (0.0..=1.0).contains(&self.gamma)) {
+            return bad("gamma", self.gamma, "must be in [0, 1]");
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", self.tau, "must be in (0, 1]");
+        }
+        if !(self.init_alpha.is_finite() && self.init_alpha > 0.0) {
+            return bad("init_alpha", self.init_alpha, "must be finite and positive");
+        }
+        if let Some(t) = self.target_entropy {
+            if !t.is_finite() {
+                return bad("target_entropy", t, "must be finite");
+            }
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval", 0, "must be at least 1");
+        }
+        if !(1..=64).contains(&self.threads) {
+            return bad("threads", self.threads, "must be in 1..=64");
+        }
+        Ok(())
+    }
+
+    fn target_entropy(&self) -> f32 {
+        self.target_entropy.unwrap_or(-(self.act_dim as f32))
+    }
+}
+
+/// A minibatch of transitions, row-major, reused across updates.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Batch {
+    /// Number of transitions.
+    pub size: usize,
+    /// `[size x obs_dim]` observations.
+    pub obs: Vec<f32>,
+    /// `[size x act_dim]` executed actions.
+    pub actions: Vec<f32>,
+    /// `[size]` rewards.
+    pub rewards: Vec<f32>,
+    /// `[size x obs_dim]` next observations.
+    pub next_obs: Vec<f32>,
+    /// `[size]` 1.0 where the transition ended in a terminal state (not a time limit).
+    pub terminated: Vec<f32>,
+    /// `[size]` importance weights (all 1 for uniform replay).
+    pub weights: Vec<f32>,
+    /// `[size]` replay slots the transitions came from (for priority updates).
+    pub indices: Vec<usize>,
+}
+
+impl Batch {
+    /// Buffers for `size` transitions of the given dimensions (weights set to 1).
+    pub fn with_capacity(size: usize, obs_dim: usize, act_dim: usize) -> Self {
+        let mut b = Self::default();
+        b.resize(size, obs_dim, act_dim);
+        b
+    }
+
+    /// Resize every buffer for `size` transitions.
+    pub fn resize(&mut self, size: usize, obs_dim: usize, act_dim: usize) {
+        self.size = size;
+        self.obs.resize(size * obs_dim, 0.0);
+        self.actions.resize(size * act_dim, 0.0);
+        self.rewards.resize(size, 0.0);
+        self.next_obs.resize(size * obs_dim, 0.0);
+        self.terminated.resize(size, 0.0);
+        self.weights.resize(size, 1.0);
+        self.indices.resize(size, 0);
+    }
+}
+
+/// What one [`Sac::update`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// `0.5 sum_j mean(w (Q_j - y)^2)`.
+    pub critic_loss: f32,
+    /// `mean(alpha log pi - min_j Q_j)`.
+    pub actor_loss: f32,
+    /// Entropy coefficient used in this update.
+    pub alpha: f32,
+    /// `-(log_alpha (log pi + target_entropy)).mean()` (0 when alpha is fixed).
+    pub alpha_loss: f32,
+    /// Mean of `Q_1(s, a)` over the batch.
+    pub mean_q: f32,
+    /// `-mean(log pi(a_pi|s))`, a sample estimate of the policy entropy.
+    pub entropy: f32,
+    /// Per transition, `(|Q_1 - y| + |Q_2 - y|) / 2`: the TD error that prioritized
+    /// replay turns into priorities.
+    pub td_abs: Vec<f32>,
+}
+
+/// One critic with its target, optimiser and buffers, so the twin critics can run on two
+/// threads without sharing anything mutable.
+#[derive(Clone, Debug)]
+pub(crate) struct CriticSlot {
+    pub(crate) net: Mlp,
+    pub(crate) target: Mlp,
+    pub(crate) opt: Adam,
+    tape: Tape,
+    target_tape: Tape,
+    grads: Mlp,
+    q: Vec<f32>,
+    qt: Vec<f32>,
+    dq: Vec<f32>,
+    da: Vec<f32>,
+    sel: Vec<usize>,
+    sub_in: Vec<f32>,
+    sub_tape: Tape,
+    sub_da: Vec<f32>,
+}
+
+impl CriticSlot {
+    fn new(net: Mlp, lr: f32) -> Self {
+        Self {
+            target: net.clone(),
+            opt: Adam::new(&net, lr),
+            tape: Tape::default(),
+            target_tape: Tape::default(),
+            grads: net.zeros_like(),
+            q: Vec::new(),
+            qt: Vec::new(),
+            dq: Vec::new(),
+            da: Vec::new(),
+            sel: Vec::new(),
+            sub_in: Vec::new(),
+            sub_tape: Tape::default(),
+            sub_da: Vec::new(),
+            net,
+        }
+    }
+
+    fn target_q(&mut self, input: &[f32], rows: usize, par: Par) {
+        let q = self.target.forward(input, rows, &mut self.target_tape, par);
+        self.qt.clear();
+        self.qt.extend_from_slice(q);
+    }
+
+    /// Forward on `(s, a)`, gradient of the weighted TD loss, one Adam step. Leaves
+    /// `Q - y` in `self.q`.
+    fn td_step(&mut self, input: &[f32], rows: usize, y: &[f32], w: &[f32], par: Par) -> f32 {
+        let q = self.net.forward(input, rows, &mut self.tape, par);
+        self.dq.resize(rows, 0.0);
+        self.q.resize(rows, 0.0);
+        let inv_b = 1.0 / rows as f32;
+        let mut loss = 0.0f64;
+        for ((((&q, &y), &w), dq), td) in q
+            .iter()
+            .zip(y)
+            .zip(w)
+            .zip(self.dq.iter_mut())
+            .zip(self.q.iter_mut())
+        {
+            let d = q - y;
+            *td = d;
+            *dq = w * d * inv_b;
+            loss += (w * d * d) as f64;
+        }
+        self.net.backward(
+            input,
+            rows,
+            &mut self.tape,
+            &self.dq,
+            Some(&mut self.grads),
+            None,
+            par,
+        );
+        self.opt.step(&mut self.net, &self.grads);
+        (0.5 * loss / rows as f64) as f32
+    }
+
+    fn pi_q(&mut self, input: &[f32], rows: usize, par: Par) {
+        let q = self.net.forward(input, rows, &mut self.tape, par);
+        self.q.clear();
+        self.q.extend_from_slice(q);
+    }
+
+    /// `dL/da` (action columns only) through this critic for the rows `sel` where it is
+    /// the smaller of the two, each with `dL/dQ = dq`; the other rows get 0. Back-
+    /// propagating only the selected rows halves the cost of this pass over both critics.
+    #[allow(clippy::too_many_arguments)]
+    fn pi_grad(
+        &mut self,
+        input: &[f32],
+        rows: usize,
+        sel: &[usize],
+        dq: f32,
+        obs_dim: usize,
+        act_dim: usize,
+        par: Par,
+    ) {
+        self.da.clear();
+        self.da.resize(rows * act_dim, 0.0);
+        let n = sel.len();
+        if n == 0 {
+            return;
+        }
+        let cd = obs_dim + act_dim;
+        self.sub_in.resize(n * cd, 0.0);
+        for (k, &i) in sel.iter().enumerate() {
+            self.sub_in[k * cd..(k + 1) * cd].copy_from_slice(&input[i * cd..(i + 1) * cd]);
+        }
+        self.tape.gather_rows(&self.net, sel, &mut self.sub_tape);
+        self.dq.clear();
+        self.dq.resize(n, dq);
+        self.sub_da.resize(n * act_dim, 0.0);
+        self.net.backward(
+            &self.sub_in,
+            n,
+            &mut self.sub_tape,
+            &self.dq,
+            None,
+            Some((&mut self.sub_da, obs_dim..cd)),
+            par,
+        );
+        for (k, &i) in sel.iter().enumerate() {
+            self.da[i * act_dim..(i + 1) * act_dim]
+                .copy_from_slice(&self.sub_da[k * act_dim..(k + 1) * act_dim]);
+        }
+    }
+}
+
+/// The SAC agent: networks, optimisers, entropy coefficient, update counter and the RNG
+/// of its update noise. See the module docs for the update.
+#[derive(Debug)]
+pub struct Sac {
+    cfg: SacConfig,
+    pub(crate) actor: Mlp,
+    pub(crate) actor_opt: Adam,
+    pub(crate) critics: [CriticSlot; 2],
+    pub(crate) log_alpha: f32,
+    pub(crate) alpha_opt: ScalarAdam,
+    pub(crate) updates: u64,
+    pub(crate) rng: TrainRng,
+    pool: Option<rayon::ThreadPool>,
+    ws: Workspace,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Workspace {
+    actor_in: Vec<f32>,
+    actor_tape: Tape,
+    act_tape: Tape,
+    noise: Vec<f32>,
+    pi_act: Vec<f32>,
+    logp: Vec<f32>,
+    critic_in: Vec<f32>,
+    target_in: Vec<f32>,
+    y: Vec<f32>,
+    dactor: Vec<f32>,
+    actor_grads: Option<Mlp>,
+}
+
+/// Stream ids of the RNGs derived from `SacConfig::seed`.
+const STREAM_INIT: u64 = 1;
+const STREAM_UPDATE: u64 = 2;
+
+impl Sac {
+    /// A fresh agent; the same config (seed included) gives the same agent.
+    pub fn new(cfg: SacConfig) -> Result<Self, SacError> {
+        cfg.validate()?;
+        let mut init = rng_for(cfg.seed, STREAM_INIT);
+        let mut sizes = vec![cfg.obs_dim];
+        sizes.extend(&cfg.hidden);
+        sizes.push(2 * cfg.act_dim);
+        let actor = Mlp::new(&sizes, &mut init);
+        sizes[0] = cfg.obs_dim + cfg.act_dim;
+        *sizes.last_mut().expect("sizes has at least two entries") = 1;
+        let c0 = Mlp::new(&sizes, &mut init);
+        let c1 = Mlp::new(&sizes, &mut init);
+        let pool = if cfg.threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(cfg.threads)
+                .build();
+            Some(pool.map_err(|e| SacError::ThreadPool(e.to_string()))?)
+        } else {
+            None
+        };
+        Ok(Self {
+            actor_opt: Adam::new(&actor, cfg.actor_lr),
+            critics: [
+                CriticSlot::new(c0, cfg.critic_lr),
+                CriticSlot::new(c1, cfg.critic_lr),
+            ],
+            log_alpha: cfg.init_alpha.ln(),
+            alpha_opt: ScalarAdam::new(cfg.alpha_lr),
+            updates: 0,
+            rng: rng_for(cfg.seed, STREAM_UPDATE),
+            actor,
+            pool,
+            ws: Workspace::default(),
+            cfg,
+        })
+    }
+
+    /// The validated configuration.
+    pub fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+
+    /// The actor network (outputs `[mean | log_std]`, `2 * act_dim` wide).
+    pub fn actor(&self) -> &Mlp {
+        &self.actor
+    }
+
+    /// Critic `j` (0 or 1).
+    pub fn critic(&self, j: usize) -> &Mlp {
+        &self.critics[j].net
+    }
+
+    /// Target critic `j` (0 or 1).
+    pub fn target_critic(&self, j: usize) -> &Mlp {
+        &self.critics[j].target
+    }
+
+    /// Current entropy coefficient.
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha.exp()
+    }
+
+    /// Gradient updates done so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Position of the update-noise RNG (saved in checkpoints).
+    pub fn rng_state(&self) -> RngState {
+        RngState::of(&self.rng)
+    }
+
+    fn par(&self) -> Par {
+        if self.cfg.threads > 1 {
+            Par::Threads(self.cfg.threads)
+        } else {
+            Par::Seq
+        }
+    }
+
+    /// The action for one observation, written into `action` (`act_dim` long, in
+    /// `[-1, 1]`): `tanh(mean)` when `deterministic`, else a sample of the tanh-Gaussian
+    /// policy using `rng`.
+    pub fn act<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        deterministic: bool,
+        rng: &mut R,
+        action: &mut [f32],
+    ) {
+        let ad = self.cfg.act_dim;
+        assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
+        assert_eq!(action.len(), ad, "action length");
+        let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
+        let (mean, log_std) = out.split_at(ad);
+        for ((a, &m), &ls) in action.iter_mut().zip(mean).zip(log_std) {
+            *a = if deterministic {
+                m.tanh()
+            } else {
+                let e: f32 = rng.sample(StandardNormal);
+                (m + clamp_log_std(ls).exp() * e).tanh()
+            };
+        }
+    }
+
+    /// One gradient step on `batch` (see the module docs); returns losses and the
+    /// per-transition |TD error|.
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let n = 2 * batch.size * self.cfg.act_dim;
+        self.ws.noise.resize(n, 0.0);
+        for e in self.ws.noise.iter_mut() {
+            *e = self.rng.sample(StandardNormal);
+        }
+        let noise = core::mem::take(&mut self.ws.noise);
+        let stats = self.update_with_noise(batch, &noise);
+        self.ws.noise = noise;
+        stats
+    }
+
+    /// [`Sac::update`] with explicit reparameterisation noise (`[2 * size x act_dim]`:
+    /// rows for `s`, then rows for `s'`), for tests against a reference implementation.
+    #[doc(hidden)]
+    pub fn update_with_noise(&mut self, batch: &Batch, noise: &[f32]) -> UpdateStats {
+        match self.pool.take() {
+            Some(pool) => {
+                let s = pool.install(|| self.update_inner(batch, noise));
+                self.pool = Some(pool);
+                s
+            }
+            None => self.update_inner(batch, noise),
+        }
+    }
+
+    fn update_inner(&mut self, batch: &Batch, noise: &[f32]) -> UpdateStats {
+        let (od, ad, b) = (self.cfg.obs_dim, self.cfg.act_dim, batch.size);
+        assert!(b > 0, "empty batch");
+        assert!(
+            batch.obs.len() >= b * od
+                && batch.next_obs.len() >= b * od
+                && batch.actions.len() >= b * ad
+                && batch.rewards.len() >= b
+                && batch.terminated.len() >= b
+                && batch.weights.len() >= b,
+            "batch buffers shorter than its size {b}"
+        );
+        assert_eq!(noise.len(), 2 * b * ad, "noise length");
+        let par = self.par();
+        let two = self.cfg.threads > 1;
+        let inv_b = 1.0 / b as f32;
+        let gamma = self.cfg.gamma;
+        let ws = &mut self.ws;
+
+        // 1. Policy samples for s (rows 0..b) and s' (rows b..2b) in one forward pass.
+        ws.actor_in.clear();
+        ws.actor_in.extend_from_slice(&batch.obs[..b * od]);
+        ws.actor_in.extend_from_slice(&batch.next_obs[..b * od]);
+        let out = self
+            .actor
+            .forward(&ws.actor_in, 2 * b, &mut ws.actor_tape, par);
+        ws.pi_act.resize(2 * b * ad, 0.0);
+        ws.logp.resize(2 * b, 0.0);
+        for (((row, e), a), lp) in out
+            .chunks_exact(2 * ad)
+            .zip(noise.chunks_exact(ad))
+            .zip(ws.pi_act.chunks_exact_mut(ad))
+            .zip(ws.logp.iter_mut())
+        {
+            let (mean, log_std) = row.split_at(ad);
+            let mut s = 0.0;
+            for (((&m, &ls), &e), a) in mean.iter().zip(log_std).zip(e).zip(a.iter_mut()) {
+                let ls = clamp_log_std(ls);
+                let u = m + ls.exp() * e;
+                *a = u.tanh();
+                s += -0.5 * e * e - ls - HALF_LN_2PI - 2.0 * (LN_2 - u - softplus(-2.0 * u));
+            }
+            *lp = s;
+        }
+
+        // 2. Entropy coefficient: read, then step.
+        let alpha = self.log_alpha.exp();
+        let mean_logp = ws.logp[..b].iter().sum::<f32>() * inv_b;
+        let target_entropy = self.cfg.target_entropy();
+        let alpha_loss = -(self.log_alpha * (mean_logp + target_entropy));
+        if self.cfg.auto_alpha {
+            self.alpha_opt
+                .step(&mut self.log_alpha, -(mean_logp + target_entropy));
+        }
+
+        // 3. TD target from the target critics on (s', a').
+        let cd = od + ad;
+        ws.target_in.resize(b * cd, 0.0);
+        for ((row, s), a) in ws
+            .target_in
+            .chunks_exact_mut(cd)
+            .zip(batch.next_obs.chunks_exact(od))
+            .zip(ws.pi_act[b * ad..].chunks_exact(ad))
+        {
+            row[..od].copy_from_slice(s);
+            row[od..].copy_from_slice(a);
+        }
+        let [c0, c1] = &mut self.critics;
+        let target_in = &ws.target_in;
+        if two {
+            rayon::join(
+                || c0.target_q(target_in, b, Par::Seq),
+                || c1.target_q(target_in, b, Par::Seq),
+            );
+        } else {
+            c0.target_q(target_in, b, par);
+            c1.target_q(target_in, b, par);
+        }
+        ws.y.resize(b, 0.0);
+        for (i, y) in ws.y.iter_mut().enumerate() {
+            let next_v = c0.qt[i].min(c1.qt[i]) - alpha * ws.logp[b + i];
+            *y = batch.rewards[i] + gamma * (1.0 - batch.terminated[i]) * next_v;
+        }
+
+        // 4. Critic step on (s, a).
+        ws.critic_in.resize(b * cd, 0.0);
+        for ((row, s), a) in ws
+            .critic_in
+            .chunks_exact_mut(cd)
+            .zip(batch.obs.chunks_exact(od))
+            .zip(batch.actions.chunks_exact(ad))
+        {
+            row[..od].copy_from_slice(s);
+            row[od..].copy_from_slice(a);
+        }
+        let (critic_in, y, w) = (&ws.critic_in, &ws.y, &batch.weights[..b]);
+        let (l0, l1) = if two {
+            rayon::join(
+                || c0.td_step(critic_in, b, y, w, Par::Seq),
+                || c1.td_step(critic_in, b, y, w, Par::Seq),
+            )
+        } else {
+            (
+                c0.td_step(critic_in, b, y, w, par),
+                c1.td_step(critic_in, b, y, w, par),
+            )
+        };
+        let mean_q = c0.q.iter().zip(y).map(|(d, y)| d + y).sum::<f32>() * inv_b;
+        let td_abs: Vec<f32> =
+            c0.q.iter()
+                .zip(&c1.q)
+                .map(|(a, b)| 0.5 * (a.abs() + b.abs()))
+                .collect();
+
+        // 5. Actor step against the updated critics.
+        for (row, a) in ws
+            .critic_in
+            .chunks_exact_mut(cd)
+            .zip(ws.pi_act[..b * ad].chunks_exact(ad))
+        {
+            row[od..].copy_from_slice(a);
+        }
+        let critic_in = &ws.critic_in;
+        if two {
+            rayon::join(
+                || c0.pi_q(critic_in, b, Par::Seq),
+                || c1.pi_q(critic_in, b, Par::Seq),
+            );
+        } else {
+            c0.pi_q(critic_in, b, par);
+            c1.pi_q(critic_in, b, par);
+        }
+        c0.sel.clear();
+        c1.sel.clear();
+        let mut actor_loss = 0.0f32;
+        for i in 0..b {
+            // The min routes the whole gradient to the smaller critic (first on ties).
+            let first = c0.q[i] <= c1.q[i];
+            let qmin = if first {
+                c0.sel.push(i);
+                c0.q[i]
+            } else {
+                c1.sel.push(i);
+                c1.q[i]
+            };
+            actor_loss += alpha * ws.logp[i] - qmin;
+        }
+        actor_loss *= inv_b;
+        let (s0, s1) = (core::mem::take(&mut c0.sel), core::mem::take(&mut c1.sel));
+        if two {
+            rayon::join(
+                || c0.pi_grad(critic_in, b, &s0, -inv_b, od, ad, Par::Seq),
+                || c1.pi_grad(critic_in, b, &s1, -inv_b, od, ad, Par::Seq),
+            );
+        } else {
+            c0.pi_grad(critic_in, b, &s0, -inv_b, od, ad, par);
+            c1.pi_grad(critic_in, b, &s1, -inv_b, od, ad, par);
+        }
+        (c0.sel, c1.sel) = (s0, s1);
+        // dL/d(mean, log_std) of the tanh-Gaussian sample (see the module docs).
+        ws.dactor.resize(b * 2 * ad, 0.0);
+        let out = ws.actor_tape.layer_output(self.actor.layers.len() - 1);
+        for (i, drow) in ws.dactor.chunks_exact_mut(2 * ad).enumerate() {
+            let (dmean, dls) = drow.split_at_mut(ad);
+            for j in 0..ad {
+                let k = i * ad + j;
+                let a = ws.pi_act[k];
+                let dqa = c0.da[k] + c1.da[k];
+                let du = alpha * 2.0 * a * inv_b + dqa * (1.0 - a * a);
+                let ls_raw = out[i * 2 * ad + ad + j];
+                let inside = (LOG_STD_MIN..=LOG_STD_MAX).contains(&ls_raw);
+                dmean[j] = du;
+                dls[j] = if inside {
+                    du * clamp_log_std(ls_raw).exp() * noise[k] - alpha * inv_b
+                } else {
+                    0.0
+                };
+            }
+        }
+        let grads = ws
+            .actor_grads
+            .get_or_insert_with(|| self.actor.zeros_like());
+        self.actor.backward(
+            &ws.actor_in,
+            b,
+            &mut ws.actor_tape,
+            &ws.dactor,
+            Some(grads),
+            None,
+            par,
+        );
+        self.actor_opt.step(&mut self.actor, grads);
+
+        // 6. Targets.
+        self.updates += 1;
+        if self.updates.checked_rem(self.cfg.target_update_interval) == Some(0) {
+            let tau = self.cfg.tau;
+            for c in self.critics.iter_mut() {
+                c.target.polyak_from(&c.net, tau);
+            }
+        }
+
+        UpdateStats {
+            critic_loss: l0 + l1,
+            actor_loss,
+            alpha,
+            alpha_loss: if self.cfg.auto_alpha { alpha_loss } else { 0.0 },
+            mean_q,
+            entropy: -mean_logp,
+            td_abs,
+        }
+    }
+
+    /// Gradients of the last update (actor, critic 0, critic 1), for tests.
+    #[doc(hidden)]
+    pub fn last_grads(&self) -> (Option<&Mlp>, &Mlp, &Mlp) {
+        (
+            self.ws.actor_grads.as_ref(),
+            &self.critics[0].grads,
+            &self.critics[1].grads,
+        )
+    }
+
+    /// Replace the networks and entropy coefficient (e.g. to mirror another
+    /// implementation in a test); optimiser moments are reset.
+    #[doc(hidden)]
+    pub fn set_params(&mut self, actor: Mlp, critics: [Mlp; 2], targets: [Mlp; 2], log_alpha: f32) {
+        assert_eq!(actor.sizes(), self.actor.sizes(), "actor shape");
+        self.actor_opt = Adam::new(&actor, self.cfg.actor_lr);
+        self.actor = actor;
+        for ((slot, c), t) in self.critics.iter_mut().zip(critics).zip(targets) {
+            assert_eq!(c.sizes(), slot.net.sizes(), "critic shape");
+            *slot = CriticSlot::new(c, self.cfg.critic_lr);
+            slot.target = t;
+        }
+        self.log_alpha = log_alpha;
+        self.alpha_opt = ScalarAdam::new(self.cfg.alpha_lr);
+    }
+}
+
+/// SB3's log-std bounds.
+pub const LOG_STD_MIN: f32 = -20.0;
+/// SB3's log-std bounds.
+pub const LOG_STD_MAX: f32 = 2.0;
+
+fn clamp_log_std(ls: f32) -> f32 {
+    ls.clamp(LOG_STD_MIN, LOG_STD_MAX)
+}
+
+/// `ln(1 + e^x)` without overflow.
+fn softplus(x: f32) -> f32 {
+    if x > 20.0 {
+        x
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small_cfg() -> SacConfig {
+        SacConfig {
+            obs_dim: 3,
+            act_dim: 2,
+            hidden: vec![16, 16],
+            seed: 5,
+            ..SacConfig::default()
+        }
+    }
+
+    fn batch(n: usize, od: usize, ad: usize, seed: u64) -> Batch {
+        let mut r = rng_for(seed, 0);
+        let mut b = Batch::with_capacity(n, od, ad);
+        for v in b
+            .obs
+            .iter_mut()
+            .chain(b.next_obs.iter_mut())
+            .chain(b.actions.iter_mut())
+        {
+            *v = r.random_range(-1.0..1.0);
+        }
+        for v in b.rewards.iter_mut() {
+            *v = r.random_range(-2.0..0.0);
+        }
+        b.terminated[0] = 1.0;
+        b
+    }
+
+    #[test]
+    fn config_validation_names_the_field() {
+        let e = Sac::new(SacConfig {
+            tau: 0.0,
+            ..SacConfig::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("tau"), "{e}");
+        let e = Sac::new(SacConfig {
+            hidden: vec![],
+            ..SacConfig::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("hidden"), "{e}");
+        let e = Sac::new(SacConfig {
+            gamma: f32::NAN,
+            ..SacConfig::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("gamma"), "{e}");
+    }
+
+    #[test]
+    fn log_density_correction_identity() {
+        for u in [-8.0f32, -1.0, -0.1, 0.0, 0.3, 2.0, 9.0] {
+            let exact = (1.0f64 - (u as f64).tanh().powi(2)).ln();
+            let ours = 2.0 * (LN_2 - u - softplus(-2.0 * u));
+            assert!(
+                (exact - ours as f64).abs() < 1e-4 * (1.0 + exact.abs()),
+                "u {u}: {exact} vs {ours}"
+            );
+        }
+    }
+
+    #[test]
+    fn same_seed_same_updates_and_actions_in_bounds() {
+        let run = |threads: usize| {
+            let mut s = Sac::new(SacConfig {
+                threads,
+                ..small_cfg()
+            })
+            .unwrap();
+            let b = batch(32, 3, 2, 1);
+            let mut last = UpdateStats::default();
+            for _ in 0..5 {
+                last = s.update(&b);
+            }
+            let mut r = rng_for(0, 9);
+            let mut a = [0.0f32; 2];
+            s.act(&[0.1, 0.2, 0.3], false, &mut r, &mut a);
+            assert!(a.iter().all(|v| v.abs() <= 1.0));
+            (last, s.actor().clone(), a)
+        };
+        let (s1, a1, x1) = run(1);
+        let (s2, a2, x2) = run(1);
+        assert_eq!(s1, s2);
+        assert_eq!(a1, a2);
+        assert_eq!(x1, x2);
+        assert_eq!(s1.td_abs.len(), 32);
+        assert!(s1.critic_loss.is_finite() && s1.actor_loss.is_finite());
+        // Two threads do the same arithmetic in the same order per critic.
+        let (s3, a3, _) = run(2);
+        assert!((s3.critic_loss - s1.critic_loss).abs() <= 1e-4 * s1.critic_loss.abs().max(1.0));
+        for (p, q) in a3.params().zip(a1.params()) {
+            for (x, y) in p.iter().zip(q) {
+                assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn alpha_falls_when_entropy_is_above_target() {
+        // A fresh policy has std ~ 1 per dimension: entropy far above -act_dim... so the
+        // coefficient must shrink, as in SB3's first updates.
+        let mut s = Sac::new(small_cfg()).unwrap();
+        let b = batch(64, 3, 2, 2);
+        let a0 = s.alpha();
+        for _ in 0..10 {
+            s.update(&b);
+        }
+        assert!(s.alpha() < a0, "{} !< {a0}", s.alpha());
+    }
+
+    #[test]
+    fn critic_learns_a_constant_reward() {
+        // Terminal transitions with reward 1: Q must approach 1 and the TD errors shrink.
+        let mut s = Sac::new(SacConfig {
+            hidden: vec![32, 32],
+            ..small_cfg()
+        })
+        .unwrap();
+        let mut b = batch(64, 3, 2, 3);
+        b.rewards.fill(1.0);
+        b.terminated.fill(1.0);
+        let first = s.update(&b);
+        let mut last = first.clone();
+        for _ in 0..300 {
+            last = s.update(&b);
+        }
+        assert!((last.mean_q - 1.0).abs() < 0.05, "mean Q {}", last.mean_q);
+        let m0: f32 = first.td_abs.iter().sum();
+        let m1: f32 = last.td_abs.iter().sum();
+        assert!(m1 < 0.1 * m0, "{m1} vs {m0}");
+    }
+}

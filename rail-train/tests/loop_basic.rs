@@ -1,0 +1,112 @@
+//! The RAIL loop end to end on tiny networks: annotations, counters, determinism and
+//! resume from a checkpoint.
+
+use rail_train::rail_loop::{LoopConfig, RailTrainer, SimSettings};
+use rail_train::run_dir::RunDir;
+
+fn tiny(steps: u64) -> LoopConfig {
+    LoopConfig {
+        seed: 3,
+        steps,
+        learning_starts: 50,
+        batch: 16,
+        hidden: vec![16, 16],
+        lr: 1e-3,
+        replay_capacity: 1_000,
+        checkpoint_every: 0,
+        ood_calibration_scenes: 2,
+        // Short episodes, so a few hundred steps cross several episode boundaries.
+        sim: SimSettings { horizon: 60, ..SimSettings::default() },
+        ..LoopConfig::default()
+    }
+}
+
+fn tmpdir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rail-loop-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn loop_runs_and_counts_what_it_stores() {
+    let mut t = RailTrainer::new(tiny(300)).unwrap();
+    let mut episodes = 0;
+    t.run_until(300, |_| true, |_, _| episodes += 1).unwrap();
+    let c = t.counters();
+    assert_eq!(c.env_steps, 300);
+    assert_eq!(c.episodes, episodes);
+    assert_eq!(t.replay.pushed(), 300, "every step is stored");
+    assert_eq!(c.updates, 300 - 50, "one update per step after learning_starts");
+    assert_eq!(t.sac.updates(), c.updates);
+    assert_eq!(t.rail_log().unwrap().len(), 300, "every controller input is logged");
+    // Annotations agree with the counters.
+    let (mut takeover, mut starts, mut shield, mut events) = (0, 0, 0, 0);
+    for i in 0..t.replay.len() {
+        let a = t.replay.annotation(i);
+        takeover += u64::from(a.flags.takeover);
+        starts += u64::from(a.flags.takeover_start);
+        shield += u64::from(a.flags.shield_active);
+        events += u64::from(a.flags.safety_event);
+        assert!((0.0..=1.0).contains(&a.irs));
+        assert_eq!(a.flags.shield_active, a.alpha > 0.0);
+        assert_eq!(a.arm.is_some(), a.alpha > 0.0 || a.flags.input_flagged, "an arm exactly when the shield acts");
+    }
+    assert_eq!(takeover, c.takeover_ticks);
+    assert_eq!(starts, c.takeovers);
+    assert_eq!(shield, c.shield_ticks);
+    assert_eq!(events, c.safety_violations);
+    // An untrained policy deviates from the expert: the simulated human must step in.
+    assert!(c.takeovers > 0, "no takeover in 300 random/untrained steps");
+}
+
+#[test]
+fn same_seed_same_run() {
+    let mut a = RailTrainer::new(tiny(120)).unwrap();
+    let mut b = RailTrainer::new(tiny(120)).unwrap();
+    a.run_until(120, |_| true, |_, _| {}).unwrap();
+    b.run_until(120, |_| true, |_, _| {}).unwrap();
+    assert_eq!(a.counters(), b.counters());
+    assert_eq!(a.sac.actor(), b.sac.actor());
+    assert_eq!(a.rail_log(), b.rail_log());
+}
+
+#[test]
+fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
+    let total = 260;
+    // Uninterrupted reference.
+    let mut full = RailTrainer::new(tiny(total)).unwrap();
+    let mut boundary = None;
+    full.run_until(total, |_| true, |t, _| {
+        if boundary.is_none() && t.counters().env_steps >= 100 {
+            boundary = Some(t.counters().env_steps);
+        }
+    })
+    .unwrap();
+    let boundary = boundary.expect("an episode ends between 100 and 260 steps");
+
+    // Interrupted run: stop at the same episode boundary, checkpoint, drop everything.
+    let dir = RunDir::create(tmpdir("resume")).unwrap();
+    dir.write_config(&tiny(total)).unwrap();
+    let mut first = RailTrainer::new(tiny(total)).unwrap();
+    first.run_until(total, |t| t.counters().env_steps < boundary, |_, _| {}).unwrap();
+    assert!(first.at_episode_boundary());
+    assert_eq!(first.counters().env_steps, boundary);
+    let ck = dir.save_checkpoint(&first).unwrap();
+    assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
+    let saved_actor = first.sac.actor().clone();
+    let saved_theta = *first.world.rail.state().bandit().theta();
+    drop(first);
+
+    let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
+    assert_eq!(resumed.counters().env_steps, boundary);
+    assert_eq!(resumed.sac.actor(), &saved_actor, "weights come back");
+    assert_eq!(resumed.world.rail.state().bandit().theta(), &saved_theta, "bandit comes back");
+    assert_eq!(resumed.world.rail.state().tick() as u64, boundary);
+    resumed.run_until(total, |_| true, |_, _| {}).unwrap();
+
+    assert_eq!(resumed.counters(), full.counters());
+    assert_eq!(resumed.sac.actor(), full.sac.actor(), "resumed learning equals uninterrupted learning");
+    assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
+    assert_eq!(resumed.rail_log(), full.rail_log());
+    let _ = std::fs::remove_dir_all(dir.path());
+}
