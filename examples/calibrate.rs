@@ -47,7 +47,11 @@ fn sim_scans(env: &mut DrivingEnv, split: Scenes, scenes: u64, per_scene: usize,
 }
 
 /// Scans the attacker actually tampered with, while the expert drives `scenes` test scenes.
-fn attacked_scans(env: &mut DrivingEnv, kind: AttackKind, scenes: u64) -> Result<Vec<[f32; N]>, Box<dyn std::error::Error>> {
+fn attacked_scans(
+    env: &mut DrivingEnv,
+    kind: AttackKind,
+    scenes: u64,
+) -> Result<Vec<[f32; N]>, Box<dyn std::error::Error>> {
     let mut atk = AttackModel::new(AttackConfig::of(kind))?;
     let mut obs = vec![0.0f32; OBS_DIM];
     let mut out = Vec::new();

@@ -11,7 +11,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(p) = std::env::args().nth(1) {
         match config::load(&p) {
             Ok(l) => {
-                println!("{p}: valid; weights {:?}, tau {}, horizon {}", l.config.weights, l.config.authority.tau, l.config.bandit.horizon);
+                println!(
+                    "{p}: valid; weights {:?}, tau {}, horizon {}",
+                    l.config.weights, l.config.authority.tau, l.config.bandit.horizon
+                );
                 return Ok(());
             }
             Err(e) => {
@@ -42,7 +45,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         human: None,
     });
     rail.feedback(false);
-    println!("loaded: tau {} full {} horizon {}; first tick executed {:?}\n", loaded.config.authority.tau, loaded.config.authority.full, loaded.config.bandit.horizon, out.executed);
+    println!(
+        "loaded: tau {} full {} horizon {}; first tick executed {:?}\n",
+        loaded.config.authority.tau, loaded.config.authority.full, loaded.config.bandit.horizon, out.executed
+    );
 
     println!("--- what broken files say ---");
     let broken = [

@@ -27,7 +27,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut attack = AttackModel::new(AttackConfig::of(AttackKind::CanInjection))?;
     let mut obs = vec![0.0f32; OBS_DIM];
 
-    println!("{:>6} {:>6} {:>8} {:>7} {:>6} {:>6} {:>6} {:>9}", "scene", "steps", "end", "shield", "curv", "ttc", "ood", "takeovers");
+    println!(
+        "{:>6} {:>6} {:>8} {:>7} {:>6} {:>6} {:>6} {:>9}",
+        "scene", "steps", "end", "shield", "curv", "ttc", "ood", "takeovers"
+    );
     for i in 0..scenes {
         let seed = Scenes::test().seed(i);
         env.reset(seed, &mut obs);

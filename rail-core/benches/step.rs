@@ -6,7 +6,9 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use rail_core::bandit::BanditState;
 use rail_core::shield::{ShieldContext, ShieldSet, StandardShields};
-use rail_core::{noisy_or, Action, BanditConfig, CueInputs, CurvatureCue, OodModel, Rail, RailConfig, StepInput, Threat, TtcCue};
+use rail_core::{
+    noisy_or, Action, BanditConfig, CueInputs, CurvatureCue, OodModel, Rail, RailConfig, StepInput, Threat, TtcCue,
+};
 use std::hint::black_box;
 
 /// A dense (full lower triangle) whitening factor, so the benchmark pays for every
@@ -26,7 +28,8 @@ fn inputs(risky: bool) -> StepInput<72> {
     cues.ranges = core::array::from_fn(|i| 0.55 + 0.1 * libm::cosf(i as f32));
     cues.kappa_plan = 0.01;
     cues.yaw_rate = 0.12;
-    cues.threat = Some(if risky { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
+    cues.threat =
+        Some(if risky { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
     StepInput { cues, action: Action::new(0.05, 0.4), human: None }
 }
 
@@ -71,7 +74,9 @@ fn bench(c: &mut Criterion) {
             bandit.sample(&z)
         })
     });
-    g.bench_function("bandit_update", |b| b.iter(|| bandit.update(&bcfg, black_box(4), black_box(&[0.2, 0.9, 0.4]), black_box(1.0))));
+    g.bench_function("bandit_update", |b| {
+        b.iter(|| bandit.update(&bcfg, black_box(4), black_box(&[0.2, 0.9, 0.4]), black_box(1.0)))
+    });
     let shields = StandardShields::default();
     let ctx = ShieldContext::from_inputs(&inp.cues, 70.0);
     g.bench_function("shield_all_3", |b| {

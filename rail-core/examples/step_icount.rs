@@ -26,7 +26,8 @@ fn main() {
     let mut rail: Box<Rail> = Box::new(Rail::new(cfg).expect("valid config"));
     let mut cues = CueInputs::<72>::clear(12.0);
     cues.ranges = core::array::from_fn(|i| 0.55 + 0.1 * libm::cosf(i as f32));
-    cues.threat = Some(if engaged { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
+    cues.threat =
+        Some(if engaged { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
     let input = StepInput { cues, action: Action::new(0.05, 0.4), human: None };
     let mut acc = 0.0f32;
     for _ in 0..ticks {

@@ -62,16 +62,8 @@ impl core::fmt::Display for MlpError {
         const NAMES: [&str; 6] = ["w1", "b1", "w2", "b2", "w3", "b3"];
         let name = |t: u8| NAMES.get(t as usize).copied().unwrap_or("?");
         match *self {
-            MlpError::Shape {
-                tensor,
-                expected,
-                got,
-            } => {
-                write!(
-                    f,
-                    "actor tensor {} has {got} values, expected {expected}",
-                    name(tensor)
-                )
+            MlpError::Shape { tensor, expected, got } => {
+                write!(f, "actor tensor {} has {got} values, expected {expected}", name(tensor))
             }
             MlpError::NonFinite { tensor } => {
                 write!(f, "actor tensor {} has a non-finite value", name(tensor))
@@ -97,18 +89,10 @@ fn relu(v: f32) -> f32 {
 }
 
 /// Copy `src` into the rows of `dst` after checking its length and values.
-fn fill_rows<const N: usize>(
-    dst: &mut [[f32; N]],
-    src: &[f32],
-    tensor: u8,
-) -> Result<(), MlpError> {
+fn fill_rows<const N: usize>(dst: &mut [[f32; N]], src: &[f32], tensor: u8) -> Result<(), MlpError> {
     let expected = dst.len() * N;
     if src.len() != expected {
-        return Err(MlpError::Shape {
-            tensor,
-            expected,
-            got: src.len(),
-        });
+        return Err(MlpError::Shape { tensor, expected, got: src.len() });
     }
     if !src.iter().all(|v| v.is_finite()) {
         return Err(MlpError::NonFinite { tensor });
@@ -123,14 +107,8 @@ fn fill_rows<const N: usize>(
 
 impl<const IN: usize, const H: usize, const OUT: usize> Actor<IN, H, OUT> {
     /// All weights zero (the action is `tanh(0) = 0` everywhere).
-    pub const ZERO: Self = Self {
-        w1: [[0.0; IN]; H],
-        b1: [0.0; H],
-        w2: [[0.0; H]; H],
-        b2: [0.0; H],
-        w3: [[0.0; H]; OUT],
-        b3: [0.0; OUT],
-    };
+    pub const ZERO: Self =
+        Self { w1: [[0.0; IN]; H], b1: [0.0; H], w2: [[0.0; H]; H], b2: [0.0; H], w3: [[0.0; H]; OUT], b3: [0.0; OUT] };
 
     /// Replace every weight from row-major `[out][in]` slices, in place (no large value
     /// on the stack). Checks all six first and changes nothing when one is refused.
@@ -143,21 +121,10 @@ impl<const IN: usize, const H: usize, const OUT: usize> Actor<IN, H, OUT> {
         w3: &[f32],
         b3: &[f32],
     ) -> Result<(), MlpError> {
-        let checks: [(&[f32], usize); 6] = [
-            (w1, IN * H),
-            (b1, H),
-            (w2, H * H),
-            (b2, H),
-            (w3, H * OUT),
-            (b3, OUT),
-        ];
+        let checks: [(&[f32], usize); 6] = [(w1, IN * H), (b1, H), (w2, H * H), (b2, H), (w3, H * OUT), (b3, OUT)];
         for (t, (s, n)) in checks.iter().enumerate() {
             if s.len() != *n {
-                return Err(MlpError::Shape {
-                    tensor: t as u8,
-                    expected: *n,
-                    got: s.len(),
-                });
+                return Err(MlpError::Shape { tensor: t as u8, expected: *n, got: s.len() });
             }
             if !s.iter().all(|v| v.is_finite()) {
                 return Err(MlpError::NonFinite { tensor: t as u8 });
@@ -176,18 +143,8 @@ impl<const IN: usize, const H: usize, const OUT: usize> Actor<IN, H, OUT> {
     pub fn is_finite(&self) -> bool {
         let rows = |m: &[[f32; IN]]| m.iter().flatten().all(|v| v.is_finite());
         rows(&self.w1)
-            && self
-                .w2
-                .iter()
-                .flatten()
-                .chain(self.w3.iter().flatten())
-                .all(|v| v.is_finite())
-            && self
-                .b1
-                .iter()
-                .chain(&self.b2)
-                .chain(&self.b3)
-                .all(|v| v.is_finite())
+            && self.w2.iter().flatten().chain(self.w3.iter().flatten()).all(|v| v.is_finite())
+            && self.b1.iter().chain(&self.b2).chain(&self.b3).all(|v| v.is_finite())
     }
 
     /// The pre-`tanh` mean of the policy for `obs`.
@@ -234,15 +191,8 @@ mod tests {
     /// 2 inputs, 2 hidden, 1 output, hand-checked.
     fn tiny() -> Actor<2, 2, 1> {
         let mut a = Actor::<2, 2, 1>::ZERO;
-        a.load(
-            &[1.0, 2.0, -1.0, 0.5],
-            &[0.0, 0.25],
-            &[1.0, 0.0, 0.5, -1.0],
-            &[0.0, 0.0],
-            &[0.5, 1.0],
-            &[-0.25],
-        )
-        .unwrap();
+        a.load(&[1.0, 2.0, -1.0, 0.5], &[0.0, 0.25], &[1.0, 0.0, 0.5, -1.0], &[0.0, 0.0], &[0.5, 1.0], &[-0.25])
+            .unwrap();
         a
     }
 
@@ -270,34 +220,9 @@ mod tests {
     fn load_refuses_bad_shapes_and_values_without_changing_anything() {
         let mut a = tiny();
         let before = a.clone();
-        let e = a
-            .load(
-                &[1.0; 3],
-                &[0.0; 2],
-                &[0.0; 4],
-                &[0.0; 2],
-                &[0.0; 2],
-                &[0.0],
-            )
-            .unwrap_err();
-        assert_eq!(
-            e,
-            MlpError::Shape {
-                tensor: 0,
-                expected: 4,
-                got: 3
-            }
-        );
-        let e = a
-            .load(
-                &[1.0; 4],
-                &[0.0; 2],
-                &[0.0; 4],
-                &[0.0; 2],
-                &[f32::INFINITY, 0.0],
-                &[0.0],
-            )
-            .unwrap_err();
+        let e = a.load(&[1.0; 3], &[0.0; 2], &[0.0; 4], &[0.0; 2], &[0.0; 2], &[0.0]).unwrap_err();
+        assert_eq!(e, MlpError::Shape { tensor: 0, expected: 4, got: 3 });
+        let e = a.load(&[1.0; 4], &[0.0; 2], &[0.0; 4], &[0.0; 2], &[f32::INFINITY, 0.0], &[0.0]).unwrap_err();
         assert_eq!(e, MlpError::NonFinite { tensor: 4 });
         assert_eq!(a, before);
         assert!(a.is_finite());
@@ -306,15 +231,8 @@ mod tests {
     #[test]
     fn two_outputs_map_to_steer_and_accel() {
         let mut a = Actor::<1, 1, 2>::ZERO;
-        a.load(&[1.0], &[0.0], &[1.0], &[0.0], &[1.0, -1.0], &[0.0, 0.0])
-            .unwrap();
+        a.load(&[1.0], &[0.0], &[1.0], &[0.0], &[1.0, -1.0], &[0.0, 0.0]).unwrap();
         let act = a.action(&[0.5]);
-        assert_eq!(
-            act,
-            Action {
-                steer: libm::tanhf(0.5),
-                accel: libm::tanhf(-0.5)
-            }
-        );
+        assert_eq!(act, Action { steer: libm::tanhf(0.5), accel: libm::tanhf(-0.5) });
     }
 }

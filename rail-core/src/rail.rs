@@ -95,7 +95,8 @@ impl<const K: usize, const D: usize> RailState<K, D> {
 /// rail.feedback(false);
 /// ```
 #[derive(Clone, Debug)]
-pub struct Rail<const N: usize = 72, const K: usize = 9, S: ShieldSet = StandardShields, const D: usize = DEFAULT_RING> {
+pub struct Rail<const N: usize = 72, const K: usize = 9, S: ShieldSet = StandardShields, const D: usize = DEFAULT_RING>
+{
     config: RailConfig<N, K>,
     shields: S,
     state: RailState<K, D>,

@@ -46,7 +46,8 @@ fn ttc_collapse_raises_irs_and_engages_a_shield_within_the_rate_limit() {
 #[test]
 fn human_override_always_wins_and_fails_pending_decisions() {
     let mut rail = rail();
-    let risky = CueInputs { threat: Some(Threat { gap: 0.0, closing_speed: 10.0 }), kappa_plan: 0.1, yaw_rate: -1.0, ..calm() };
+    let risky =
+        CueInputs { threat: Some(Threat { gap: 0.0, closing_speed: 10.0 }), kappa_plan: 0.1, yaw_rate: -1.0, ..calm() };
     for _ in 0..6 {
         rail.step(&StepInput { cues: risky, action: Action::new(0.3, 0.9), human: None });
         rail.feedback(false);
@@ -85,7 +86,8 @@ fn decisions_succeed_after_the_horizon() {
 #[test]
 fn human_with_nan_channel_keeps_controller_value_for_it() {
     let mut rail = rail();
-    let out = rail.step(&StepInput { cues: calm(), action: Action::new(0.2, 0.1), human: Some(Action::new(f32::NAN, 3.0)) });
+    let out =
+        rail.step(&StepInput { cues: calm(), action: Action::new(0.2, 0.1), human: Some(Action::new(f32::NAN, 3.0)) });
     assert_eq!(out.executed, Action::new(0.2, 1.0));
     assert!(out.audit.flags.contains(Flags::HUMAN_NON_FINITE));
     assert!(!out.audit.flags.contains(Flags::HUMAN_OUT_OF_RANGE), "only the finite channel was out of range");
@@ -94,7 +96,13 @@ fn human_with_nan_channel_keeps_controller_value_for_it() {
 #[test]
 fn shields_only_touch_their_channel_through_the_controller() {
     let mut rail = rail();
-    let risky = CueInputs { threat: Some(Threat { gap: 0.0, closing_speed: 10.0 }), kappa_plan: 0.05, yaw_rate: 2.0, ranges: [0.0; N], ..calm() };
+    let risky = CueInputs {
+        threat: Some(Threat { gap: 0.0, closing_speed: 10.0 }),
+        kappa_plan: 0.05,
+        yaw_rate: 2.0,
+        ranges: [0.0; N],
+        ..calm()
+    };
     let a = Action::new(0.4, 0.6);
     let mut seen = [false; 3];
     for _ in 0..400 {

@@ -152,7 +152,11 @@ proptest! {
 #[test]
 fn non_finite_action_on_a_calm_road_still_gets_a_safe_action() {
     let mut rail = rail();
-    let inp = rail_core::StepInput { cues: rail_core::CueInputs::clear(10.0), action: Action::new(f32::NAN, 0.5), human: None };
+    let inp = rail_core::StepInput {
+        cues: rail_core::CueInputs::clear(10.0),
+        action: Action::new(f32::NAN, 0.5),
+        human: None,
+    };
     let out = rail.step(&inp);
     assert!(out.audit.flags.contains(Flags::ACTION_NON_FINITE));
     assert_eq!(out.audit.alpha, 0.0);

@@ -46,7 +46,7 @@ use core::ffi::c_char;
 use core::mem::{align_of, size_of};
 use rail_core::{
     Action, Arm, AuthorityMap, BanditConfig, BrakeBias, ConfigError, ConfigErrorKind, Cue, CueInputs, CurvatureCue,
-    OodModel, Rail, RailConfig as CoreConfig, SpeedCap, StandardShields, StepInput, SteeringGuard, Threat, TtcCue,
+    OodModel, Rail, RailConfig as CoreConfig, SpeedCap, StandardShields, SteeringGuard, StepInput, Threat, TtcCue,
 };
 
 /// LiDAR beams of the C ABI's controller.
@@ -216,8 +216,16 @@ const FIELDS: [(RailConfigField, &str, &core::ffi::CStr); 37] = {
         (RailFieldBanditTemperatureDecay, "bandit.temperature_decay", c"bandit.temperature_decay"),
         (RailFieldBanditEffortPenalty, "bandit.effort_penalty", c"bandit.effort_penalty"),
         (RailFieldBanditHorizon, "bandit.horizon", c"bandit.horizon"),
-        (RailFieldShieldsSteeringGuardWheelbase, "shields.steering_guard.wheelbase", c"shields.steering_guard.wheelbase"),
-        (RailFieldShieldsSteeringGuardMaxSteer, "shields.steering_guard.max_steer", c"shields.steering_guard.max_steer"),
+        (
+            RailFieldShieldsSteeringGuardWheelbase,
+            "shields.steering_guard.wheelbase",
+            c"shields.steering_guard.wheelbase",
+        ),
+        (
+            RailFieldShieldsSteeringGuardMaxSteer,
+            "shields.steering_guard.max_steer",
+            c"shields.steering_guard.max_steer",
+        ),
         (RailFieldShieldsSpeedCapVHigh, "shields.speed_cap.v_high", c"shields.speed_cap.v_high"),
         (RailFieldShieldsSpeedCapVLow, "shields.speed_cap.v_low", c"shields.speed_cap.v_low"),
         (RailFieldShieldsSpeedCapKP, "shields.speed_cap.k_p", c"shields.speed_cap.k_p"),
@@ -238,7 +246,8 @@ impl RailConfigError {
     const NONE: Self = Self { field: RailConfigField::RailFieldNone, kind: RailConfigErrorKind::RailConfigOk };
 
     fn from_core(e: &ConfigError) -> Self {
-        let field = FIELDS.iter().find(|(_, name, _)| *name == e.field).map_or(RailConfigField::RailFieldOther, |f| f.0);
+        let field =
+            FIELDS.iter().find(|(_, name, _)| *name == e.field).map_or(RailConfigField::RailFieldOther, |f| f.0);
         let kind = match e.kind {
             ConfigErrorKind::NonFinite => RailConfigErrorKind::RailConfigNonFinite,
             ConfigErrorKind::NotPositive => RailConfigErrorKind::RailConfigNotPositive,
@@ -343,7 +352,9 @@ impl RailStepInput {
                 yaw_rate: c.yaw_rate,
                 speed: c.speed,
                 has_threat: u8::from(c.threat.is_some()),
-                threat: c.threat.map_or(RailThreat::default(), |t| RailThreat { gap: t.gap, closing_speed: t.closing_speed }),
+                threat: c
+                    .threat
+                    .map_or(RailThreat::default(), |t| RailThreat { gap: t.gap, closing_speed: t.closing_speed }),
                 ranges: c.ranges,
             },
             action: s.action.into(),
@@ -617,7 +628,10 @@ impl RailConfig {
         };
         let s = &self.shields;
         let shields = StandardShields {
-            steering_guard: SteeringGuard { wheelbase: s.steering_guard_wheelbase, max_steer: s.steering_guard_max_steer },
+            steering_guard: SteeringGuard {
+                wheelbase: s.steering_guard_wheelbase,
+                max_steer: s.steering_guard_max_steer,
+            },
             brake_bias: BrakeBias,
             speed_cap: SpeedCap { v_high: s.speed_cap_v_high, v_low: s.speed_cap_v_low, k_p: s.speed_cap_k_p },
         };
@@ -794,7 +808,11 @@ pub unsafe extern "C" fn rail_step(
 /// `ctrl` is null or valid for reads and writes of one `RailController`; `report` null
 /// or valid for writes of one `RailFeedback`.
 #[no_mangle]
-pub unsafe extern "C" fn rail_feedback(ctrl: *mut RailController, takeover: u8, report: *mut RailFeedback) -> RailStatus {
+pub unsafe extern "C" fn rail_feedback(
+    ctrl: *mut RailController,
+    takeover: u8,
+    report: *mut RailFeedback,
+) -> RailStatus {
     // SAFETY: caller contract above.
     let Some(ctrl) = (unsafe { ctrl.as_mut() }) else { return RailStatus::RailErrNull };
     let Some(inner) = ctrl.inner_mut() else { return RailStatus::RailErrNotInitialised };

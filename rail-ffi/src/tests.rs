@@ -98,11 +98,27 @@ fn config_errors_name_the_field() {
     type Case = (fn(&mut RailConfig), RailConfigField, RailConfigErrorKind);
     let cases: [Case; 6] = [
         (|c| c.ttc.tau = -1.0, RailConfigField::RailFieldTtcTau, RailConfigErrorKind::RailConfigNotPositive),
-        (|c| c.weights = [0.5, 0.5, 0.5], RailConfigField::RailFieldWeights, RailConfigErrorKind::RailConfigNotOnSimplex),
+        (
+            |c| c.weights = [0.5, 0.5, 0.5],
+            RailConfigField::RailFieldWeights,
+            RailConfigErrorKind::RailConfigNotOnSimplex,
+        ),
         (|c| c.bandit.horizon = 0, RailConfigField::RailFieldBanditHorizon, RailConfigErrorKind::RailConfigOutOfRange),
-        (|c| c.ood.whitening[3][3] = 0.0, RailConfigField::RailFieldOodWhitening, RailConfigErrorKind::RailConfigNotPositive),
-        (|c| c.ood.range_tolerance = 0.9, RailConfigField::RailFieldOodRangeTolerance, RailConfigErrorKind::RailConfigOutOfRange),
-        (|c| c.shields.speed_cap_k_p = f32::NAN, RailConfigField::RailFieldShieldsSpeedCapKP, RailConfigErrorKind::RailConfigNotPositive),
+        (
+            |c| c.ood.whitening[3][3] = 0.0,
+            RailConfigField::RailFieldOodWhitening,
+            RailConfigErrorKind::RailConfigNotPositive,
+        ),
+        (
+            |c| c.ood.range_tolerance = 0.9,
+            RailConfigField::RailFieldOodRangeTolerance,
+            RailConfigErrorKind::RailConfigOutOfRange,
+        ),
+        (
+            |c| c.shields.speed_cap_k_p = f32::NAN,
+            RailConfigField::RailFieldShieldsSpeedCapKP,
+            RailConfigErrorKind::RailConfigNotPositive,
+        ),
     ];
     let mut ctrl = boxed::<RailController>();
     for (break_it, field, kind) in cases {

@@ -34,7 +34,11 @@ fn bench(c: &mut Criterion) {
     env.reset(SEED, &mut obs);
     let vehicles = env.traffic().iter().filter(|v| v.active).count();
     assert!(vehicles >= 20, "scene {SEED} has only {vehicles} traffic vehicles");
-    eprintln!("scene {SEED}: {vehicles} traffic vehicles, {} objects, episode of {} steps", env.objects().len(), actions.len());
+    eprintln!(
+        "scene {SEED}: {vehicles} traffic vehicles, {} objects, episode of {} steps",
+        env.objects().len(),
+        actions.len()
+    );
 
     let mut g = c.benchmark_group("env");
     g.throughput(Throughput::Elements(1));

@@ -46,8 +46,14 @@ fn main() {
                     let kinds: Vec<_> = env.map().blocks.iter().map(|b| format!("{:?}", b.kind)).collect();
                     println!(
                         "seed {seed}: cv={} co={} oor={} to={} step {} completion {:.2} lane {:?} blocks {:?}",
-                        i.crash_vehicle, i.crash_object, i.out_of_road, i.timeout, i.step, i.route_completion,
-                        env.ego_location(), kinds
+                        i.crash_vehicle,
+                        i.crash_object,
+                        i.out_of_road,
+                        i.timeout,
+                        i.step,
+                        i.route_completion,
+                        env.ego_location(),
+                        kinds
                     );
                 }
                 break;

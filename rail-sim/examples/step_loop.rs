@@ -9,14 +9,19 @@ fn main() {
     loop {
         let a = env.expert_action();
         actions.push([a.steer, a.accel]);
-        if env.step(&[a.steer, a.accel], &mut obs).done() { break; }
+        if env.step(&[a.steer, a.accel], &mut obs).done() {
+            break;
+        }
     }
     env.reset(1000, &mut obs);
     let t = std::time::Instant::now();
     let mut k = 0;
     let mut r = 0.0;
     for _ in 0..n {
-        if k == actions.len() { env.reset(1000, &mut obs); k = 0; }
+        if k == actions.len() {
+            env.reset(1000, &mut obs);
+            k = 0;
+        }
         r += env.step(&actions[k], &mut obs).reward;
         k += 1;
     }

@@ -91,7 +91,12 @@ impl Default for SimConfig {
     }
 }
 
-fn check(ok: bool, field: &'static str, value: impl core::fmt::Display, reason: &'static str) -> Result<(), ConfigError> {
+fn check(
+    ok: bool,
+    field: &'static str,
+    value: impl core::fmt::Display,
+    reason: &'static str,
+) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
@@ -115,7 +120,8 @@ impl SimConfig {
         check(self.lanes >= 1 && self.lanes <= 5, "lanes", self.lanes, "must be in 1..=5 (MetaDrive's range)")?;
         check(finite_in(self.lane_width, 2.5, 6.0), "lane_width", self.lane_width, "must be in [2.5, 6] m")?;
         check(
-            self.block_weights.iter().all(|w| w.is_finite() && *w >= 0.0) && self.block_weights.iter().sum::<f64>() > 0.0,
+            self.block_weights.iter().all(|w| w.is_finite() && *w >= 0.0)
+                && self.block_weights.iter().sum::<f64>() > 0.0,
             "block_weights",
             format!("{:?}", self.block_weights),
             "must be finite, >= 0 and not all 0",
@@ -123,7 +129,12 @@ impl SimConfig {
         check(finite_in(self.traffic_density, 0.0, 1.0), "traffic_density", self.traffic_density, "must be in [0, 1]")?;
         check(finite_in(self.accident_prob, 0.0, 1.0), "accident_prob", self.accident_prob, "must be in [0, 1]")?;
         check(finite_in(self.slow_mover_prob, 0.0, 1.0), "slow_mover_prob", self.slow_mover_prob, "must be in [0, 1]")?;
-        check(finite_in(self.traffic_speed_kmh, 1.0, 150.0), "traffic_speed_kmh", self.traffic_speed_kmh, "must be in [1, 150]")?;
+        check(
+            finite_in(self.traffic_speed_kmh, 1.0, 150.0),
+            "traffic_speed_kmh",
+            self.traffic_speed_kmh,
+            "must be in [1, 150]",
+        )?;
         check(
             finite_in(self.slow_mover_speed_kmh, 1.0, 150.0),
             "slow_mover_speed_kmh",
@@ -132,7 +143,12 @@ impl SimConfig {
         )?;
         check(self.horizon >= 1, "horizon", self.horizon, "must be at least 1 step")?;
         check(finite_in(self.lidar_range, 1.0, 500.0), "lidar_range", self.lidar_range, "must be in [1, 500] m")?;
-        check(finite_in(self.ego_max_speed_kmh, 1.0, 250.0), "ego_max_speed_kmh", self.ego_max_speed_kmh, "must be in [1, 250]")?;
+        check(
+            finite_in(self.ego_max_speed_kmh, 1.0, 250.0),
+            "ego_max_speed_kmh",
+            self.ego_max_speed_kmh,
+            "must be in [1, 250]",
+        )?;
         check(finite_in(self.max_speed_kmh, 1.0, 250.0), "max_speed_kmh", self.max_speed_kmh, "must be in [1, 250]")?;
         for (f, v) in [
             ("driving_reward", self.driving_reward),

@@ -291,7 +291,8 @@ impl DrivingEnv {
         let loc = self.ego_loc;
         let lane = map.lane(loc.lane);
         let half = 0.5 * self.params.length;
-        let eo = Occupant { lane: loc.lane, s: loc.s, half_len: half, speed: self.ego.speed, who: Occ::Ego, overlap: false };
+        let eo =
+            Occupant { lane: loc.lane, s: loc.s, half_len: half, speed: self.ego.speed, who: Occ::Ego, overlap: false };
         self.index.push(eo);
         let reach = 0.5 * lane.width - 0.5 * self.params.width;
         for (side, nb) in [(1.0, lane.left), (-1.0, lane.right)] {
@@ -397,7 +398,8 @@ impl DrivingEnv {
         let crash_vehicle = self.traffic.iter().any(|v| v.active && ego_box.overlaps(&v.obb()));
         let crash_object = self.scene.objects.iter().any(|o| ego_box.overlaps(&o.obb));
         let hint = self.ego_loc.lane;
-        let out_of_road = !map.on_road(self.ego.pose.pos, hint) || ego_box.corners().iter().any(|c| !map.on_road(*c, hint));
+        let out_of_road =
+            !map.on_road(self.ego.pose.pos, hint) || ego_box.corners().iter().any(|c| !map.on_road(*c, hint));
         let last_road = self.route_k + 1 == map.route.roads.len();
         let success = last_road && self.progress >= map.route.length - ARRIVAL_MARGIN;
         let timeout = self.steps >= self.cfg.horizon;
@@ -433,7 +435,8 @@ impl DrivingEnv {
         } else if i.crash_object {
             -c.crash_object_penalty
         } else {
-            c.driving_reward * (self.progress - last_progress) + c.speed_reward * (self.ego.speed * 3.6 / c.max_speed_kmh)
+            c.driving_reward * (self.progress - last_progress)
+                + c.speed_reward * (self.ego.speed * 3.6 / c.max_speed_kmh)
         }
     }
 
@@ -447,13 +450,7 @@ impl DrivingEnv {
         }
         let reward = self.reward(last);
         let terminated = info.success || info.crash() || info.out_of_road;
-        StepOutcome {
-            reward: reward as f32,
-            cost: info.cost,
-            terminated,
-            truncated: info.timeout && !terminated,
-            info,
-        }
+        StepOutcome { reward: reward as f32, cost: info.cost, terminated, truncated: info.timeout && !terminated, info }
     }
 
     /// Write the observation of the current state (and current, possibly tampered,

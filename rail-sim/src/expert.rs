@@ -77,9 +77,9 @@ impl Expert {
         let v = ego.speed;
         let (s, _) = map.lane(nb).geom.frenet(ego.pose.pos);
         let index = env.lane_index();
-        let front = self.leader(map, index, nb, s).is_none_or(|n| {
-            n.dist - half >= (0.5 * v + 1.5 * (v - n.speed).max(0.0)).max(5.0)
-        });
+        let front = self
+            .leader(map, index, nb, s)
+            .is_none_or(|n| n.dist - half >= (0.5 * v + 1.5 * (v - n.speed).max(0.0)).max(5.0));
         let back = index.follower(map, nb, s, Occ::Ego, 60.0).is_none_or(|n| {
             let moving = !matches!(n.who, Some(Occ::Object(_)));
             let need = if moving { (0.6 * n.speed + 2.0 * (n.speed - v).max(0.0)).max(5.0) } else { 1.0 };

@@ -94,9 +94,7 @@ impl Reference {
     pub fn heading(&self, s: f64) -> f64 {
         match *self {
             Reference::Line { dir, .. } => dir.angle(),
-            Reference::Arc { radius, start_angle, turn, .. } => {
-                wrap(start_angle + turn * s / radius + turn * PI / 2.0)
-            }
+            Reference::Arc { radius, start_angle, turn, .. } => wrap(start_angle + turn * s / radius + turn * PI / 2.0),
         }
     }
 
@@ -154,9 +152,7 @@ impl Reference {
     /// The parallel reference line at lateral offset `l` (left positive).
     pub fn offset(&self, l: f64) -> Reference {
         match *self {
-            Reference::Line { start, dir, length } => {
-                Reference::Line { start: start + dir.perp() * l, dir, length }
-            }
+            Reference::Line { start, dir, length } => Reference::Line { start: start + dir.perp() * l, dir, length },
             Reference::Arc { center, radius, start_angle, sweep, turn } => {
                 Reference::Arc { center, radius: radius - turn * l, start_angle, sweep, turn }
             }
@@ -231,7 +227,10 @@ mod tests {
 
     #[test]
     fn frame_matches_point_and_heading() {
-        for r in [Reference::line(Pose::new(1.0, 2.0, 0.3), 20.0), Reference::arc(Pose::new(1.0, 2.0, 0.3), 15.0, 1.5, false)] {
+        for r in [
+            Reference::line(Pose::new(1.0, 2.0, 0.3), 20.0),
+            Reference::arc(Pose::new(1.0, 2.0, 0.3), 15.0, 1.5, false),
+        ] {
             let (p, d, h) = r.frame(7.0, 0.8);
             assert!((p - r.point(7.0, 0.8)).norm() < 1e-12);
             assert!(close(h, r.heading(7.0)));

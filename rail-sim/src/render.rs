@@ -66,7 +66,12 @@ fn header(out: &mut String, map: &Map, extra: &[V2]) {
         w,
         h
     );
-    let _ = writeln!(out, r##"<rect x="{:.2}" y="{:.2}" width="{w:.2}" height="{h:.2}" fill="#3c6e3c"/>"##, lo.x - m, -hi.y - m);
+    let _ = writeln!(
+        out,
+        r##"<rect x="{:.2}" y="{:.2}" width="{w:.2}" height="{h:.2}" fill="#3c6e3c"/>"##,
+        lo.x - m,
+        -hi.y - m
+    );
 }
 
 /// The road network: surfaces, junction areas, lane lines and the route's destination.
@@ -95,13 +100,18 @@ pub fn draw_map(out: &mut String, map: &Map) {
             if nb.is_some() && side > 0.0 {
                 continue;
             }
-            let _ = writeln!(out, r#"<polyline points="{}" style="{style}"/>"#, points(&samples(&lane.geom, side * hw)));
+            let _ =
+                writeln!(out, r#"<polyline points="{}" style="{style}"/>"#, points(&samples(&lane.geom, side * hw)));
         }
     }
     if let Some(&last) = map.route.roads.last() {
         let l0 = map.lane(map.roads[last as usize].lanes[0]);
         let p = l0.geom.end_pose().pos;
-        let _ = writeln!(out, r#"<circle cx="{:.2}" cy="{:.2}" r="2.5" style="fill:none;stroke:#ff0;stroke-width:0.6"/>"#, p.x, -p.y);
+        let _ = writeln!(
+            out,
+            r#"<circle cx="{:.2}" cy="{:.2}" r="2.5" style="fill:none;stroke:#ff0;stroke-width:0.6"/>"#,
+            p.x, -p.y
+        );
     }
 }
 
@@ -132,7 +142,11 @@ pub fn draw_actors(out: &mut String, env: &DrivingEnv, lidar: bool) {
         for (k, r) in env.scan().iter().enumerate().take(LIDAR_BEAMS) {
             let a = ego.pose.heading + 2.0 * core::f64::consts::PI * k as f64 / LIDAR_BEAMS as f64;
             let end = ego.pose.pos + V2::from_angle(a) * (*r as f64 * range);
-            let style = if *r < 1.0 { "stroke:#f33;stroke-width:0.12" } else { "stroke:#fff;stroke-opacity:0.15;stroke-width:0.06" };
+            let style = if *r < 1.0 {
+                "stroke:#f33;stroke-width:0.12"
+            } else {
+                "stroke:#fff;stroke-opacity:0.15;stroke-width:0.06"
+            };
             let _ = writeln!(
                 out,
                 r#"<line x1="{:.2}" y1="{:.2}" x2="{:.2}" y2="{:.2}" style="{style}"/>"#,

@@ -172,7 +172,10 @@ impl LaneIndex {
             self.start[i + 1] += self.start[i];
         }
         self.sorted.clear();
-        self.sorted.resize(self.entries.len(), Occupant { lane: 0, s: 0.0, half_len: 0.0, speed: 0.0, who: Occ::Ego, overlap: false });
+        self.sorted.resize(
+            self.entries.len(),
+            Occupant { lane: 0, s: 0.0, half_len: 0.0, speed: 0.0, who: Occ::Ego, overlap: false },
+        );
         self.cursor.clear();
         self.cursor.extend_from_slice(&self.start[..n]);
         for o in &self.entries {
@@ -446,13 +449,9 @@ impl TrafficModel {
             if let Some(ofv0) = of.who.and_then(|w| desired_speed(veh, w, ego_v0)) {
                 let my_gap = of.dist - half;
                 let before = idm(&self.idm, of.speed, ofv0, Some((my_gap.max(0.1), of.speed - me.speed)));
-                let after_lead = index.leader(map, me.lane, me.s, id, LOOKAHEAD, |l| map.lane(l).successors.first().copied());
-                let after = idm(
-                    &self.idm,
-                    of.speed,
-                    ofv0,
-                    after_lead.map(|n| (n.dist + of.dist, of.speed - n.speed)),
-                );
+                let after_lead =
+                    index.leader(map, me.lane, me.s, id, LOOKAHEAD, |l| map.lane(l).successors.first().copied());
+                let after = idm(&self.idm, of.speed, ofv0, after_lead.map(|n| (n.dist + of.dist, of.speed - n.speed)));
                 old_gain = after - before;
             }
         }

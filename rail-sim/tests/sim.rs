@@ -98,7 +98,16 @@ fn idm_follower_settles_at_the_equilibrium_gap() {
     // Equilibrium of IDM at speed v behind a leader at v: s = s*(v, 0) / sqrt(1 - (v/v0)^10).
     let v: f64 = 5.0;
     let expect = idm_desired_gap(&p, v, 0.0) / (1.0 - (v / 8.33f64).powi(10)).sqrt();
-    assert!((t[0].speed - v).abs() < 0.05, "speeds {} {} lanes {} {} s {} {}", t[0].speed, t[1].speed, t[0].lane, t[1].lane, t[0].s, t[1].s);
+    assert!(
+        (t[0].speed - v).abs() < 0.05,
+        "speeds {} {} lanes {} {} s {} {}",
+        t[0].speed,
+        t[1].speed,
+        t[0].lane,
+        t[1].lane,
+        t[0].s,
+        t[1].s
+    );
     assert!((gap(&t[0], &t[1]) - expect).abs() < 0.3, "gap {} vs {expect}", gap(&t[0], &t[1]));
 }
 
@@ -154,7 +163,8 @@ fn lidar_reads_an_object_at_a_known_distance() {
     env.reset(4, &mut obs);
     let ego = env.ego().pose;
     let lane = env.ego_location().lane;
-    let car = StaticObject::new(ObjectKind::BrokenDownCar, Pose { pos: ego.offset(25.0, 0.0), heading: ego.heading }, lane);
+    let car =
+        StaticObject::new(ObjectKind::BrokenDownCar, Pose { pos: ego.offset(25.0, 0.0), heading: ego.heading }, lane);
     env.set_objects(vec![car]);
     // From the ego's centre to the car's rear face: 25 - 4.515 / 2.
     let expect = (25.0 - 0.5 * 4.515) / 60.0;
@@ -184,7 +194,11 @@ fn reward_sums_progress_and_speed_on_a_straight() {
     }
     // The first straight runs along +x, so progress is the x distance travelled.
     let progress = env.ego().pose.pos.x - x0;
-    assert!((total - (cfg.driving_reward * progress + speed_term)).abs() < 1e-3, "{total} vs {}", progress + speed_term);
+    assert!(
+        (total - (cfg.driving_reward * progress + speed_term)).abs() < 1e-3,
+        "{total} vs {}",
+        progress + speed_term
+    );
     assert!(env.info().route_completion > 0.0);
 }
 

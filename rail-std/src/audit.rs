@@ -550,12 +550,8 @@ fn read_inner<R: Read, const K: usize>(
     for_each_line(input, path, |line, offset, body, complete| {
         if format == LogFormat::Csv && line == 1 {
             if !complete && csv_header::<K>().join(",").as_bytes().starts_with(body) {
-                out.truncated_tail = Some(TruncatedTail {
-                    line,
-                    offset,
-                    bytes: body.len() as u64,
-                    reason: "torn CSV header".into(),
-                });
+                out.truncated_tail =
+                    Some(TruncatedTail { line, offset, bytes: body.len() as u64, reason: "torn CSV header".into() });
                 return Ok(());
             }
             return check_header::<K>(body, path);
@@ -564,9 +560,7 @@ fn read_inner<R: Read, const K: usize>(
             return Ok(());
         }
         let parsed = match format {
-            LogFormat::JsonLines => {
-                std::str::from_utf8(body).map_err(|e| e.to_string()).and_then(from_json_line::<K>)
-            }
+            LogFormat::JsonLines => std::str::from_utf8(body).map_err(|e| e.to_string()).and_then(from_json_line::<K>),
             LogFormat::Csv => parse_csv_fields(body).and_then(|f| csv_parse::<K>(&f)),
         };
         match parsed {

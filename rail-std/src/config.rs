@@ -713,7 +713,10 @@ impl ConfigFile {
             (model_file::load::<N>(&path).map_err(Bad::Model)?, "ood.model")
         } else if let Some(inl) = &o.inline {
             if inl.mean.len() != N {
-                return Err(bad("ood.inline.mean", format!("has {} values, expected {N} (one per beam)", inl.mean.len())));
+                return Err(bad(
+                    "ood.inline.mean",
+                    format!("has {} values, expected {N} (one per beam)", inl.mean.len()),
+                ));
             }
             if inl.whitening.len() != N {
                 return Err(bad("ood.inline.whitening", format!("has {} rows, expected {N}", inl.whitening.len())));
@@ -775,7 +778,10 @@ impl ConfigFile {
         let theta0: [[f32; 3]; ARMS] = core::array::from_fn(|k| b.arms[k].theta0());
         let s = &self.shields;
         let shields = StandardShields {
-            steering_guard: SteeringGuard { wheelbase: s.steering_guard.wheelbase, max_steer: s.steering_guard.max_steer },
+            steering_guard: SteeringGuard {
+                wheelbase: s.steering_guard.wheelbase,
+                max_steer: s.steering_guard.max_steer,
+            },
             brake_bias: rail_core::BrakeBias,
             speed_cap: SpeedCap { v_high: s.speed_cap.v_high, v_low: s.speed_cap.v_low, k_p: s.speed_cap.k_p },
         };
@@ -888,7 +894,8 @@ pub fn parse<const N: usize>(text: &str, path: &Path) -> Result<LoadedConfig<N>,
             reason: "the file does not end with a newline, so it may be truncated (end the last line with a newline if it is complete)".into(),
         });
     }
-    let de = toml::Deserializer::parse(text).map_err(|e| parse_err(String::new(), e.span(), e.message().to_string()))?;
+    let de =
+        toml::Deserializer::parse(text).map_err(|e| parse_err(String::new(), e.span(), e.message().to_string()))?;
     let file: ConfigFile = serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
         let key = if key == "." { String::new() } else { key };
@@ -910,8 +917,12 @@ impl ConfigFile {
         let line = |key: &str| text.and_then(|t| locate(t, key));
         match self.build::<N>(base) {
             Ok((config, shields)) => Ok(LoadedConfig { config, shields, file: self, path: path.to_owned() }),
-            Err(Bad::Key(key, reason)) => Err(ConfigFileError::Invalid { path: path.to_owned(), line: line(&key), key, reason }),
-            Err(Bad::Model(source)) => Err(ConfigFileError::Model { path: path.to_owned(), line: line("ood.model"), source }),
+            Err(Bad::Key(key, reason)) => {
+                Err(ConfigFileError::Invalid { path: path.to_owned(), line: line(&key), key, reason })
+            }
+            Err(Bad::Model(source)) => {
+                Err(ConfigFileError::Model { path: path.to_owned(), line: line("ood.model"), source })
+            }
         }
     }
 }

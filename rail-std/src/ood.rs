@@ -302,9 +302,8 @@ impl<const N: usize> OodCalibration<N> {
         let eigen_range = [eig.min(), eig.max()];
         let chol = s.cholesky().ok_or(CalibrationError::NotPositiveDefinite { eps })?;
         let l = chol.l();
-        let w = l
-            .solve_lower_triangular(&DMatrix::identity(N, N))
-            .ok_or(CalibrationError::NotPositiveDefinite { eps })?;
+        let w =
+            l.solve_lower_triangular(&DMatrix::identity(N, N)).ok_or(CalibrationError::NotPositiveDefinite { eps })?;
         let mut rows = Box::new([[0.0f32; N]; N]);
         for (i, row) in rows.iter_mut().enumerate() {
             for (j, x) in row.iter_mut().enumerate().take(i + 1) {
@@ -410,8 +409,9 @@ mod tests {
         for i in 0..6 {
             assert!((all.mean()[i] - mean[i]).abs() < 1e-12);
             for j in 0..6 {
-                let c: f64 = scans.iter().map(|s| (f64::from(s[i]) - mean[i]) * (f64::from(s[j]) - mean[j])).sum::<f64>()
-                    / (n - 1.0);
+                let c: f64 =
+                    scans.iter().map(|s| (f64::from(s[i]) - mean[i]) * (f64::from(s[j]) - mean[j])).sum::<f64>()
+                        / (n - 1.0);
                 assert!((cov[(i, j)] - c).abs() < 1e-12, "{i},{j}");
             }
         }
@@ -436,6 +436,9 @@ mod tests {
         assert!(matches!(c.whitening(0.0), Err(CalibrationError::NotPositiveDefinite { .. })));
         assert!(c.whitening(1e-4).is_ok());
         let opts = CalibrationOptions { target_fpr: 1.5, ..Default::default() };
-        assert!(matches!(c.finish(&[[0.5; 2]; 8], &opts), Err(CalibrationError::BadOption { option: "target_fpr", .. })));
+        assert!(matches!(
+            c.finish(&[[0.5; 2]; 8], &opts),
+            Err(CalibrationError::BadOption { option: "target_fpr", .. })
+        ));
     }
 }

@@ -135,7 +135,9 @@ pub fn first_difference<const K: usize>(
         ("executed", recorded.executed, replayed.executed),
     ];
     for (n, a, b) in actions {
-        if let Some(d) = f(&format!("{n}.steer"), a.steer, b.steer).or_else(|| f(&format!("{n}.accel"), a.accel, b.accel)) {
+        if let Some(d) =
+            f(&format!("{n}.steer"), a.steer, b.steer).or_else(|| f(&format!("{n}.accel"), a.accel, b.accel))
+        {
             return Some(d);
         }
     }

@@ -123,7 +123,13 @@ impl<const K: usize> fmt::Display for LogSummary<K> {
         let widest = self.irs_histogram.iter().copied().max().unwrap_or(1).max(1);
         for (i, c) in self.irs_histogram.iter().enumerate() {
             let bar = "#".repeat((40 * c).div_ceil(widest));
-            writeln!(f, "  [{:.1}, {:.1}{} {c:>7}  {bar}", i as f32 / 10.0, (i + 1) as f32 / 10.0, if i == 9 { "]" } else { ")" })?;
+            writeln!(
+                f,
+                "  [{:.1}, {:.1}{} {c:>7}  {bar}",
+                i as f32 / 10.0,
+                (i + 1) as f32 / 10.0,
+                if i == 9 { "]" } else { ")" }
+            )?;
         }
         writeln!(f, "\nDominant cue (ticks with IRS > 0)")?;
         let risky: usize = self.dominant.iter().sum();

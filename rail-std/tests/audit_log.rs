@@ -2,9 +2,7 @@
 //! malformed lines, and append safety.
 
 use rail_core::{AuditRecord, Rail, RailConfig};
-use rail_std::audit::{
-    read_log, read_log_file, repair_torn_tail, AuditWriter, LogError, LogFormat, ReadMode,
-};
+use rail_std::audit::{read_log, read_log_file, repair_torn_tail, AuditWriter, LogError, LogFormat, ReadMode};
 use rail_std::float::same_bits;
 use rail_std::replay::first_difference;
 use rail_std::synth;
@@ -75,8 +73,9 @@ fn a_log_cut_at_any_byte_keeps_every_complete_record_and_says_where_the_tail_is(
     let recs = drive_records(6);
     for format in [LogFormat::JsonLines, LogFormat::Csv] {
         let bytes = encode(&recs, format);
-        let starts: Vec<usize> =
-            std::iter::once(0).chain(bytes.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i + 1)).collect();
+        let starts: Vec<usize> = std::iter::once(0)
+            .chain(bytes.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i + 1))
+            .collect();
         for cut in 0..=bytes.len() {
             let got = read_log::<_, 9>(&bytes[..cut], format, ReadMode::Strict)
                 .unwrap_or_else(|e| panic!("{format:?} cut at {cut}: {e}"));
@@ -86,7 +85,10 @@ fn a_log_cut_at_any_byte_keeps_every_complete_record_and_says_where_the_tail_is(
             let whole = complete.saturating_sub(header);
             let at_line_end = starts.contains(&cut);
             // A final line cut exactly before its newline is still a whole record.
-            assert!(got.records.len() == whole || (!at_line_end && got.records.len() == whole + 1), "{format:?} cut {cut}");
+            assert!(
+                got.records.len() == whole || (!at_line_end && got.records.len() == whole + 1),
+                "{format:?} cut {cut}"
+            );
             assert_same(&recs[..got.records.len()], &got.records);
             match &got.truncated_tail {
                 Some(t) => {
@@ -129,7 +131,8 @@ fn a_malformed_line_in_the_middle_is_an_error_naming_line_and_byte() {
     assert!(e.to_string().starts_with("<stream>:1: byte 0: missing field"), "{e}");
     let e = read_log::<_, 9>(&b"tick,irs\n"[..], LogFormat::Csv, ReadMode::Strict).unwrap_err();
     assert!(matches!(e, LogError::Header { .. }), "{e}");
-    let e = read_log::<_, 4>(&encode(&recs, LogFormat::JsonLines)[..], LogFormat::JsonLines, ReadMode::Strict).unwrap_err();
+    let e =
+        read_log::<_, 4>(&encode(&recs, LogFormat::JsonLines)[..], LogFormat::JsonLines, ReadMode::Strict).unwrap_err();
     assert!(e.to_string().contains("`scores` has 9 values, expected 4"), "{e}");
 }
 

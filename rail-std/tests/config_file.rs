@@ -29,7 +29,10 @@ fn the_empty_file_and_the_default_file_are_rail_cores_defaults() {
     let back = config::load(&p).unwrap();
     assert_eq!(back.config, RailConfig::<72>::default(), "{text}");
     assert_eq!(back.file, ConfigFile::default());
-    assert!(text.contains("[bandit]") && text.contains("horizon = 20") && text.contains("shield = \"brake_bias\""), "{text}");
+    assert!(
+        text.contains("[bandit]") && text.contains("horizon = 20") && text.contains("shield = \"brake_bias\""),
+        "{text}"
+    );
 }
 
 #[test]
@@ -198,4 +201,3 @@ fn a_failed_save_keeps_the_existing_file() {
     assert!(e.to_string().contains("rail.toml/x.toml"), "{e}");
     assert_eq!(std::fs::read(&p).unwrap(), before);
 }
-

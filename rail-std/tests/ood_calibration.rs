@@ -74,7 +74,8 @@ fn false_positive_rate_holds_on_fresh_clean_scans_and_spoofs_are_detected() {
     let fpr = CalibrationReport::detection_rate(&f.model, &fresh);
     assert!((fpr - 0.01).abs() < 0.006, "fresh FPR {fpr}");
     // A spoofer placing a phantom object 3 m away (0.05 of 60 m) over a 15 degree sector.
-    let shifted: Vec<_> = fresh.iter().enumerate().map(|(i, s)| SyntheticLidar::spoof_sector(s, i % N, 3, 0.05)).collect();
+    let shifted: Vec<_> =
+        fresh.iter().enumerate().map(|(i, s)| SyntheticLidar::spoof_sector(s, i % N, 3, 0.05)).collect();
     let det = f.report.measure_shifted(&f.model, &shifted);
     assert!(det > 0.99, "detection {det}");
     assert_eq!(f.report.detection_rate_shifted, Some(det));

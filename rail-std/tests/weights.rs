@@ -72,6 +72,15 @@ fn samples_from_a_log_label_ticks_before_a_takeover() {
     let labels: Vec<(f32, bool)> = s.iter().map(|x| (x.cues[0], x.incident)).collect();
     assert_eq!(
         labels,
-        vec![(0.1, false), (0.2, false), (0.3, false), (0.4, true), (0.5, true), (0.8, false), (0.9, false), (1.0, false)]
+        vec![
+            (0.1, false),
+            (0.2, false),
+            (0.3, false),
+            (0.4, true),
+            (0.5, true),
+            (0.8, false),
+            (0.9, false),
+            (1.0, false)
+        ]
     );
 }

@@ -15,13 +15,7 @@ use std::time::Duration;
 fn batch(n: usize, od: usize, ad: usize) -> Batch {
     let mut r = rng_for(0, 0);
     let mut b = Batch::with_capacity(n, od, ad);
-    for v in b
-        .obs
-        .iter_mut()
-        .chain(b.next_obs.iter_mut())
-        .chain(b.actions.iter_mut())
-        .chain(b.rewards.iter_mut())
-    {
+    for v in b.obs.iter_mut().chain(b.next_obs.iter_mut()).chain(b.actions.iter_mut()).chain(b.rewards.iter_mut()) {
         *v = r.random_range(-1.0..1.0);
     }
     b
@@ -29,25 +23,17 @@ fn batch(n: usize, od: usize, ad: usize) -> Batch {
 
 fn updates(c: &mut Criterion) {
     let mut g = c.benchmark_group("sac_update");
-    g.sample_size(10)
-        .warm_up_time(Duration::from_secs(2))
-        .measurement_time(Duration::from_secs(6));
+    g.sample_size(10).warm_up_time(Duration::from_secs(2)).measurement_time(Duration::from_secs(6));
     g.throughput(Throughput::Elements(1));
     for (od, ad) in [(3usize, 1usize), (91, 2)] {
         for bs in [256usize, 1024] {
             for threads in [1usize, 2] {
-                let mut sac = Sac::new(SacConfig {
-                    obs_dim: od,
-                    act_dim: ad,
-                    threads,
-                    ..SacConfig::default()
-                })
-                .unwrap();
+                let mut sac =
+                    Sac::new(SacConfig { obs_dim: od, act_dim: ad, threads, ..SacConfig::default() }).unwrap();
                 let b = batch(bs, od, ad);
-                g.bench_function(
-                    BenchmarkId::from_parameter(format!("b{bs}/t{threads}/obs{od}")),
-                    |bench| bench.iter(|| sac.update(&b)),
-                );
+                g.bench_function(BenchmarkId::from_parameter(format!("b{bs}/t{threads}/obs{od}")), |bench| {
+                    bench.iter(|| sac.update(&b))
+                });
             }
         }
     }

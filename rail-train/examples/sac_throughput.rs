@@ -19,11 +19,7 @@ fn cpu_s() -> f64 {
     if let Ok(rd) = std::fs::read_dir("/proc/self/task") {
         for t in rd.flatten() {
             if let Ok(s) = std::fs::read_to_string(t.path().join("schedstat")) {
-                ns += s
-                    .split_whitespace()
-                    .next()
-                    .and_then(|v| v.parse::<u64>().ok())
-                    .unwrap_or(0);
+                ns += s.split_whitespace().next().and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
             }
         }
     }
@@ -39,25 +35,12 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let threads: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1);
     let bs: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(256);
-    let mut sac = Sac::new(SacConfig {
-        threads,
-        ..SacConfig::default()
-    })
-    .expect("valid config");
-    let mut replay = Replay::new(ReplayConfig {
-        capacity: 1_000_000,
-        obs_dim: 3,
-        act_dim: 1,
-        priority: None,
-    })
-    .expect("valid config");
+    let mut sac = Sac::new(SacConfig { threads, ..SacConfig::default() }).expect("valid config");
+    let mut replay = Replay::new(ReplayConfig { capacity: 1_000_000, obs_dim: 3, act_dim: 1, priority: None })
+        .expect("valid config");
     let mut env = Pendulum::new();
     let t0 = Instant::now();
-    let warm = RunnerConfig {
-        total_steps: 1000,
-        batch_size: bs,
-        ..RunnerConfig::default()
-    };
+    let warm = RunnerConfig { total_steps: 1000, batch_size: bs, ..RunnerConfig::default() };
     sac_runner::train(&mut env, &mut sac, &mut replay, &warm, |_| {});
     let warm_s = t0.elapsed().as_secs_f64();
     let mut rng = rng_for(1, 0);
@@ -70,9 +53,7 @@ fn main() {
             let t = Instant::now();
             let mut n = 0;
             while n < 1000 && t.elapsed().as_secs_f64() < cap {
-                replay
-                    .sample(bs, &mut batch, &mut rng)
-                    .expect("filled buffer");
+                replay.sample(bs, &mut batch, &mut rng).expect("filled buffer");
                 sac.update(&batch);
                 n += 1;
             }
@@ -95,11 +76,7 @@ fn main() {
             1000.0 / t.elapsed().as_secs_f64()
         })
         .collect();
-    let round = |v: &[f64]| {
-        v.iter()
-            .map(|x| (x * 10.0).round() / 10.0)
-            .collect::<Vec<_>>()
-    };
+    let round = |v: &[f64]| v.iter().map(|x| (x * 10.0).round() / 10.0).collect::<Vec<_>>();
     println!(
         "{{\"impl\": \"rail-train\", \"threads\": {threads}, \"batch_size\": {bs}, \"warmup_1000_steps_s\": {:.1}, \"pure_train_updates_per_s\": {:?}, \"learn_loop_steps_per_s\": {:?}, \"median_pure_train_updates_per_s\": {:.1}, \"median_learn_loop_steps_per_s\": {:.1}, \"median_cpu_ms_per_update\": {:.2}}}",
         warm_s,

@@ -51,22 +51,12 @@ pub struct FileError {
 impl TensorFile {
     /// Add an f32 tensor.
     pub fn put_f32(&mut self, name: &str, shape: &[usize], data: &[f32]) {
-        self.put(
-            name,
-            Dtype::F32,
-            shape,
-            data.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        );
+        self.put(name, Dtype::F32, shape, data.iter().flat_map(|v| v.to_le_bytes()).collect());
     }
 
     /// Add an f64 tensor.
     pub fn put_f64(&mut self, name: &str, shape: &[usize], data: &[f64]) {
-        self.put(
-            name,
-            Dtype::F64,
-            shape,
-            data.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        );
+        self.put(name, Dtype::F64, shape, data.iter().flat_map(|v| v.to_le_bytes()).collect());
     }
 
     /// Add a u8 tensor.
@@ -75,29 +65,21 @@ impl TensorFile {
     }
 
     fn put(&mut self, name: &str, dtype: Dtype, shape: &[usize], bytes: Vec<u8>) {
-        self.tensors
-            .insert(name.to_string(), (dtype, shape.to_vec(), bytes));
+        self.tensors.insert(name.to_string(), (dtype, shape.to_vec(), bytes));
     }
 
     /// Write to `path` (via a temporary file and a rename).
     pub fn write(&self, path: &Path) -> Result<(), FileError> {
-        let err = |why: String| FileError {
-            path: path.display().to_string(),
-            why,
-        };
+        let err = |why: String| FileError { path: path.display().to_string(), why };
         let views = self
             .tensors
             .iter()
             .map(|(n, (d, s, b))| {
-                Ok((
-                    n.clone(),
-                    TensorView::new(*d, s.clone(), b)
-                        .map_err(|e| err(format!("tensor {n}: {e}")))?,
-                ))
+                Ok((n.clone(), TensorView::new(*d, s.clone(), b).map_err(|e| err(format!("tensor {n}: {e}")))?))
             })
             .collect::<Result<Vec<_>, FileError>>()?;
-        let bytes = safetensors::serialize(views, Some(self.meta.clone()))
-            .map_err(|e| err(format!("serialize: {e}")))?;
+        let bytes =
+            safetensors::serialize(views, Some(self.meta.clone())).map_err(|e| err(format!("serialize: {e}")))?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| err(format!("create directory: {e}")))?;
         }
@@ -108,19 +90,11 @@ impl TensorFile {
 
     /// Read `path`.
     pub fn read(path: &Path) -> Result<Self, FileError> {
-        let err = |why: String| FileError {
-            path: path.display().to_string(),
-            why,
-        };
+        let err = |why: String| FileError { path: path.display().to_string(), why };
         let bytes = std::fs::read(path).map_err(|e| err(format!("read: {e}")))?;
-        let st = SafeTensors::deserialize(&bytes)
-            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
-        let (_, header) =
-            SafeTensors::read_metadata(&bytes).map_err(|e| err(format!("header: {e}")))?;
-        let mut f = TensorFile {
-            meta: header.metadata().clone().unwrap_or_default(),
-            ..Default::default()
-        };
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| err(format!("header: {e}")))?;
+        let mut f = TensorFile { meta: header.metadata().clone().unwrap_or_default(), ..Default::default() };
         for (name, view) in st.tensors() {
             f.put(&name, view.dtype(), view.shape(), view.data().to_vec());
         }
@@ -128,18 +102,13 @@ impl TensorFile {
     }
 
     fn raw(&self, name: &str, dtype: Dtype, len: usize) -> Result<&[u8], String> {
-        let (d, shape, bytes) = self
-            .tensors
-            .get(name)
-            .ok_or_else(|| format!("missing tensor {name}"))?;
+        let (d, shape, bytes) = self.tensors.get(name).ok_or_else(|| format!("missing tensor {name}"))?;
         if *d != dtype {
             return Err(format!("tensor {name} has dtype {d:?}, expected {dtype:?}"));
         }
         let n: usize = shape.iter().product();
         if n != len {
-            return Err(format!(
-                "tensor {name} has {n} elements (shape {shape:?}), expected {len}"
-            ));
+            return Err(format!("tensor {name} has {n} elements (shape {shape:?}), expected {len}"));
         }
         Ok(bytes)
     }
@@ -169,19 +138,13 @@ impl TensorFile {
 
     /// Metadata entry `key` parsed from JSON.
     pub fn meta_json<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T, String> {
-        let s = self
-            .meta
-            .get(key)
-            .ok_or_else(|| format!("missing metadata {key}"))?;
+        let s = self.meta.get(key).ok_or_else(|| format!("missing metadata {key}"))?;
         serde_json::from_str(s).map_err(|e| format!("metadata {key}: {e}"))
     }
 
     /// Set metadata entry `key` to `value` as JSON.
     pub fn set_meta_json<T: serde::Serialize>(&mut self, key: &str, value: &T) {
-        self.meta.insert(
-            key.to_string(),
-            serde_json::to_string(value).expect("plain data serializes"),
-        );
+        self.meta.insert(key.to_string(), serde_json::to_string(value).expect("plain data serializes"));
     }
 
     /// Add every parameter of `net` under `prefix`.
@@ -216,13 +179,7 @@ fn put_adam(f: &mut TensorFile, name: &str, a: &Adam) {
     f.put_mlp(&format!("{name}.adam_v"), &a.v);
     f.set_meta_json(
         &format!("{name}.adam"),
-        &AdamMeta {
-            lr: a.lr,
-            beta1: a.beta1,
-            beta2: a.beta2,
-            eps: a.eps,
-            t: a.t,
-        },
+        &AdamMeta { lr: a.lr, beta1: a.beta1, beta2: a.beta2, eps: a.eps, t: a.t },
     );
 }
 
@@ -242,15 +199,7 @@ impl Sac {
         f.set_meta_json("config", self.config());
         f.set_meta_json("updates", &self.updates);
         f.set_meta_json("rng", &RngState::of(&self.rng));
-        f.set_meta_json(
-            "alpha_adam",
-            &(
-                self.alpha_opt.lr,
-                self.alpha_opt.t,
-                self.alpha_opt.m,
-                self.alpha_opt.v,
-            ),
-        );
+        f.set_meta_json("alpha_adam", &(self.alpha_opt.lr, self.alpha_opt.t, self.alpha_opt.m, self.alpha_opt.v));
         f.put_mlp("actor", &self.actor);
         put_adam(&mut f, "actor", &self.actor_opt);
         for (j, c) in self.critics.iter().enumerate() {
@@ -259,23 +208,14 @@ impl Sac {
             put_adam(&mut f, &format!("critic{j}"), &c.opt);
         }
         f.put_f32("log_alpha", &[1], &[self.log_alpha]);
-        f.write(path).map_err(|e| SacError::Checkpoint {
-            path: e.path,
-            why: e.why,
-        })
+        f.write(path).map_err(|e| SacError::Checkpoint { path: e.path, why: e.why })
     }
 
     /// Read an agent written by [`Sac::save`]; it continues exactly where the saved one
     /// stopped.
     pub fn load(path: &Path) -> Result<Self, SacError> {
-        let err = |why: String| SacError::Checkpoint {
-            path: path.display().to_string(),
-            why,
-        };
-        let f = TensorFile::read(path).map_err(|e| SacError::Checkpoint {
-            path: e.path,
-            why: e.why,
-        })?;
+        let err = |why: String| SacError::Checkpoint { path: path.display().to_string(), why };
+        let f = TensorFile::read(path).map_err(|e| SacError::Checkpoint { path: e.path, why: e.why })?;
         match f.meta.get("format") {
             Some(s) if s == SAC_FORMAT => {}
             other => return Err(err(format!("format {other:?}, expected {SAC_FORMAT:?}"))),
@@ -299,10 +239,7 @@ impl Sac {
         })()
         .map_err(err)?;
         if !(sac.actor.is_finite()
-            && sac
-                .critics
-                .iter()
-                .all(|c| c.net.is_finite() && c.target.is_finite())
+            && sac.critics.iter().all(|c| c.net.is_finite() && c.target.is_finite())
             && sac.log_alpha.is_finite())
         {
             return Err(err("non-finite parameters".into()));
@@ -354,22 +291,13 @@ impl Replay {
         if let Some(t) = &self.tree {
             f.put_f64("priority", &[n], &t.leaves()[..n]);
         }
-        f.write(path).map_err(|e| ReplayError::File {
-            path: e.path,
-            why: e.why,
-        })
+        f.write(path).map_err(|e| ReplayError::File { path: e.path, why: e.why })
     }
 
     /// Read a buffer written by [`Replay::save`].
     pub fn load(path: &Path) -> Result<Self, ReplayError> {
-        let err = |why: String| ReplayError::File {
-            path: path.display().to_string(),
-            why,
-        };
-        let f = TensorFile::read(path).map_err(|e| ReplayError::File {
-            path: e.path,
-            why: e.why,
-        })?;
+        let err = |why: String| ReplayError::File { path: path.display().to_string(), why };
+        let f = TensorFile::read(path).map_err(|e| ReplayError::File { path: e.path, why: e.why })?;
         match f.meta.get("format") {
             Some(s) if s == REPLAY_FORMAT => {}
             other => return Err(err(format!("format {other:?}, expected {REPLAY_FORMAT:?}"))),
@@ -380,10 +308,7 @@ impl Replay {
             || st.head >= cfg.capacity
             || (st.len < cfg.capacity && st.head != st.len % cfg.capacity)
         {
-            return Err(err(format!(
-                "inconsistent ring: len {} head {} capacity {}",
-                st.len, st.head, cfg.capacity
-            )));
+            return Err(err(format!("inconsistent ring: len {} head {} capacity {}", st.len, st.head, cfg.capacity)));
         }
         let mut r = Replay::new(cfg)?;
         let (n, od, ad) = (st.len, r.cfg.obs_dim, r.cfg.act_dim);
@@ -435,13 +360,7 @@ mod tests {
     fn batch(seed: u64) -> Batch {
         let mut r = rng_for(seed, 0);
         let mut b = Batch::with_capacity(16, 3, 1);
-        for v in b
-            .obs
-            .iter_mut()
-            .chain(b.next_obs.iter_mut())
-            .chain(b.actions.iter_mut())
-            .chain(b.rewards.iter_mut())
-        {
+        for v in b.obs.iter_mut().chain(b.next_obs.iter_mut()).chain(b.actions.iter_mut()).chain(b.rewards.iter_mut()) {
             *v = r.random_range(-1.0..1.0);
         }
         b
@@ -449,11 +368,7 @@ mod tests {
 
     #[test]
     fn resumed_agent_continues_bit_identically() {
-        let cfg = SacConfig {
-            hidden: vec![16, 16],
-            seed: 3,
-            ..SacConfig::default()
-        };
+        let cfg = SacConfig { hidden: vec![16, 16], seed: 3, ..SacConfig::default() };
         let mut a = Sac::new(cfg).unwrap();
         for s in 0..3 {
             a.update(&batch(s));
@@ -476,21 +391,10 @@ mod tests {
         std::fs::write(&p, b"not a checkpoint").unwrap();
         let e = Sac::load(&p).unwrap_err().to_string();
         assert!(e.contains("garbage") && e.contains("safetensors"), "{e}");
-        let e = Sac::load(Path::new("/nonexistent/x.safetensors"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("/nonexistent/x.safetensors") && e.contains("read"),
-            "{e}"
-        );
+        let e = Sac::load(Path::new("/nonexistent/x.safetensors")).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/x.safetensors") && e.contains("read"), "{e}");
         // A replay file is not an agent.
-        let r = Replay::new(ReplayConfig {
-            capacity: 4,
-            obs_dim: 3,
-            act_dim: 1,
-            priority: None,
-        })
-        .unwrap();
+        let r = Replay::new(ReplayConfig { capacity: 4, obs_dim: 3, act_dim: 1, priority: None }).unwrap();
         let p = tmp("replay-as-sac");
         r.save(&p).unwrap();
         let e = Sac::load(&p).unwrap_err().to_string();
@@ -499,12 +403,7 @@ mod tests {
 
     #[test]
     fn replay_round_trip_keeps_transitions_priorities_and_sampling() {
-        let cfg = ReplayConfig {
-            capacity: 5,
-            obs_dim: 3,
-            act_dim: 1,
-            priority: Some(PriorityConfig::default()),
-        };
+        let cfg = ReplayConfig { capacity: 5, obs_dim: 3, act_dim: 1, priority: Some(PriorityConfig::default()) };
         let mut r = Replay::new(cfg).unwrap();
         for i in 0..7 {
             let v = i as f32;
@@ -516,10 +415,7 @@ mod tests {
                 dominant_cue: (i % 3) as u8,
                 arm: if i % 2 == 0 { Some(i as u8) } else { None },
                 alpha: 0.05 * v,
-                flags: TransitionFlags {
-                    takeover: i == 4,
-                    ..Default::default()
-                },
+                flags: TransitionFlags { takeover: i == 4, ..Default::default() },
             };
             r.push(&Transition {
                 obs: &[v, v, v],

@@ -132,4 +132,3 @@ pub fn evaluate(
     let settings = settings.into_iter().collect::<Result<Vec<_>, _>>()?;
     Ok(EvalReport::new(ecfg.metrics.clone(), training, settings))
 }
-

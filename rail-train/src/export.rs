@@ -52,12 +52,7 @@ pub fn export_mlp<const IN: usize, const H: usize, const OUT: usize>(
     target: &mut Actor<IN, H, OUT>,
 ) -> Result<(), ExportError> {
     if actor.sizes() != [IN, H, H, 2 * OUT] {
-        return Err(ExportError::Shape {
-            got: actor.sizes(),
-            want_in: IN,
-            want_h: H,
-            want_out: OUT,
-        });
+        return Err(ExportError::Shape { got: actor.sizes(), want_in: IN, want_h: H, want_out: OUT });
     }
     let [l1, l2, l3] = [&actor.layers[0], &actor.layers[1], &actor.layers[2]];
     target
@@ -93,16 +88,10 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
     let mut mlp = Mlp {
         layers: [(IN, H), (H, H), (H, 2 * OUT)]
             .iter()
-            .map(|&(i, o)| crate::nn::Linear {
-                in_dim: i,
-                out_dim: o,
-                w: vec![],
-                b: vec![],
-            })
+            .map(|&(i, o)| crate::nn::Linear { in_dim: i, out_dim: o, w: vec![], b: vec![] })
             .collect(),
     };
-    f.get_mlp("actor", &mut mlp)
-        .map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
+    f.get_mlp("actor", &mut mlp).map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
     let mut a = Box::new(Actor::<IN, H, OUT>::ZERO);
     export_mlp(&mlp, &mut a)?;
     Ok(a)
@@ -116,28 +105,15 @@ mod tests {
 
     #[test]
     fn wrong_shape_is_refused_with_both_shapes() {
-        let sac = Sac::new(SacConfig {
-            hidden: vec![8, 8],
-            ..SacConfig::default()
-        })
-        .unwrap();
+        let sac = Sac::new(SacConfig { hidden: vec![8, 8], ..SacConfig::default() }).unwrap();
         let e = export_actor::<3, 16, 1>(&sac).unwrap_err().to_string();
-        assert!(
-            e.contains("[3, 8, 8, 2]") && e.contains("Actor<3, 16, 1>"),
-            "{e}"
-        );
+        assert!(e.contains("[3, 8, 8, 2]") && e.contains("Actor<3, 16, 1>"), "{e}");
     }
 
     #[test]
     fn small_export_matches_the_fused_network() {
-        let sac = Sac::new(SacConfig {
-            obs_dim: 4,
-            act_dim: 2,
-            hidden: vec![8, 8],
-            seed: 2,
-            ..SacConfig::default()
-        })
-        .unwrap();
+        let sac = Sac::new(SacConfig { obs_dim: 4, act_dim: 2, hidden: vec![8, 8], seed: 2, ..SacConfig::default() })
+            .unwrap();
         let a = export_actor::<4, 8, 2>(&sac).unwrap();
         let mut sac = sac;
         let mut rng = rng_for(0, 0);

@@ -18,19 +18,19 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod nn;
-pub mod rng;
-pub mod sac;
 pub mod checkpoint;
 pub mod envs;
+pub mod eval;
+pub mod metrics;
+pub mod nn;
+pub mod rail_loop;
 pub mod replay;
+pub mod rewards;
+pub mod rng;
+pub mod run_dir;
+pub mod sac;
 pub mod sac_runner;
 pub mod sumtree;
-pub mod metrics;
-pub mod rail_loop;
-pub mod rewards;
-pub mod eval;
-pub mod run_dir;
 
 pub use replay::{PriorityConfig, RailAnnotation, Replay, ReplayConfig, Transition, TransitionFlags};
 pub use sac::{Batch, Sac, SacConfig, UpdateStats};

@@ -348,7 +348,11 @@ impl EvalReport {
         let _ = writeln!(
             s,
             "training: {} env steps (data usage), {} safety violations, {} takeovers ({} ticks), {} episodes",
-            self.training.env_steps, self.training.safety_violations, self.training.takeovers, self.training.takeover_ticks, self.training.episodes
+            self.training.env_steps,
+            self.training.safety_violations,
+            self.training.takeovers,
+            self.training.takeover_ticks,
+            self.training.episodes
         );
         s
     }

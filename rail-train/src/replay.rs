@@ -169,14 +169,7 @@ pub struct PriorityConfig {
 
 impl Default for PriorityConfig {
     fn default() -> Self {
-        Self {
-            exponent: 0.6,
-            irs_weight: 1.0,
-            takeover_weight: 2.0,
-            eps: 0.01,
-            beta0: 0.4,
-            beta_steps: 30_000,
-        }
+        Self { exponent: 0.6, irs_weight: 1.0, takeover_weight: 2.0, eps: 0.01, beta0: 0.4, beta_steps: 30_000 }
     }
 }
 
@@ -242,34 +235,18 @@ impl ReplayConfig {
             return bad("capacity", "0".into(), "must be positive");
         }
         if self.obs_dim == 0 || self.act_dim == 0 {
-            return bad(
-                "obs_dim/act_dim",
-                format!("{}/{}", self.obs_dim, self.act_dim),
-                "must be positive",
-            );
+            return bad("obs_dim/act_dim", format!("{}/{}", self.obs_dim, self.act_dim), "must be positive");
         }
         if let Some(p) = &self.priority {
             let nonneg = |v: f32| v.is_finite() && v >= 0.0;
             if !(nonneg(p.exponent) && p.exponent <= 1.0) {
-                return bad(
-                    "priority.exponent",
-                    p.exponent.to_string(),
-                    "must be in [0, 1]",
-                );
+                return bad("priority.exponent", p.exponent.to_string(), "must be in [0, 1]");
             }
             if !nonneg(p.irs_weight) {
-                return bad(
-                    "priority.irs_weight",
-                    p.irs_weight.to_string(),
-                    "must be finite and >= 0",
-                );
+                return bad("priority.irs_weight", p.irs_weight.to_string(), "must be finite and >= 0");
             }
             if !nonneg(p.takeover_weight) {
-                return bad(
-                    "priority.takeover_weight",
-                    p.takeover_weight.to_string(),
-                    "must be finite and >= 0",
-                );
+                return bad("priority.takeover_weight", p.takeover_weight.to_string(), "must be finite and >= 0");
             }
             if !(p.eps.is_finite() && p.eps > 0.0) {
                 return bad("priority.eps", p.eps.to_string(), "must be finite and > 0");
@@ -403,11 +380,7 @@ impl Replay {
                 self.policy_action[i * ad..(i + 1) * ad].copy_from_slice(r.policy_action);
                 self.shield_action[i * ad..(i + 1) * ad].copy_from_slice(r.shield_action);
                 // Risk is stored saturated to [0, 1]: a NaN IRS counts as maximal risk.
-                self.irs[i] = if r.irs.is_nan() {
-                    1.0
-                } else {
-                    r.irs.clamp(0.0, 1.0)
-                };
+                self.irs[i] = if r.irs.is_nan() { 1.0 } else { r.irs.clamp(0.0, 1.0) };
                 self.cues[i * NUM_CUES..(i + 1) * NUM_CUES].copy_from_slice(&r.cues);
                 self.dominant_cue[i] = r.dominant_cue;
                 self.arm[i] = r.arm.unwrap_or(NO_ARM);
@@ -422,20 +395,12 @@ impl Replay {
                 self.dominant_cue[i] = 0;
                 self.arm[i] = NO_ARM;
                 self.alpha[i] = 0.0;
-                self.flags[i] = TransitionFlags {
-                    safety_event: t.cost > 0.0,
-                    ..Default::default()
-                }
-                .to_bits();
+                self.flags[i] = TransitionFlags { safety_event: t.cost > 0.0, ..Default::default() }.to_bits();
             }
         }
         if let Some(tree) = self.tree.as_mut() {
-            let p = self
-                .cfg
-                .priority
-                .as_ref()
-                .map(|c| priority(c, self.max_td, self.irs[i], self.flags[i]))
-                .unwrap_or(1.0);
+            let p =
+                self.cfg.priority.as_ref().map(|c| priority(c, self.max_td, self.irs[i], self.flags[i])).unwrap_or(1.0);
             tree.set(i, p);
         }
         self.head = (self.head + 1) % self.cfg.capacity;
@@ -446,17 +411,9 @@ impl Replay {
 
     /// Fill `batch` with `size` transitions drawn with `rng` (uniform or prioritized),
     /// with their importance weights and slots.
-    pub fn sample<R: Rng + ?Sized>(
-        &mut self,
-        size: usize,
-        batch: &mut Batch,
-        rng: &mut R,
-    ) -> Result<(), ReplayError> {
+    pub fn sample<R: Rng + ?Sized>(&mut self, size: usize, batch: &mut Batch, rng: &mut R) -> Result<(), ReplayError> {
         if self.len == 0 || size == 0 {
-            return Err(ReplayError::NotEnough {
-                want: size,
-                have: self.len,
-            });
+            return Err(ReplayError::NotEnough { want: size, have: self.len });
         }
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
         batch.resize(size, od, ad);
@@ -490,8 +447,7 @@ impl Replay {
         for k in 0..size {
             let i = batch.indices[k];
             batch.obs[k * od..(k + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
-            batch.next_obs[k * od..(k + 1) * od]
-                .copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            batch.next_obs[k * od..(k + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             batch.actions[k * ad..(k + 1) * ad].copy_from_slice(&self.action[i * ad..(i + 1) * ad]);
             batch.rewards[k] = self.reward[i];
             batch.terminated[k] = self.terminated[i] as f32;
@@ -543,10 +499,7 @@ impl Replay {
 
 fn priority(cfg: &PriorityConfig, td: f32, irs: f32, flags: u8) -> f64 {
     let takeover = TransitionFlags::from_bits(flags).takeover as u8 as f64;
-    let base = td as f64
-        + cfg.irs_weight as f64 * irs as f64
-        + cfg.takeover_weight as f64 * takeover
-        + cfg.eps as f64;
+    let base = td as f64 + cfg.irs_weight as f64 * irs as f64 + cfg.takeover_weight as f64 * takeover + cfg.eps as f64;
     base.powf(cfg.exponent as f64)
 }
 
@@ -556,12 +509,7 @@ mod tests {
     use crate::rng::rng_for;
 
     fn cfg(cap: usize, prio: bool) -> ReplayConfig {
-        ReplayConfig {
-            capacity: cap,
-            obs_dim: 2,
-            act_dim: 1,
-            priority: prio.then(PriorityConfig::default),
-        }
+        ReplayConfig { capacity: cap, obs_dim: 2, act_dim: 1, priority: prio.then(PriorityConfig::default) }
     }
 
     fn push_plain(r: &mut Replay, v: f32) -> usize {
@@ -611,15 +559,9 @@ mod tests {
                 rail: None,
             })
             .unwrap_err();
-        assert!(
-            e.to_string().contains("obs has length 1, expected 2"),
-            "{e}"
-        );
+        assert!(e.to_string().contains("obs has length 1, expected 2"), "{e}");
         let e = Replay::new(ReplayConfig {
-            priority: Some(PriorityConfig {
-                eps: 0.0,
-                ..Default::default()
-            }),
+            priority: Some(PriorityConfig { eps: 0.0, ..Default::default() }),
             ..cfg(3, true)
         })
         .unwrap_err();
@@ -627,10 +569,7 @@ mod tests {
     }
 
     fn push_risky(r: &mut Replay, irs: f32, takeover: bool) -> usize {
-        let flags = TransitionFlags {
-            takeover,
-            ..Default::default()
-        };
+        let flags = TransitionFlags { takeover, ..Default::default() };
         let ann = RailAnnotation {
             policy_action: &[0.5],
             shield_action: &[0.25],
@@ -661,11 +600,7 @@ mod tests {
         let take = push_risky(&mut r, 0.0, true);
         // Same TD error for all three.
         r.update_priorities(&[calm, near, take], &[0.0, 0.0, 0.0]);
-        let (pc, pn, pt) = (
-            r.probability(calm),
-            r.probability(near),
-            r.probability(take),
-        );
+        let (pc, pn, pt) = (r.probability(calm), r.probability(near), r.probability(take));
         assert!(pt > pn && pn > pc && pc > 0.0, "{pt} {pn} {pc}");
         // Hand-computed: (0 + 0.01)^0.6, (0.7 + 0.01)^0.6, (2 + 0.01)^0.6.
         let t = r.tree.as_ref().unwrap();
@@ -706,11 +641,7 @@ mod tests {
         // Importance weights proportional to (N P(i))^-beta, beta read before the draw.
         let beta = r.beta() as f64;
         r.sample(16, &mut b, &mut rng).unwrap();
-        let raw: Vec<f64> = b
-            .indices
-            .iter()
-            .map(|&i| (4.0 * r.probability(i)).powf(-beta))
-            .collect();
+        let raw: Vec<f64> = b.indices.iter().map(|&i| (4.0 * r.probability(i)).powf(-beta)).collect();
         let maxraw = raw.iter().cloned().fold(0.0, f64::max);
         for (w, raw) in b.weights.iter().zip(raw) {
             assert!((*w as f64 - raw / maxraw).abs() < 1e-5);
@@ -720,10 +651,7 @@ mod tests {
     #[test]
     fn beta_anneals_to_one() {
         let mut r = Replay::new(ReplayConfig {
-            priority: Some(PriorityConfig {
-                beta_steps: 10,
-                ..Default::default()
-            }),
+            priority: Some(PriorityConfig { beta_steps: 10, ..Default::default() }),
             ..cfg(4, true)
         })
         .unwrap();

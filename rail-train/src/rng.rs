@@ -39,11 +39,7 @@ pub struct RngState {
 impl RngState {
     /// Snapshot of `rng`.
     pub fn of(rng: &TrainRng) -> Self {
-        Self {
-            seed: rng.get_seed(),
-            stream: rng.get_stream(),
-            word_pos: rng.get_word_pos(),
-        }
+        Self { seed: rng.get_seed(), stream: rng.get_stream(), word_pos: rng.get_word_pos() }
     }
 
     /// A generator at exactly this position.

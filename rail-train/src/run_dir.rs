@@ -107,7 +107,11 @@ impl RunDir {
     /// Append one JSON line to `metrics.jsonl`.
     pub fn append_progress<T: serde::Serialize>(&self, line: &T) -> Result<(), RunDirError> {
         let p = self.file("metrics.jsonl");
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&p).map_err(|e| ferr(&p, format!("open: {e}")))?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&p)
+            .map_err(|e| ferr(&p, format!("open: {e}")))?;
         let s = serde_json::to_string(line).map_err(|e| ferr(&p, e))?;
         writeln!(f, "{s}").map_err(|e| ferr(&p, format!("append: {e}")))
     }

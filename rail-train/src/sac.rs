@@ -118,16 +118,8 @@ pub enum SacError {
 impl SacConfig {
     /// Check every field once; the update loop then trusts them.
     pub fn validate(&self) -> Result<(), SacError> {
-        fn bad(
-            field: &'static str,
-            value: impl core::fmt::Display,
-            why: &'static str,
-        ) -> Result<(), SacError> {
-            Err(SacError::Config {
-                field,
-                value: value.to_string(),
-                why,
-            })
+        fn bad(field: &'static str, value: impl core::fmt::Display, why: &'static str) -> Result<(), SacError> {
+            Err(SacError::Config { field, value: value.to_string(), why })
         }
         if self.obs_dim == 0 {
             return bad("obs_dim", self.obs_dim, "must be positive");
@@ -136,17 +128,9 @@ impl SacConfig {
             return bad("act_dim", self.act_dim, "must be positive");
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(
-                "hidden",
-                format!("{:?}", self.hidden),
-                "needs at least one layer, all widths positive",
-            );
+            return bad("hidden", format!("{:?}", self.hidden), "needs at least one layer, all widths positive");
         }
-        for (f, v) in [
-            ("actor_lr", self.actor_lr),
-            ("critic_lr", self.critic_lr),
-            ("alpha_lr", self.alpha_lr),
-        ] {
+        for (f, v) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr), ("alpha_lr", self.alpha_lr)] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(f, v, "must be finite and positive");
             }
@@ -295,27 +279,13 @@ impl CriticSlot {
         self.q.resize(rows, 0.0);
         let inv_b = 1.0 / rows as f32;
         let mut loss = 0.0f64;
-        for ((((&q, &y), &w), dq), td) in q
-            .iter()
-            .zip(y)
-            .zip(w)
-            .zip(self.dq.iter_mut())
-            .zip(self.q.iter_mut())
-        {
+        for ((((&q, &y), &w), dq), td) in q.iter().zip(y).zip(w).zip(self.dq.iter_mut()).zip(self.q.iter_mut()) {
             let d = q - y;
             *td = d;
             *dq = w * d * inv_b;
             loss += (w * d * d) as f64;
         }
-        self.net.backward(
-            input,
-            rows,
-            &mut self.tape,
-            &self.dq,
-            Some(&mut self.grads),
-            None,
-            par,
-        );
+        self.net.backward(input, rows, &mut self.tape, &self.dq, Some(&mut self.grads), None, par);
         self.opt.step(&mut self.net, &self.grads);
         (0.5 * loss / rows as f64) as f32
     }
@@ -365,8 +335,7 @@ impl CriticSlot {
             par,
         );
         for (k, &i) in sel.iter().enumerate() {
-            self.da[i * act_dim..(i + 1) * act_dim]
-                .copy_from_slice(&self.sub_da[k * act_dim..(k + 1) * act_dim]);
+            self.da[i * act_dim..(i + 1) * act_dim].copy_from_slice(&self.sub_da[k * act_dim..(k + 1) * act_dim]);
         }
     }
 }
@@ -420,19 +389,14 @@ impl Sac {
         let c0 = Mlp::new(&sizes, &mut init);
         let c1 = Mlp::new(&sizes, &mut init);
         let pool = if cfg.threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(cfg.threads)
-                .build();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(cfg.threads).build();
             Some(pool.map_err(|e| SacError::ThreadPool(e.to_string()))?)
         } else {
             None
         };
         Ok(Self {
             actor_opt: Adam::new(&actor, cfg.actor_lr),
-            critics: [
-                CriticSlot::new(c0, cfg.critic_lr),
-                CriticSlot::new(c1, cfg.critic_lr),
-            ],
+            critics: [CriticSlot::new(c0, cfg.critic_lr), CriticSlot::new(c1, cfg.critic_lr)],
             log_alpha: cfg.init_alpha.ln(),
             alpha_opt: ScalarAdam::new(cfg.alpha_lr),
             updates: 0,
@@ -490,13 +454,7 @@ impl Sac {
     /// The action for one observation, written into `action` (`act_dim` long, in
     /// `[-1, 1]`): `tanh(mean)` when `deterministic`, else a sample of the tanh-Gaussian
     /// policy using `rng`.
-    pub fn act<R: Rng + ?Sized>(
-        &mut self,
-        obs: &[f32],
-        deterministic: bool,
-        rng: &mut R,
-        action: &mut [f32],
-    ) {
+    pub fn act<R: Rng + ?Sized>(&mut self, obs: &[f32], deterministic: bool, rng: &mut R, action: &mut [f32]) {
         let ad = self.cfg.act_dim;
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         assert_eq!(action.len(), ad, "action length");
@@ -563,9 +521,7 @@ impl Sac {
         ws.actor_in.clear();
         ws.actor_in.extend_from_slice(&batch.obs[..b * od]);
         ws.actor_in.extend_from_slice(&batch.next_obs[..b * od]);
-        let out = self
-            .actor
-            .forward(&ws.actor_in, 2 * b, &mut ws.actor_tape, par);
+        let out = self.actor.forward(&ws.actor_in, 2 * b, &mut ws.actor_tape, par);
         ws.pi_act.resize(2 * b * ad, 0.0);
         ws.logp.resize(2 * b, 0.0);
         for (((row, e), a), lp) in out
@@ -591,8 +547,7 @@ impl Sac {
         let target_entropy = self.cfg.target_entropy();
         let alpha_loss = -(self.log_alpha * (mean_logp + target_entropy));
         if self.cfg.auto_alpha {
-            self.alpha_opt
-                .step(&mut self.log_alpha, -(mean_logp + target_entropy));
+            self.alpha_opt.step(&mut self.log_alpha, -(mean_logp + target_entropy));
         }
 
         // 3. TD target from the target critics on (s', a').
@@ -610,10 +565,7 @@ impl Sac {
         let [c0, c1] = &mut self.critics;
         let target_in = &ws.target_in;
         if two {
-            rayon::join(
-                || c0.target_q(target_in, b, Par::Seq),
-                || c1.target_q(target_in, b, Par::Seq),
-            );
+            rayon::join(|| c0.target_q(target_in, b, Par::Seq), || c1.target_q(target_in, b, Par::Seq));
         } else {
             c0.target_q(target_in, b, par);
             c1.target_q(target_in, b, par);
@@ -626,48 +578,28 @@ impl Sac {
 
         // 4. Critic step on (s, a).
         ws.critic_in.resize(b * cd, 0.0);
-        for ((row, s), a) in ws
-            .critic_in
-            .chunks_exact_mut(cd)
-            .zip(batch.obs.chunks_exact(od))
-            .zip(batch.actions.chunks_exact(ad))
+        for ((row, s), a) in
+            ws.critic_in.chunks_exact_mut(cd).zip(batch.obs.chunks_exact(od)).zip(batch.actions.chunks_exact(ad))
         {
             row[..od].copy_from_slice(s);
             row[od..].copy_from_slice(a);
         }
         let (critic_in, y, w) = (&ws.critic_in, &ws.y, &batch.weights[..b]);
         let (l0, l1) = if two {
-            rayon::join(
-                || c0.td_step(critic_in, b, y, w, Par::Seq),
-                || c1.td_step(critic_in, b, y, w, Par::Seq),
-            )
+            rayon::join(|| c0.td_step(critic_in, b, y, w, Par::Seq), || c1.td_step(critic_in, b, y, w, Par::Seq))
         } else {
-            (
-                c0.td_step(critic_in, b, y, w, par),
-                c1.td_step(critic_in, b, y, w, par),
-            )
+            (c0.td_step(critic_in, b, y, w, par), c1.td_step(critic_in, b, y, w, par))
         };
         let mean_q = c0.q.iter().zip(y).map(|(d, y)| d + y).sum::<f32>() * inv_b;
-        let td_abs: Vec<f32> =
-            c0.q.iter()
-                .zip(&c1.q)
-                .map(|(a, b)| 0.5 * (a.abs() + b.abs()))
-                .collect();
+        let td_abs: Vec<f32> = c0.q.iter().zip(&c1.q).map(|(a, b)| 0.5 * (a.abs() + b.abs())).collect();
 
         // 5. Actor step against the updated critics.
-        for (row, a) in ws
-            .critic_in
-            .chunks_exact_mut(cd)
-            .zip(ws.pi_act[..b * ad].chunks_exact(ad))
-        {
+        for (row, a) in ws.critic_in.chunks_exact_mut(cd).zip(ws.pi_act[..b * ad].chunks_exact(ad)) {
             row[od..].copy_from_slice(a);
         }
         let critic_in = &ws.critic_in;
         if two {
-            rayon::join(
-                || c0.pi_q(critic_in, b, Par::Seq),
-                || c1.pi_q(critic_in, b, Par::Seq),
-            );
+            rayon::join(|| c0.pi_q(critic_in, b, Par::Seq), || c1.pi_q(critic_in, b, Par::Seq));
         } else {
             c0.pi_q(critic_in, b, par);
             c1.pi_q(critic_in, b, par);
@@ -712,25 +644,11 @@ impl Sac {
                 let ls_raw = out[i * 2 * ad + ad + j];
                 let inside = (LOG_STD_MIN..=LOG_STD_MAX).contains(&ls_raw);
                 dmean[j] = du;
-                dls[j] = if inside {
-                    du * clamp_log_std(ls_raw).exp() * noise[k] - alpha * inv_b
-                } else {
-                    0.0
-                };
+                dls[j] = if inside { du * clamp_log_std(ls_raw).exp() * noise[k] - alpha * inv_b } else { 0.0 };
             }
         }
-        let grads = ws
-            .actor_grads
-            .get_or_insert_with(|| self.actor.zeros_like());
-        self.actor.backward(
-            &ws.actor_in,
-            b,
-            &mut ws.actor_tape,
-            &ws.dactor,
-            Some(grads),
-            None,
-            par,
-        );
+        let grads = ws.actor_grads.get_or_insert_with(|| self.actor.zeros_like());
+        self.actor.backward(&ws.actor_in, b, &mut ws.actor_tape, &ws.dactor, Some(grads), None, par);
         self.actor_opt.step(&mut self.actor, grads);
 
         // 6. Targets.
@@ -756,11 +674,7 @@ impl Sac {
     /// Gradients of the last update (actor, critic 0, critic 1), for tests.
     #[doc(hidden)]
     pub fn last_grads(&self) -> (Option<&Mlp>, &Mlp, &Mlp) {
-        (
-            self.ws.actor_grads.as_ref(),
-            &self.critics[0].grads,
-            &self.critics[1].grads,
-        )
+        (self.ws.actor_grads.as_ref(), &self.critics[0].grads, &self.critics[1].grads)
     }
 
     /// Replace the networks and entropy coefficient (e.g. to mirror another
@@ -803,24 +717,13 @@ mod tests {
     use super::*;
 
     fn small_cfg() -> SacConfig {
-        SacConfig {
-            obs_dim: 3,
-            act_dim: 2,
-            hidden: vec![16, 16],
-            seed: 5,
-            ..SacConfig::default()
-        }
+        SacConfig { obs_dim: 3, act_dim: 2, hidden: vec![16, 16], seed: 5, ..SacConfig::default() }
     }
 
     fn batch(n: usize, od: usize, ad: usize, seed: u64) -> Batch {
         let mut r = rng_for(seed, 0);
         let mut b = Batch::with_capacity(n, od, ad);
-        for v in b
-            .obs
-            .iter_mut()
-            .chain(b.next_obs.iter_mut())
-            .chain(b.actions.iter_mut())
-        {
+        for v in b.obs.iter_mut().chain(b.next_obs.iter_mut()).chain(b.actions.iter_mut()) {
             *v = r.random_range(-1.0..1.0);
         }
         for v in b.rewards.iter_mut() {
@@ -832,23 +735,11 @@ mod tests {
 
     #[test]
     fn config_validation_names_the_field() {
-        let e = Sac::new(SacConfig {
-            tau: 0.0,
-            ..SacConfig::default()
-        })
-        .unwrap_err();
+        let e = Sac::new(SacConfig { tau: 0.0, ..SacConfig::default() }).unwrap_err();
         assert!(e.to_string().contains("tau"), "{e}");
-        let e = Sac::new(SacConfig {
-            hidden: vec![],
-            ..SacConfig::default()
-        })
-        .unwrap_err();
+        let e = Sac::new(SacConfig { hidden: vec![], ..SacConfig::default() }).unwrap_err();
         assert!(e.to_string().contains("hidden"), "{e}");
-        let e = Sac::new(SacConfig {
-            gamma: f32::NAN,
-            ..SacConfig::default()
-        })
-        .unwrap_err();
+        let e = Sac::new(SacConfig { gamma: f32::NAN, ..SacConfig::default() }).unwrap_err();
         assert!(e.to_string().contains("gamma"), "{e}");
     }
 
@@ -857,21 +748,14 @@ mod tests {
         for u in [-8.0f32, -1.0, -0.1, 0.0, 0.3, 2.0, 9.0] {
             let exact = (1.0f64 - (u as f64).tanh().powi(2)).ln();
             let ours = 2.0 * (LN_2 - u - softplus(-2.0 * u));
-            assert!(
-                (exact - ours as f64).abs() < 1e-4 * (1.0 + exact.abs()),
-                "u {u}: {exact} vs {ours}"
-            );
+            assert!((exact - ours as f64).abs() < 1e-4 * (1.0 + exact.abs()), "u {u}: {exact} vs {ours}");
         }
     }
 
     #[test]
     fn same_seed_same_updates_and_actions_in_bounds() {
         let run = |threads: usize| {
-            let mut s = Sac::new(SacConfig {
-                threads,
-                ..small_cfg()
-            })
-            .unwrap();
+            let mut s = Sac::new(SacConfig { threads, ..small_cfg() }).unwrap();
             let b = batch(32, 3, 2, 1);
             let mut last = UpdateStats::default();
             for _ in 0..5 {
@@ -916,11 +800,7 @@ mod tests {
     #[test]
     fn critic_learns_a_constant_reward() {
         // Terminal transitions with reward 1: Q must approach 1 and the TD errors shrink.
-        let mut s = Sac::new(SacConfig {
-            hidden: vec![32, 32],
-            ..small_cfg()
-        })
-        .unwrap();
+        let mut s = Sac::new(SacConfig { hidden: vec![32, 32], ..small_cfg() }).unwrap();
         let mut b = batch(64, 3, 2, 3);
         b.rewards.fill(1.0);
         b.terminated.fill(1.0);

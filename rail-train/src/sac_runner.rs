@@ -34,14 +34,7 @@ pub struct RunnerConfig {
 
 impl Default for RunnerConfig {
     fn default() -> Self {
-        Self {
-            total_steps: 20_000,
-            learning_starts: 100,
-            batch_size: 256,
-            train_freq: 1,
-            gradient_steps: 1,
-            seed: 0,
-        }
+        Self { total_steps: 20_000, learning_starts: 100, batch_size: 256, train_freq: 1, gradient_steps: 1, seed: 0 }
     }
 }
 
@@ -76,10 +69,7 @@ pub const EVAL_SALT: u64 = 0x5eed_e7a1;
 
 /// Seed of episode `e` of a run seeded `seed` (SplitMix64 of the pair).
 pub fn episode_seed(seed: u64, e: u64) -> u64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(e)
-        .wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(e).wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -139,14 +129,9 @@ pub fn train<E: Env>(
             core::mem::swap(&mut obs, &mut next_obs);
         }
         let done_steps = step + 1;
-        if done_steps > cfg.learning_starts
-            && done_steps.checked_rem(cfg.train_freq) == Some(0)
-            && !replay.is_empty()
-        {
+        if done_steps > cfg.learning_starts && done_steps.checked_rem(cfg.train_freq) == Some(0) && !replay.is_empty() {
             for _ in 0..cfg.gradient_steps {
-                replay
-                    .sample(cfg.batch_size, &mut batch, &mut sample_rng)
-                    .expect("buffer is not empty");
+                replay.sample(cfg.batch_size, &mut batch, &mut sample_rng).expect("buffer is not empty");
                 let stats = sac.update(&batch);
                 replay.update_priorities(&batch.indices, &stats.td_abs);
                 prog.last_update = Some(stats);
@@ -164,9 +149,7 @@ pub fn train<E: Env>(
 /// Returns of `episodes` evaluation episodes with the deterministic policy `tanh(mean)`.
 pub fn evaluate<E: Env>(env: &mut E, sac: &mut Sac, episodes: u64, seed: u64) -> Vec<f32> {
     let mut rng = rng_for(seed, 0); // unused by deterministic actions, required by `act`
-    evaluate_with(env, episodes, seed, |obs, a| {
-        sac.act(obs, true, &mut rng, a)
-    })
+    evaluate_with(env, episodes, seed, |obs, a| sac.act(obs, true, &mut rng, a))
 }
 
 /// Returns of `episodes` evaluation episodes of an arbitrary policy `policy(obs, action)`.

@@ -22,11 +22,7 @@ impl SumTree {
     pub fn new(capacity: usize) -> Self {
         assert!(capacity > 0, "sum-tree capacity must be positive");
         let leaves = capacity.next_power_of_two();
-        Self {
-            capacity,
-            leaves,
-            nodes: vec![0.0; 2 * leaves],
-        }
+        Self { capacity, leaves, nodes: vec![0.0; 2 * leaves] }
     }
 
     /// Number of slots.
@@ -50,11 +46,7 @@ impl SumTree {
     /// # Panics
     /// If `i >= capacity`.
     pub fn set(&mut self, i: usize, p: f64) {
-        assert!(
-            i < self.capacity,
-            "slot {i} outside sum-tree of {}",
-            self.capacity
-        );
+        assert!(i < self.capacity, "slot {i} outside sum-tree of {}", self.capacity);
         let p = if p.is_finite() && p > 0.0 { p } else { 0.0 };
         let mut k = self.leaves + i;
         self.nodes[k] = p;
@@ -143,10 +135,7 @@ mod tests {
             let got = c as f64 / n as f64;
             // 5 standard deviations of a binomial proportion.
             let sd = (expect * (1.0 - expect) / n as f64).sqrt();
-            assert!(
-                (got - expect).abs() <= 5.0 * sd + 1e-12,
-                "slot {i}: {got} vs {expect}"
-            );
+            assert!((got - expect).abs() <= 5.0 * sd + 1e-12, "slot {i}: {got} vs {expect}");
         }
         assert_eq!(counts[2], 0);
     }

@@ -47,12 +47,7 @@ impl CNet {
         let mut out = Vec::new();
         for (w, b) in &self.vars {
             for v in [w, b] {
-                out.push(
-                    g.get(v.as_tensor())
-                        .expect("parameter has a gradient")
-                        .flatten_all()?
-                        .to_vec1::<f32>()?,
-                );
+                out.push(g.get(v.as_tensor()).expect("parameter has a gradient").flatten_all()?.to_vec1::<f32>()?);
             }
         }
         Ok(out)
@@ -61,18 +56,9 @@ impl CNet {
 
 fn assert_close(ours: &[f32], reference: &[f32], what: &str) {
     assert_eq!(ours.len(), reference.len(), "{what}: length");
-    let scale = reference
-        .iter()
-        .fold(0.0f32, |m, v| m.max(v.abs()))
-        .max(1e-6);
-    let err = ours
-        .iter()
-        .zip(reference)
-        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-    assert!(
-        err <= 1e-4 * scale,
-        "{what}: max abs error {err} vs scale {scale}"
-    );
+    let scale = reference.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+    let err = ours.iter().zip(reference).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(err <= 1e-4 * scale, "{what}: max abs error {err} vs scale {scale}");
 }
 
 fn assert_grads(ours: &Mlp, reference: &[Vec<f32>], what: &str) {
@@ -94,15 +80,7 @@ fn mlp_forward_and_backward_match_candle() -> R<()> {
     let y = net.forward(&x, rows, &mut tape, Par::Seq).to_vec();
     let mut g = net.zeros_like();
     let mut dx = vec![0.0f32; rows * 3];
-    net.backward(
-        &x,
-        rows,
-        &mut tape,
-        &dy,
-        Some(&mut g),
-        Some((&mut dx, 4..7)),
-        Par::Seq,
-    );
+    net.backward(&x, rows, &mut tape, &dy, Some(&mut g), Some((&mut dx, 4..7)), Par::Seq);
 
     let c = CNet::from(&net, &dev)?;
     let xv = Var::from_tensor(&Tensor::from_slice(&x, (rows, 7), &dev)?)?;
@@ -111,12 +89,7 @@ fn mlp_forward_and_backward_match_candle() -> R<()> {
     let loss = (yc * Tensor::from_slice(&dy, (rows, 5), &dev)?)?.sum_all()?;
     let grads = loss.backward()?;
     assert_grads(&g, &c.grads(&grads)?, "mlp");
-    let dxc = grads
-        .get(xv.as_tensor())
-        .unwrap()
-        .narrow(1, 4, 3)?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
+    let dxc = grads.get(xv.as_tensor()).unwrap().narrow(1, 4, 3)?.flatten_all()?.to_vec1::<f32>()?;
     assert_close(&dx, &dxc, "input gradient columns 4..7");
     Ok(())
 }
@@ -144,38 +117,18 @@ fn critic_in(obs: &Tensor, act: &Tensor) -> R<Tensor> {
 fn sac_update_gradients_match_candle() -> R<()> {
     let dev = Device::Cpu;
     let (od, ad, b) = (3usize, 2usize, 24usize);
-    let cfg = SacConfig {
-        obs_dim: od,
-        act_dim: ad,
-        hidden: vec![32, 32],
-        seed: 4,
-        init_alpha: 0.3,
-        ..SacConfig::default()
-    };
+    let cfg =
+        SacConfig { obs_dim: od, act_dim: ad, hidden: vec![32, 32], seed: 4, init_alpha: 0.3, ..SacConfig::default() };
     let mut sac = Sac::new(cfg.clone()).expect("valid config");
     // Targets differ from the critics, as they do after some training.
     let mut r = rng_for(8, 0);
     let t0 = Mlp::new(&[od + ad, 32, 32, 1], &mut r);
     let t1 = Mlp::new(&[od + ad, 32, 32, 1], &mut r);
-    let (a0, c0, c1) = (
-        sac.actor().clone(),
-        sac.critic(0).clone(),
-        sac.critic(1).clone(),
-    );
-    sac.set_params(
-        a0.clone(),
-        [c0.clone(), c1.clone()],
-        [t0.clone(), t1.clone()],
-        0.3f32.ln(),
-    );
+    let (a0, c0, c1) = (sac.actor().clone(), sac.critic(0).clone(), sac.critic(1).clone());
+    sac.set_params(a0.clone(), [c0.clone(), c1.clone()], [t0.clone(), t1.clone()], 0.3f32.ln());
 
     let mut batch = Batch::with_capacity(b, od, ad);
-    for v in batch
-        .obs
-        .iter_mut()
-        .chain(batch.next_obs.iter_mut())
-        .chain(batch.actions.iter_mut())
-    {
+    for v in batch.obs.iter_mut().chain(batch.next_obs.iter_mut()).chain(batch.actions.iter_mut()) {
         *v = r.random_range(-1.0..1.0);
     }
     for (i, v) in batch.rewards.iter_mut().enumerate() {
@@ -188,16 +141,8 @@ fn sac_update_gradients_match_candle() -> R<()> {
     let (actor_g, g0, g1) = sac.last_grads();
 
     let t = |v: &[f32], c: usize| Tensor::from_slice(v, (v.len() / c, c), &dev);
-    let (obs, next_obs, acts) = (
-        t(&batch.obs, od)?,
-        t(&batch.next_obs, od)?,
-        t(&batch.actions, ad)?,
-    );
-    let (rew, term, w) = (
-        t(&batch.rewards, 1)?,
-        t(&batch.terminated, 1)?,
-        t(&batch.weights, 1)?,
-    );
+    let (obs, next_obs, acts) = (t(&batch.obs, od)?, t(&batch.next_obs, od)?, t(&batch.actions, ad)?);
+    let (rew, term, w) = (t(&batch.rewards, 1)?, t(&batch.terminated, 1)?, t(&batch.weights, 1)?);
     let eps_s = t(&noise[..b * ad], ad)?;
     let eps_n = t(&noise[b * ad..], ad)?;
     let alpha = 0.3f64;
@@ -216,43 +161,26 @@ fn sac_update_gradients_match_candle() -> R<()> {
         let d = (c.forward(&cin)? - &y)?;
         critic_loss = (critic_loss + ((d.sqr()? * &w)?.mean_all()? * 0.5)?)?;
     }
-    assert!(
-        (critic_loss.to_scalar::<f32>()? - stats.critic_loss).abs()
-            < 1e-4 * stats.critic_loss.abs().max(1.0)
-    );
+    assert!((critic_loss.to_scalar::<f32>()? - stats.critic_loss).abs() < 1e-4 * stats.critic_loss.abs().max(1.0));
     let grads = critic_loss.backward()?;
     assert_grads(g0, &cc0.grads(&grads)?, "critic 0");
     assert_grads(g1, &cc1.grads(&grads)?, "critic 1");
 
     // Actor loss against the critics after their step (as SB3 does).
-    let (uc0, uc1) = (
-        CNet::from(sac.critic(0), &dev)?,
-        CNet::from(sac.critic(1), &dev)?,
-    );
+    let (uc0, uc1) = (CNet::from(sac.critic(0), &dev)?, CNet::from(sac.critic(1), &dev)?);
     let (pa, logp) = policy(&actor, &obs, &eps_s, ad)?;
     let pin = critic_in(&obs, &pa)?;
     let qmin = uc0.forward(&pin)?.minimum(&uc1.forward(&pin)?)?;
     let actor_loss = ((logp.clone() * alpha)? - qmin)?.mean_all()?;
-    assert!(
-        (actor_loss.to_scalar::<f32>()? - stats.actor_loss).abs()
-            < 1e-4 * stats.actor_loss.abs().max(1.0)
-    );
+    assert!((actor_loss.to_scalar::<f32>()? - stats.actor_loss).abs() < 1e-4 * stats.actor_loss.abs().max(1.0));
     let grads = actor_loss.backward()?;
-    assert_grads(
-        actor_g.expect("actor gradients after an update"),
-        &actor.grads(&grads)?,
-        "actor",
-    );
+    assert_grads(actor_g.expect("actor gradients after an update"), &actor.grads(&grads)?, "actor");
 
     // Entropy coefficient: the first Adam step moves log(alpha) by lr against the sign of
     // its gradient -(mean log pi + target_entropy).
     let mean_logp = logp.mean_all()?.to_scalar::<f32>()?;
     let g_alpha = -(mean_logp - ad as f32);
     let want = 0.3f32.ln() - 1e-3 * g_alpha.signum();
-    assert!(
-        (sac.alpha().ln() - want).abs() < 1e-5,
-        "log alpha {} vs {want}",
-        sac.alpha().ln()
-    );
+    assert!((sac.alpha().ln() - want).abs() < 1e-5, "log alpha {} vs {want}", sac.alpha().ln());
     Ok(())
 }

@@ -76,11 +76,15 @@ fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
     // Uninterrupted reference.
     let mut full = RailTrainer::new(tiny(total)).unwrap();
     let mut boundary = None;
-    full.run_until(total, |_| true, |t, _| {
-        if boundary.is_none() && t.counters().env_steps >= 100 {
-            boundary = Some(t.counters().env_steps);
-        }
-    })
+    full.run_until(
+        total,
+        |_| true,
+        |t, _| {
+            if boundary.is_none() && t.counters().env_steps >= 100 {
+                boundary = Some(t.counters().env_steps);
+            }
+        },
+    )
     .unwrap();
     let boundary = boundary.expect("an episode ends between 100 and 260 steps");
 

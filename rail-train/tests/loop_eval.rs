@@ -33,7 +33,8 @@ fn train_checkpoint_and_evaluate_every_setting() {
     assert_eq!(lines, counters.episodes);
     assert!(dir.latest_checkpoint().unwrap().unwrap().ends_with("step-00000150"));
 
-    let ecfg = EvalConfig { scenes: 2, attacks: vec!["none".into(), "can".into(), "spoof".into()], ..EvalConfig::default() };
+    let ecfg =
+        EvalConfig { scenes: 2, attacks: vec!["none".into(), "can".into(), "spoof".into()], ..EvalConfig::default() };
     let rep = eval_in(&dir, &ecfg, true).unwrap();
     let names: Vec<&str> = rep.settings.iter().map(|s| s.setting.as_str()).collect();
     assert_eq!(names, ["nominal", "can", "spoof", "agent-alone"]);

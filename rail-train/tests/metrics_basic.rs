@@ -1,6 +1,8 @@
 //! The paper's metrics on hand-made episodes.
 
-use rail_train::metrics::{EpisodeAccumulator, EpisodeStats, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
+use rail_train::metrics::{
+    EpisodeAccumulator, EpisodeStats, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters,
+};
 
 fn tick() -> TickRecord {
     TickRecord { env_reward: 1.0, accel_long: 0.0, speed: 10.0, irs: 0.1, ..Default::default() }
@@ -137,7 +139,11 @@ fn nan_irs_counts_as_maximal_risk() {
 fn eval_report_serialises_and_carries_training_counters() {
     let cfg = MetricsConfig::default();
     let training = TrainingCounters { env_steps: 300, safety_violations: 4, takeovers: 2, ..Default::default() };
-    let rep = EvalReport::new(cfg.clone(), training, vec![SettingReport::from_episodes("nominal", &[run(&cfg, &[tick(); 2])])]);
+    let rep = EvalReport::new(
+        cfg.clone(),
+        training,
+        vec![SettingReport::from_episodes("nominal", &[run(&cfg, &[tick(); 2])])],
+    );
     assert_eq!(rep.training_data_usage, 300);
     assert_eq!(rep.training_safety_violations, 4);
     let json = serde_json::to_string_pretty(&rep).unwrap();

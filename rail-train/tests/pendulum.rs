@@ -11,25 +11,10 @@ use rail_train::{Sac, SacConfig};
 use rand::Rng;
 
 fn train(hidden: usize, steps: u64, batch: usize, seed: u64) -> Sac {
-    let mut sac = Sac::new(SacConfig {
-        hidden: vec![hidden, hidden],
-        seed,
-        ..SacConfig::default()
-    })
-    .unwrap();
-    let mut replay = Replay::new(ReplayConfig {
-        capacity: steps as usize,
-        obs_dim: 3,
-        act_dim: 1,
-        priority: None,
-    })
-    .unwrap();
-    let rc = RunnerConfig {
-        total_steps: steps,
-        batch_size: batch,
-        seed,
-        ..RunnerConfig::default()
-    };
+    let mut sac = Sac::new(SacConfig { hidden: vec![hidden, hidden], seed, ..SacConfig::default() }).unwrap();
+    let mut replay =
+        Replay::new(ReplayConfig { capacity: steps as usize, obs_dim: 3, act_dim: 1, priority: None }).unwrap();
+    let rc = RunnerConfig { total_steps: steps, batch_size: batch, seed, ..RunnerConfig::default() };
     let report = sac_runner::train(&mut Pendulum::new(), &mut sac, &mut replay, &rc, |_| {});
     assert_eq!(report.updates, steps - rc.learning_starts);
     sac
@@ -37,12 +22,7 @@ fn train(hidden: usize, steps: u64, batch: usize, seed: u64) -> Sac {
 
 fn random_return(episodes: u64) -> f32 {
     let mut rng = rng_for(99, 0);
-    mean(&sac_runner::evaluate_with(
-        &mut Pendulum::new(),
-        episodes,
-        7,
-        |_, a| a[0] = rng.random_range(-1.0..=1.0),
-    ))
+    mean(&sac_runner::evaluate_with(&mut Pendulum::new(), episodes, 7, |_, a| a[0] = rng.random_range(-1.0..=1.0)))
 }
 
 /// Observations of one deterministic episode of `sac`.
@@ -71,10 +51,7 @@ fn short_sac_run_clearly_beats_a_random_policy() {
     let trained = mean(&sac_runner::evaluate(&mut Pendulum::new(), &mut sac, 5, 0));
     let random = random_return(5);
     assert!(random < -900.0, "random policy return {random}");
-    assert!(
-        trained > -700.0 && trained > random + 400.0,
-        "trained {trained} vs random {random}"
-    );
+    assert!(trained > -700.0 && trained > random + 400.0, "trained {trained} vs random {random}");
 
     // The exported actor acts like the trained one on the states it visits.
     let actor = export_actor::<3, 64, 1>(&sac).unwrap();
@@ -85,12 +62,7 @@ fn short_sac_run_clearly_beats_a_random_policy() {
     for obs in &recorded {
         sac.act(obs, true, &mut rng, &mut a);
         let e = actor.act(obs);
-        assert!(
-            (a[0] - e[0]).abs() <= 1e-5,
-            "obs {obs:?}: trained {} vs exported {}",
-            a[0],
-            e[0]
-        );
+        assert!((a[0] - e[0]).abs() <= 1e-5, "obs {obs:?}: trained {} vs exported {}", a[0], e[0]);
     }
 }
 
@@ -122,12 +94,7 @@ fn full_pendulum_check_beats_minus_200() {
     let returns: Vec<f32> = (0..3)
         .map(|seed| {
             let mut sac = train(256, 20_000, 256, seed);
-            let r = mean(&sac_runner::evaluate(
-                &mut Pendulum::new(),
-                &mut sac,
-                10,
-                seed,
-            ));
+            let r = mean(&sac_runner::evaluate(&mut Pendulum::new(), &mut sac, 10, seed));
             eprintln!("seed {seed}: {r:.1}");
             r
         })

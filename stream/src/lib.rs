@@ -579,7 +579,10 @@ mod tests {
         for i in [328, 331, 340, 346] {
             assert!(f(i).contains(Flags::ACTION_OUT_OF_RANGE), "tick {i}");
         }
-        assert!(!f(343).contains(Flags::ACTION_NON_FINITE) && !f(343).contains(Flags::ACTION_OUT_OF_RANGE), "-0 is legal");
+        assert!(
+            !f(343).contains(Flags::ACTION_NON_FINITE) && !f(343).contains(Flags::ACTION_OUT_OF_RANGE),
+            "-0 is legal"
+        );
         for i in (178..190).chain(375..385) {
             assert!(f(i).contains(Flags::HUMAN_OVERRIDE), "tick {i}");
         }

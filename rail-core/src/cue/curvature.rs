@@ -34,14 +34,7 @@ pub struct CurvatureCue {
 
 impl Default for CurvatureCue {
     fn default() -> Self {
-        Self {
-            kappa_max: 0.146,
-            gain: 4.0,
-            v_floor: 2.0,
-            speed_max: 70.0,
-            kappa_plan_max: 1.0,
-            yaw_rate_max: 3.0,
-        }
+        Self { kappa_max: 0.146, gain: 4.0, v_floor: 2.0, speed_max: 70.0, kappa_plan_max: 1.0, yaw_rate_max: 3.0 }
     }
 }
 

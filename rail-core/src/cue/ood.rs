@@ -81,12 +81,7 @@ impl<const N: usize> OodModel<N> {
     /// Rejects non-finite entries, a non-positive diagonal (a whitening factor
     /// `L^-1` of a positive-definite matrix has a positive diagonal), and `delta_m <= 0`.
     /// Entries above the diagonal are set to zero.
-    pub fn new(
-        mean: [f32; N],
-        mut whitening: [[f32; N]; N],
-        mu_m: f32,
-        delta_m: f32,
-    ) -> Result<Self, ConfigError> {
+    pub fn new(mean: [f32; N], mut whitening: [[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<Self, ConfigError> {
         if N == 0 {
             return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
         }
@@ -180,7 +175,14 @@ impl<const N: usize> OodModel<N> {
         }
         let s = libm::sqrtf(N as f32);
         // Diagonal: the same in either layout.
-        Self { mean: [mean; N], factor, by_columns: DEFAULT_BY_COLUMNS, mu_m: s, delta_m: 0.25 * s, range_tolerance: 1e-3 }
+        Self {
+            mean: [mean; N],
+            factor,
+            by_columns: DEFAULT_BY_COLUMNS,
+            mu_m: s,
+            delta_m: 0.25 * s,
+            range_tolerance: 1e-3,
+        }
     }
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.

@@ -37,9 +37,7 @@ impl TtcCue {
         let Some(t) = threat else {
             return CueReading { risk: 0.0, fault: false };
         };
-        if !(t.gap >= 0.0 && t.gap <= self.gap_max)
-            || !(libm::fabsf(t.closing_speed) <= self.closing_speed_max)
-        {
+        if !(t.gap >= 0.0 && t.gap <= self.gap_max) || !(libm::fabsf(t.closing_speed) <= self.closing_speed_max) {
             return CueReading::FAULT;
         }
         let v = if t.closing_speed > self.eps { t.closing_speed } else { self.eps };

@@ -61,7 +61,11 @@ pub fn any_action() -> impl Strategy<Value = Action> {
     (any_f32(-1.0, 1.0), any_f32(-1.0, 1.0)).prop_map(|(s, a)| Action::new(s, a))
 }
 
-pub fn step_input(cues: impl Strategy<Value = CueInputs<N>>, action: impl Strategy<Value = Action>, human: bool) -> impl Strategy<Value = StepInput<N>> {
+pub fn step_input(
+    cues: impl Strategy<Value = CueInputs<N>>,
+    action: impl Strategy<Value = Action>,
+    human: bool,
+) -> impl Strategy<Value = StepInput<N>> {
     let h = if human { prop::option::weighted(0.2, any_action()).boxed() } else { Just(None).boxed() };
     (cues, action, h).prop_map(|(cues, action, human)| StepInput { cues, action, human })
 }

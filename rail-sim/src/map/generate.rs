@@ -104,7 +104,15 @@ struct Draft {
 
 impl Draft {
     fn new(kind: BlockKind) -> Self {
-        Self { kind, roads: Vec::new(), links: Vec::new(), sides: Vec::new(), route: Vec::new(), areas: Vec::new(), entry: Vec::new() }
+        Self {
+            kind,
+            roads: Vec::new(),
+            links: Vec::new(),
+            sides: Vec::new(),
+            route: Vec::new(),
+            areas: Vec::new(),
+            entry: Vec::new(),
+        }
     }
     fn road(&mut self, edge: Reference, n: u8, kind: LaneKind) -> usize {
         self.roads.push(DraftRoad { edge, n, kind, area: None });
@@ -558,7 +566,11 @@ fn finish(m: &mut Map) {
     for i in 0..m.lanes.len() {
         let a = &m.lanes[i];
         let related = |j: LaneId| {
-            a.successors.contains(&j) || a.predecessors.contains(&j) || a.left == Some(j) || a.right == Some(j) || a.road == m.lanes[j as usize].road
+            a.successors.contains(&j)
+                || a.predecessors.contains(&j)
+                || a.left == Some(j)
+                || a.right == Some(j)
+                || a.road == m.lanes[j as usize].road
         };
         let len = a.length();
         let k = (len / 1.0).ceil().max(1.0) as usize;

@@ -71,7 +71,9 @@ pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalRepor
     log.replay_into(&mut rail);
     let n = ecfg.scenes * (ecfg.attacks.len() as u64 + u64::from(ecfg.agent_alone && ecfg.human));
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(n) };
-    bar.set_style(ProgressStyle::with_template("eval  {bar:30} {pos}/{len} episodes eta {eta}").map_err(|e| e.to_string())?);
+    bar.set_style(
+        ProgressStyle::with_template("eval  {bar:30} {pos}/{len} episodes eta {eta}").map_err(|e| e.to_string())?,
+    );
     let report = evaluate(&cfg, sac.actor(), &rail, ecfg, state.counters, &|| bar.inc(1))?;
     bar.finish_and_clear();
     dir.write_json("eval.json", &report)?;

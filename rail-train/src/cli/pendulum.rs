@@ -81,21 +81,14 @@ pub struct SeedResult {
 }
 
 /// Train and evaluate one seed (no files written); `bar` shows progress.
-pub fn run_seed(
-    args: &PendulumArgs,
-    seed: u64,
-    bar: &ProgressBar,
-) -> Result<(SeedResult, Sac), CliError> {
+pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(SeedResult, Sac), CliError> {
     let sac_cfg = sac_config(args, seed);
     let mut sac = Sac::new(sac_cfg)?;
     let mut replay = Replay::new(ReplayConfig {
         capacity: args.buffer_size.min(args.steps.max(1) as usize),
         obs_dim: 3,
         act_dim: 1,
-        priority: args.prioritized.then(|| PriorityConfig {
-            beta_steps: args.steps,
-            ..PriorityConfig::default()
-        }),
+        priority: args.prioritized.then(|| PriorityConfig { beta_steps: args.steps, ..PriorityConfig::default() }),
     })?;
     let rc = RunnerConfig {
         total_steps: args.steps,
@@ -115,8 +108,7 @@ pub fn run_seed(
     });
     let returns = sac_runner::evaluate(&mut env, &mut sac, args.eval_episodes, seed);
     let m = mean(&returns);
-    let sd = (returns.iter().map(|r| (r - m) * (r - m)).sum::<f32>() / returns.len().max(1) as f32)
-        .sqrt();
+    let sd = (returns.iter().map(|r| (r - m) * (r - m)).sum::<f32>() / returns.len().max(1) as f32).sqrt();
     Ok((
         SeedResult {
             seed,
@@ -167,59 +159,31 @@ pub fn run(args: &PendulumArgs) -> Result<(), CliError> {
     }
     sac_config(args, 0).validate()?;
     let dir = fresh_run_dir(&args.out)?;
-    write_json(
-        &dir.join("config.json"),
-        &serde_json::json!({ "args": args, "sac": sac_config(args, args.seeds[0]) }),
-    )?;
+    write_json(&dir.join("config.json"), &serde_json::json!({ "args": args, "sac": sac_config(args, args.seeds[0]) }))?;
     let mut results = Vec::new();
     for &seed in &args.seeds {
-        let bar = if args.quiet {
-            ProgressBar::hidden()
-        } else {
-            ProgressBar::new(args.steps)
-        };
+        let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
         bar.set_style(
-            ProgressStyle::with_template(
-                "seed {prefix} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta} {msg}",
-            )
-            .expect("static template")
-            .progress_chars("=> "),
+            ProgressStyle::with_template("seed {prefix} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta} {msg}")
+                .expect("static template")
+                .progress_chars("=> "),
         );
         bar.set_prefix(seed.to_string());
         let (res, sac) = run_seed(args, seed, &bar)?;
         bar.finish_and_clear();
         println!(
             "seed {seed}: mean eval return {:.1} (std {:.1}, {} episodes), {:.1} s, {:.1} steps/s",
-            res.eval_mean_return,
-            res.eval_std_return,
-            args.eval_episodes,
-            res.train_wall_s,
-            res.steps_per_s
+            res.eval_mean_return, res.eval_std_return, args.eval_episodes, res.train_wall_s, res.steps_per_s
         );
-        sac.save(
-            &dir.join(format!("seed-{seed}"))
-                .join("checkpoint.safetensors"),
-        )?;
+        sac.save(&dir.join(format!("seed-{seed}")).join("checkpoint.safetensors"))?;
         results.push(res);
     }
     let overall = results.iter().map(|r| r.eval_mean_return).sum::<f32>() / results.len() as f32;
-    write_json(
-        &dir.join("metrics.json"),
-        &Metrics {
-            mean_eval_return: overall,
-            seeds: &results,
-        },
-    )?;
-    println!(
-        "\n| seed | eval return (mean of {}) | train wall (s) | steps/s |",
-        args.eval_episodes
-    );
+    write_json(&dir.join("metrics.json"), &Metrics { mean_eval_return: overall, seeds: &results })?;
+    println!("\n| seed | eval return (mean of {}) | train wall (s) | steps/s |", args.eval_episodes);
     println!("|---|---|---|---|");
     for r in &results {
-        println!(
-            "| {} | {:.1} | {:.1} | {:.1} |",
-            r.seed, r.eval_mean_return, r.train_wall_s, r.steps_per_s
-        );
+        println!("| {} | {:.1} | {:.1} | {:.1} |", r.seed, r.eval_mean_return, r.train_wall_s, r.steps_per_s);
     }
     println!("| mean | {overall:.1} | | |");
     println!("\nrun directory: {}", dir.display());

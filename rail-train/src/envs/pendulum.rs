@@ -92,26 +92,16 @@ impl Env for Pendulum {
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepOutcome<()> {
         // A non-finite torque is treated as no torque rather than poisoning the state.
         let a = action[0] as f64;
-        let u = if a.is_finite() {
-            (a * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE)
-        } else {
-            0.0
-        };
+        let u = if a.is_finite() { (a * MAX_TORQUE).clamp(-MAX_TORQUE, MAX_TORQUE) } else { 0.0 };
         let (th, thdot) = (self.th, self.thdot);
         let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
-        let newthdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT)
-            .clamp(-MAX_SPEED, MAX_SPEED);
+        let newthdot =
+            (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT).clamp(-MAX_SPEED, MAX_SPEED);
         self.th = th + newthdot * DT;
         self.thdot = newthdot;
         self.t += 1;
         self.write_obs(obs);
-        StepOutcome {
-            reward: -cost as f32,
-            cost: 0.0,
-            terminated: false,
-            truncated: self.t >= MAX_STEPS,
-            info: (),
-        }
+        StepOutcome { reward: -cost as f32, cost: 0.0, terminated: false, truncated: self.t >= MAX_STEPS, info: () }
     }
 }
 
@@ -169,9 +159,7 @@ mod tests {
 
     #[test]
     fn angle_normalize_wraps() {
-        assert!(
-            (angle_normalize(3.0 * core::f64::consts::PI) + core::f64::consts::PI).abs() < 1e-12
-        );
+        assert!((angle_normalize(3.0 * core::f64::consts::PI) + core::f64::consts::PI).abs() < 1e-12);
         assert!((angle_normalize(-0.5) + 0.5).abs() < 1e-12);
     }
 }

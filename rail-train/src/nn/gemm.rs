@@ -56,24 +56,12 @@ impl<'a> MatRef<'a> {
                 data.len()
             );
         }
-        Self {
-            data,
-            rows,
-            cols,
-            rs,
-            cs,
-        }
+        Self { data, rows, cols, rs, cs }
     }
 
     /// The transposed view (no copy).
     pub fn t(self) -> Self {
-        Self {
-            data: self.data,
-            rows: self.cols,
-            cols: self.rows,
-            rs: self.cs,
-            cs: self.rs,
-        }
+        Self { data: self.data, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
     }
 
     /// Number of rows.
@@ -94,16 +82,8 @@ impl<'a> MatRef<'a> {
 /// On mismatched shapes or a too-short `c` (programming errors in the caller).
 pub fn matmul(c: &mut [f32], a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par: Par) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    assert_eq!(
-        b.rows, k,
-        "inner dimensions differ: {}x{} times {}x{}",
-        a.rows, a.cols, b.rows, b.cols
-    );
-    assert!(
-        c.len() >= m * n,
-        "output slice of {} is too short for {m}x{n}",
-        c.len()
-    );
+    assert_eq!(b.rows, k, "inner dimensions differ: {}x{} times {}x{}", a.rows, a.cols, b.rows, b.cols);
+    assert!(c.len() >= m * n, "output slice of {} is too short for {m}x{n}", c.len());
     if m == 0 || n == 0 {
         return;
     }

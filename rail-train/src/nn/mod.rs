@@ -47,25 +47,15 @@ impl Mlp {
     /// If `sizes` has fewer than two entries or a zero width (configs are validated
     /// before networks are built).
     pub fn new<R: Rng + ?Sized>(sizes: &[usize], rng: &mut R) -> Self {
-        assert!(
-            sizes.len() >= 2 && sizes.iter().all(|&s| s > 0),
-            "bad MLP sizes {sizes:?}"
-        );
+        assert!(sizes.len() >= 2 && sizes.iter().all(|&s| s > 0), "bad MLP sizes {sizes:?}");
         let layers = sizes
             .windows(2)
             .map(|io| {
                 let (i, o) = (io[0], io[1]);
                 let bound = 1.0 / (i as f32).sqrt();
-                let w = (0..i * o)
-                    .map(|_| rng.random_range(-bound..bound))
-                    .collect();
+                let w = (0..i * o).map(|_| rng.random_range(-bound..bound)).collect();
                 let b = (0..o).map(|_| rng.random_range(-bound..bound)).collect();
-                Linear {
-                    in_dim: i,
-                    out_dim: o,
-                    w,
-                    b,
-                }
+                Linear { in_dim: i, out_dim: o, w, b }
             })
             .collect();
         Self { layers }
@@ -76,12 +66,7 @@ impl Mlp {
         let layers = self
             .layers
             .iter()
-            .map(|l| Linear {
-                in_dim: l.in_dim,
-                out_dim: l.out_dim,
-                w: vec![0.0; l.w.len()],
-                b: vec![0.0; l.b.len()],
-            })
+            .map(|l| Linear { in_dim: l.in_dim, out_dim: l.out_dim, w: vec![0.0; l.w.len()], b: vec![0.0; l.b.len()] })
             .collect();
         Self { layers }
     }
@@ -110,9 +95,7 @@ impl Mlp {
 
     /// The parameter tensors in a fixed order: `w0, b0, w1, b1, ...`.
     pub fn params(&self) -> impl Iterator<Item = &[f32]> {
-        self.layers
-            .iter()
-            .flat_map(|l| [l.w.as_slice(), l.b.as_slice()])
+        self.layers.iter().flat_map(|l| [l.w.as_slice(), l.b.as_slice()])
     }
 
     /// Mutable parameter tensors in the order of [`Mlp::params`].
@@ -144,11 +127,7 @@ impl Mlp {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
             let (before, after) = tape.acts.split_at_mut(i);
-            let input = if i == 0 {
-                &x[..rows * layer.in_dim]
-            } else {
-                &before[i - 1][..rows * layer.in_dim]
-            };
+            let input = if i == 0 { &x[..rows * layer.in_dim] } else { &before[i - 1][..rows * layer.in_dim] };
             let out = &mut after[0][..rows * layer.out_dim];
             matmul(
                 out,
@@ -186,11 +165,7 @@ impl Mlp {
         dx: Option<(&mut [f32], core::ops::Range<usize>)>,
         par: Par,
     ) {
-        assert!(
-            rows <= tape.rows,
-            "backward over {rows} rows after a forward of {}",
-            tape.rows
-        );
+        assert!(rows <= tape.rows, "backward over {rows} rows after a forward of {}", tape.rows);
         let last = self.layers.len() - 1;
         let Tape { acts, scratch, .. } = tape;
         let [cur, nxt] = scratch;
@@ -199,11 +174,7 @@ impl Mlp {
         for i in (0..=last).rev() {
             let layer = &self.layers[i];
             let (din, dout) = (layer.in_dim, layer.out_dim);
-            let input = if i == 0 {
-                &x[..rows * din]
-            } else {
-                &acts[i - 1][..rows * din]
-            };
+            let input = if i == 0 { &x[..rows * din] } else { &acts[i - 1][..rows * din] };
             let d = &cur[..rows * dout];
             if let Some(g) = grads.as_deref_mut() {
                 let gl = &mut g.layers[i];
@@ -225,13 +196,7 @@ impl Mlp {
             if i > 0 {
                 // dX = dY W^T, then through the ReLU of the layer below.
                 let dprev = &mut nxt[..rows * din];
-                matmul(
-                    dprev,
-                    MatRef::row_major(d, rows, dout),
-                    MatRef::row_major(&layer.w, din, dout).t(),
-                    false,
-                    par,
-                );
+                matmul(dprev, MatRef::row_major(d, rows, dout), MatRef::row_major(&layer.w, din, dout).t(), false, par);
                 // An unconditional select (not a conditional store) so it vectorises.
                 for (g, &a) in dprev.iter_mut().zip(input) {
                     *g = if a > 0.0 { *g } else { 0.0 };
@@ -239,20 +204,11 @@ impl Mlp {
                 core::mem::swap(cur, nxt);
             } else if let Some((dx, cols)) = dx.take() {
                 let ncols = cols.len();
-                assert!(
-                    cols.end <= din,
-                    "input columns {cols:?} beyond input width {din}"
-                );
+                assert!(cols.end <= din, "input columns {cols:?} beyond input width {din}");
                 // Rows `cols` of W, transposed: [dout x ncols], column stride dout.
                 let w_sub = &layer.w[cols.start * dout..];
                 let wt = MatRef::strided(w_sub, dout, ncols, 1, dout);
-                matmul(
-                    &mut dx[..rows * ncols],
-                    MatRef::row_major(d, rows, dout),
-                    wt,
-                    false,
-                    par,
-                );
+                matmul(&mut dx[..rows * ncols], MatRef::row_major(d, rows, dout), wt, false, par);
             }
         }
     }
@@ -280,11 +236,7 @@ impl Tape {
             return;
         }
         let cap = rows.max(self.capacity);
-        self.acts = net
-            .layers
-            .iter()
-            .map(|l| vec![0.0; cap * l.out_dim])
-            .collect();
+        self.acts = net.layers.iter().map(|l| vec![0.0; cap * l.out_dim]).collect();
         let widest = net.sizes().into_iter().max().unwrap_or(0);
         self.scratch = [vec![0.0; cap * widest], vec![0.0; cap * widest]];
         self.capacity = cap;
@@ -334,15 +286,7 @@ pub struct Adam {
 impl Adam {
     /// A fresh optimiser for `net` with learning rate `lr`.
     pub fn new(net: &Mlp, lr: f32) -> Self {
-        Self {
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            t: 0,
-            m: net.zeros_like(),
-            v: net.zeros_like(),
-        }
+        Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: net.zeros_like(), v: net.zeros_like() }
     }
 
     /// One step of `params` along `grads`.
@@ -354,11 +298,8 @@ impl Adam {
         let step_size = self.lr / bc1;
         let bc2_sqrt = bc2.sqrt();
         let eps = self.eps;
-        for (((p, g), m), v) in params
-            .params_mut()
-            .zip(grads.params())
-            .zip(self.m.params_mut())
-            .zip(self.v.params_mut())
+        for (((p, g), m), v) in
+            params.params_mut().zip(grads.params()).zip(self.m.params_mut()).zip(self.v.params_mut())
         {
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m += (g - *m) * (1.0 - b1);
@@ -386,12 +327,7 @@ pub struct ScalarAdam {
 impl ScalarAdam {
     /// A fresh optimiser with learning rate `lr`.
     pub fn new(lr: f32) -> Self {
-        Self {
-            lr,
-            t: 0,
-            m: 0.0,
-            v: 0.0,
-        }
+        Self { lr, t: 0, m: 0.0, v: 0.0 }
     }
 
     /// One step of `p` along gradient `g`.
@@ -417,18 +353,8 @@ mod tests {
         // 2 -> 2 -> 1 with hand-chosen weights.
         Mlp {
             layers: vec![
-                Linear {
-                    in_dim: 2,
-                    out_dim: 2,
-                    w: vec![1.0, -1.0, 2.0, 0.5],
-                    b: vec![0.0, 0.5],
-                },
-                Linear {
-                    in_dim: 2,
-                    out_dim: 1,
-                    w: vec![1.0, -2.0],
-                    b: vec![0.25],
-                },
+                Linear { in_dim: 2, out_dim: 2, w: vec![1.0, -1.0, 2.0, 0.5], b: vec![0.0, 0.5] },
+                Linear { in_dim: 2, out_dim: 1, w: vec![1.0, -2.0], b: vec![0.25] },
             ],
         }
     }
@@ -439,9 +365,7 @@ mod tests {
         let mut tape = Tape::new(&net, 2);
         // x = [1, 1]: h = relu([1+2, -1+0.5+0.5]) = [3, 0]; y = 3 - 0 + 0.25
         // x = [-1, 0]: h = relu([-1, 1+0.5]) = [0, 1.5]; y = -3 + 0.25
-        let y = net
-            .forward(&[1.0, 1.0, -1.0, 0.0], 2, &mut tape, Par::Seq)
-            .to_vec();
+        let y = net.forward(&[1.0, 1.0, -1.0, 0.0], 2, &mut tape, Par::Seq).to_vec();
         assert_eq!(y, vec![3.25, -2.75]);
     }
 
@@ -453,15 +377,7 @@ mod tests {
         net.forward(&x, 1, &mut tape, Par::Seq);
         let mut g = net.zeros_like();
         let mut dx = [0.0f32; 2];
-        net.backward(
-            &x,
-            1,
-            &mut tape,
-            &[1.0],
-            Some(&mut g),
-            Some((&mut dx, 0..2)),
-            Par::Seq,
-        );
+        net.backward(&x, 1, &mut tape, &[1.0], Some(&mut g), Some((&mut dx, 0..2)), Par::Seq);
         // dy/dh = [1, -2], masked by h > 0 -> [1, 0]; dW1 = x^T [1, 0]; dx = [1,0] W1^T = [1, 2]
         assert_eq!(g.layers[1].w, vec![3.0, 0.0]);
         assert_eq!(g.layers[1].b, vec![1.0]);
@@ -470,15 +386,7 @@ mod tests {
         assert_eq!(dx, [1.0, 2.0]);
         let mut dx1 = [0.0f32; 1];
         net.forward(&x, 1, &mut tape, Par::Seq);
-        net.backward(
-            &x,
-            1,
-            &mut tape,
-            &[1.0],
-            None,
-            Some((&mut dx1, 1..2)),
-            Par::Seq,
-        );
+        net.backward(&x, 1, &mut tape, &[1.0], None, Some((&mut dx1, 1..2)), Par::Seq);
         assert_eq!(dx1, [2.0]);
     }
 
@@ -492,11 +400,7 @@ mod tests {
         // loss = sum(w * y)
         let loss = |n: &Mlp| -> f64 {
             let mut t = Tape::new(n, rows);
-            n.forward(&x, rows, &mut t, Par::Seq)
-                .iter()
-                .zip(&w)
-                .map(|(&a, &b)| (a * b) as f64)
-                .sum()
+            n.forward(&x, rows, &mut t, Par::Seq).iter().zip(&w).map(|(&a, &b)| (a * b) as f64).sum()
         };
         let mut tape = Tape::new(&net, rows);
         net.forward(&x, rows, &mut tape, Par::Seq);
@@ -510,10 +414,7 @@ mod tests {
             m.layers[li].w[idx] -= h;
             let fd = (loss(&p) - loss(&m)) / (2.0 * h as f64);
             let an = g.layers[li].w[idx] as f64;
-            assert!(
-                (fd - an).abs() < 2e-3 * (1.0 + an.abs()),
-                "layer {li} idx {idx}: fd {fd} vs {an}"
-            );
+            assert!((fd - an).abs() < 2e-3 * (1.0 + an.abs()), "layer {li} idx {idx}: fd {fd} vs {an}");
         }
     }
 
@@ -526,12 +427,7 @@ mod tests {
         g.layers[0].w = vec![0.5, -2.0, 0.0, 1e3];
         let mut adam = Adam::new(&p, 0.1);
         adam.step(&mut p, &g);
-        let d: Vec<f32> = p.layers[0]
-            .w
-            .iter()
-            .zip(&net.layers[0].w)
-            .map(|(a, b)| a - b)
-            .collect();
+        let d: Vec<f32> = p.layers[0].w.iter().zip(&net.layers[0].w).map(|(a, b)| a - b).collect();
         for (dv, want) in d.iter().zip([-0.1, 0.1, 0.0, -0.1]) {
             assert!((dv - want).abs() < 1e-6, "{d:?}");
         }

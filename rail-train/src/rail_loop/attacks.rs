@@ -5,7 +5,11 @@ use rail_sim::attack::{AttackConfig, AttackKind, AttackModel, InjectionPoint};
 
 /// Parse an attack name (`none`, `can`, `spoof`, `mask`, `blind`, `freeze`, `combined`).
 pub fn parse_attack(name: &str) -> Result<AttackKind, LoopError> {
-    name.parse::<AttackKind>().map_err(|e| LoopError::Config { field: "attack", value: name.to_string(), why: leak(e.to_string()) })
+    name.parse::<AttackKind>().map_err(|e| LoopError::Config {
+        field: "attack",
+        value: name.to_string(),
+        why: leak(e.to_string()),
+    })
 }
 
 // Error texts are built once per bad config; leaking that one string keeps `LoopError`
@@ -24,6 +28,10 @@ pub fn make_attack(kind: AttackKind, at_actuator: bool, seed: u64) -> Result<Opt
     let mut cfg = AttackConfig::of(kind);
     cfg.seed = seed;
     cfg.can.point = if at_actuator { InjectionPoint::AtActuator } else { InjectionPoint::BeforeSafetyLayer };
-    let m = AttackModel::new(cfg).map_err(|e| LoopError::Config { field: "attack", value: kind.name().to_string(), why: leak(e.to_string()) })?;
+    let m = AttackModel::new(cfg).map_err(|e| LoopError::Config {
+        field: "attack",
+        value: kind.name().to_string(),
+        why: leak(e.to_string()),
+    })?;
     Ok(Some(m))
 }

@@ -266,7 +266,11 @@ impl LoopConfig {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
         }
         if self.ood_calibration_scenes < 2 {
-            return Err(bad("ood_calibration_scenes", self.ood_calibration_scenes, "need >= 2 (fit and held-out halves)"));
+            return Err(bad(
+                "ood_calibration_scenes",
+                self.ood_calibration_scenes,
+                "need >= 2 (fit and held-out halves)",
+            ));
         }
         parse_attack(&self.attack)?;
         self.reward.validate()?;
@@ -310,7 +314,11 @@ pub fn train_scene(e: u64) -> u64 {
 /// Fit rail-core's OOD model on clean scans of the expert driving `scenes` training
 /// scenes (even ticks fit the covariance, odd ticks set the threshold), and return the
 /// paper-default controller config with it and the bandit seeded from `seed`.
-pub fn calibrated_rail_config(sim: &SimConfig, scenes: u64, seed: u64) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
+pub fn calibrated_rail_config(
+    sim: &SimConfig,
+    scenes: u64,
+    seed: u64,
+) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
     let mut env = DrivingEnv::new(sim.clone())?;
     let mut obs = vec![0.0; OBS_DIM];
     let mut cal = rail_std::ood::OodCalibration::<LIDAR_BEAMS>::new();
@@ -535,7 +543,13 @@ impl World {
 
 /// Build a world for `cfg`: a simulator, the controller `rail`, the human if `human`,
 /// the attack `attack` seeded from `attack_seed`.
-pub fn build_world(cfg: &LoopConfig, rail: Rail, human: bool, attack: AttackKind, attack_seed: u64) -> Result<World, LoopError> {
+pub fn build_world(
+    cfg: &LoopConfig,
+    rail: Rail,
+    human: bool,
+    attack: AttackKind,
+    attack_seed: u64,
+) -> Result<World, LoopError> {
     let attack = make_attack(attack, cfg.can_at_actuator, attack_seed)?;
     let env = DrivingEnv::new(cfg.sim.sim_config())?;
     let human = if human {
@@ -612,7 +626,8 @@ impl RailTrainer {
         cfg.validate()?;
         let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
-        let mut world = build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
+        let mut world =
+            build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
         world.log = Some(RailLog::default());
         let sac = Sac::new(cfg.sac_config())?;
         let replay = Replay::new(cfg.replay_config())?;
@@ -637,7 +652,13 @@ impl RailTrainer {
     }
 
     /// Rebuild a trainer from saved parts: the controller is replayed from `log`.
-    pub fn restore(cfg: LoopConfig, sac: Sac, replay: Replay, log: RailLog, state: &LoopState) -> Result<Self, LoopError> {
+    pub fn restore(
+        cfg: LoopConfig,
+        sac: Sac,
+        replay: Replay,
+        log: RailLog,
+        state: &LoopState,
+    ) -> Result<Self, LoopError> {
         let mut t = Self::new(cfg)?;
         let mut log = log;
         log.truncate(state.rail_ticks as usize);
