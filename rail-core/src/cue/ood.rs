@@ -246,7 +246,7 @@ impl<const N: usize> OodModel<N> {
         for ((e, z), m) in e.iter_mut().zip(ranges).zip(&self.mean) {
             // `!(..)` so NaN counts as bad; keep scanning instead of branching out early:
             // the loop stays branch-free and vectorises.
-            bad |= !(*z >= lo && *z <= hi);
+            bad |= !((*z >= lo) & (*z <= hi));
             *e = z - m;
         }
         if bad {
