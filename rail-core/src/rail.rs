@@ -3,9 +3,8 @@
 use crate::action::{sat1, Action};
 use crate::audit::{AuditRecord, Flags};
 use crate::authority::{rate_limit, Ema};
-use crate::bandit::BanditState;
+use crate::bandit::{BanditConfig, BanditState};
 use crate::config::{ConfigError, RailConfig};
-use crate::cue::CueReading;
 use crate::inputs::StepInput;
 use crate::irs::noisy_or;
 use crate::shield::{ShieldContext, ShieldSet, StandardShields};
@@ -58,6 +57,18 @@ pub struct RailState<const K: usize = 9, const D: usize = DEFAULT_RING> {
 }
 
 impl<const K: usize, const D: usize> RailState<K, D> {
+    /// The state right after construction: no ticks, no authority, the bandit's prior.
+    fn fresh(bandit: &BanditConfig<K>) -> Self {
+        Self {
+            tick: 0,
+            ema: Ema::new(),
+            alpha: 0.0,
+            bandit: BanditState::new(bandit),
+            pending: Deque::new(),
+            takeover: false,
+        }
+    }
+
     /// Ticks run so far.
     pub fn tick(&self) -> u32 {
         self.tick
@@ -116,14 +127,7 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     /// yourself); the config is validated against the set's size and the ring capacity.
     pub fn with_shields(config: RailConfig<N, K>, shields: S) -> Result<Self, ConfigError> {
         config.validate(shields.len(), D)?;
-        let state = RailState {
-            tick: 0,
-            ema: Ema::new(),
-            alpha: 0.0,
-            bandit: BanditState::new(&config.bandit),
-            pending: Deque::new(),
-            takeover: false,
-        };
+        let state = RailState::fresh(&config.bandit);
         Ok(Self { config, shields, state })
     }
 
@@ -144,14 +148,7 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
 
     /// Back to the state right after construction (same seed, same prior).
     pub fn reset(&mut self) {
-        self.state = RailState {
-            tick: 0,
-            ema: Ema::new(),
-            alpha: 0.0,
-            bandit: BanditState::new(&self.config.bandit),
-            pending: Deque::new(),
-            takeover: false,
-        };
+        self.state = RailState::fresh(&self.config.bandit);
     }
 
     /// Run one control tick.
@@ -181,7 +178,8 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         flags.set_if(Flags::CURV_INPUT_FAULT, curv.fault);
         flags.set_if(Flags::TTC_INPUT_FAULT, ttc.fault);
         flags.set_if(Flags::OOD_INPUT_FAULT, ood.fault);
-        let c = [curv.risk, ttc.risk, ood.risk].map(|r| CueReading::ok(r).risk);
+        // Every cue already returns a risk in [0, 1] (`CueReading::ok` or `FAULT`).
+        let c = [curv.risk, ttc.risk, ood.risk];
 
         // IRS -> EMA -> authority -> rate limit.
         let irs = noisy_or(&cfg.weights, &c);
