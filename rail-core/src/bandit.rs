@@ -206,28 +206,37 @@ impl<const K: usize> BanditState<K> {
         }
         let inv_t = 1.0 / self.temperature;
         let mut w = [0.0f32; K];
-        let mut total = 0.0f32;
         for (wk, z) in w.iter_mut().zip(scores) {
-            let x = libm::expf((z - zmax) * inv_t);
-            *wk = if x.is_finite() { x } else { 0.0 };
+            *wk = (z - zmax) * inv_t;
+        }
+        crate::math::exp_in_place(&mut w);
+        // Running sums in arm order: `prefix[k]` is the upper end of arm k's interval.
+        let mut prefix = [0.0f32; K];
+        let mut total = 0.0f32;
+        for (p, wk) in prefix.iter_mut().zip(w.iter_mut()) {
+            if !wk.is_finite() {
+                *wk = 0.0;
+            }
             total += *wk;
+            *p = total;
         }
         if !(total > 0.0) {
             return Selection { arm: 0, probability: 1.0 / K as f32 };
         }
         let u = self.rng.next_f32() * total;
-        let mut acc = 0.0f32;
-        let mut arm = 0usize;
-        // The last arm with positive weight catches rounding at the top end.
-        for (k, wk) in w.iter().enumerate() {
+        // The drawn arm is the first whose interval ends above `u`, that is the number of
+        // intervals ending at or below it (no data-dependent branch to mispredict; an arm
+        // of weight zero has an empty interval and is never first). If rounding puts `u`
+        // at the top end, the last arm with positive weight takes it.
+        let mut below = 0usize;
+        let mut last = 0usize;
+        for (k, (p, wk)) in prefix.iter().zip(&w).enumerate() {
+            below += usize::from(*p <= u);
             if *wk > 0.0 {
-                arm = k;
-                acc += *wk;
-                if u < acc {
-                    break;
-                }
+                last = k;
             }
         }
+        let arm = if below < K { below } else { last };
         let probability = w.get(arm).copied().unwrap_or(0.0) / total;
         Selection { arm: arm as u8, probability }
     }
@@ -286,7 +295,7 @@ mod tests {
             counts[s.sample(&z).arm as usize] += 1;
         }
         // p(brake arm) = e^2 / (3 e^2 + 6) for each of the three
-        let p = libm::expf(2.0) / (3.0 * libm::expf(2.0) + 6.0);
+        let p = libm::expf(2.0) / (3.0 * libm::expf(2.0) + 6.0); // libm: the oracle
         for k in 3..6 {
             let f = counts[k] as f32 / n as f32;
             assert!((f - p).abs() < 0.015, "arm {k}: {f} vs {p}");

@@ -1,14 +1,99 @@
-//! Small numeric helpers shared by the cues and the bandit, all through libm so host and
-//! ECU results agree bit for bit.
+//! Small numeric helpers shared by the cues and the bandit. Everything is plain IEEE
+//! `f32` arithmetic in a fixed order (or libm), so host and ECU results agree bit for bit.
+
+/// Below this `exp` returns `0.0`: `e^x` would be subnormal (under `2^-126`).
+pub const EXP_MIN: f32 = -87.33654;
+/// Above this `exp` returns `+inf`: `e^x` would overflow `f32::MAX`.
+pub const EXP_MAX: f32 = 88.72283;
+
+/// `e^x` within 3 ulp of libm's `expf` (measured over the whole range), in plain `f32`
+/// arithmetic.
+///
+/// Why not `libm::expf`: that routine works in `f64`, which a Cortex-M4F has no
+/// hardware for, and it is one opaque call where the bandit needs nine. This one is
+/// branch-free (so a loop over it vectorises) and bit-identical on every IEEE target:
+/// Cody-Waite reduction `x = n ln 2 + r`, `|r| <= ln 2 / 2`, a degree-6 Taylor
+/// polynomial for `e^r` (truncation error under `3e-8`), and `2^n` built from its
+/// exponent bits. Below [`EXP_MIN`] the result is `0.0` (libm would return a subnormal
+/// or zero), above [`EXP_MAX`] `+inf`, and NaN stays NaN. `libm::expf` is the oracle in
+/// the tests.
+#[inline]
+pub fn exp(x: f32) -> f32 {
+    let mut v = [x];
+    exp_lanes(&mut v);
+    v[0]
+}
+
+/// [`exp`] of every element, eight lanes at a time so that the compiler keeps them in
+/// vector registers; each lane's result is exactly `exp` of it.
+#[inline]
+pub fn exp_in_place(xs: &mut [f32]) {
+    let (chunks, rest) = xs.as_chunks_mut::<8>();
+    for c in chunks {
+        exp_lanes(c);
+    }
+    let mut pad = [0.0f32; 8];
+    for (p, x) in pad.iter_mut().zip(rest.iter()) {
+        *p = *x;
+    }
+    exp_lanes(&mut pad);
+    for (x, p) in rest.iter_mut().zip(pad) {
+        *x = p;
+    }
+}
+
+/// The body of [`exp`], written as one loop over the lanes per step so that every step
+/// is a vector instruction when `L > 1` (no branches; selects only).
+#[inline(always)]
+fn exp_lanes<const L: usize>(v: &mut [f32; L]) {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    // ln 2 split so that `n * LN2_HI` is exact for |n| < 2^9.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer (|t| < 2^22).
+    const ROUND: f32 = 12_582_912.0;
+    let x = *v;
+    // Clamped into the range where the result is a normal float (NaN -> EXP_MIN here;
+    // the final select puts NaN back).
+    let mut xc = [0.0f32; L];
+    for (c, x) in xc.iter_mut().zip(&x) {
+        *c = x.max(EXP_MIN).min(EXP_MAX);
+    }
+    let mut shifted = [0.0f32; L];
+    for (s, c) in shifted.iter_mut().zip(&xc) {
+        *s = c * LOG2E + ROUND;
+    }
+    let mut p = [0.0f32; L];
+    for ((p, s), c) in p.iter_mut().zip(&shifted).zip(&xc) {
+        let n = s - ROUND;
+        let r = (c - n * LN2_HI) - n * LN2_LO;
+        // e^r - 1 - r first, so the two large terms are added last and round once each.
+        let q = r * r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0)))));
+        *p = 1.0 + (r + q);
+    }
+    // The low mantissa bits of `shifted` hold n (two's complement, |n| <= 127); n + 127
+    // is the biased exponent of 2^n. 2^n alone can overflow at the top, so scale in two
+    // halves.
+    for ((out, (p, s)), x) in v.iter_mut().zip(p.iter().zip(&shifted)).zip(&x) {
+        let ni = (s.to_bits() as i32).wrapping_sub(0x4b40_0000);
+        let half = ni >> 1;
+        let s1 = f32::from_bits((half.wrapping_add(127) as u32) << 23);
+        let s2 = f32::from_bits((ni.wrapping_sub(half).wrapping_add(127) as u32) << 23);
+        let y = p * s1 * s2;
+        let y = if *x < EXP_MIN { 0.0 } else { y };
+        let y = if *x > EXP_MAX { f32::INFINITY } else { y };
+        *out = if x.is_nan() { *x } else { y };
+    }
+}
 
 /// The standard logistic function `1 / (1 + e^-x)`, accurate at both tails.
 #[inline]
 pub fn logistic(x: f32) -> f32 {
     // Split on the sign so exp never overflows to a 1/inf that would lose the tail.
     if x >= 0.0 {
-        1.0 / (1.0 + libm::expf(-x))
+        1.0 / (1.0 + exp(-x))
     } else {
-        let e = libm::expf(x);
+        let e = exp(x);
         e / (1.0 + e)
     }
 }
@@ -41,9 +126,11 @@ pub fn clamp_nan_lo(x: f32, lo: f32, hi: f32) -> f32 {
 
 /// Dot product in a fixed summation order.
 ///
-/// Sixteen independent partial sums let the compiler vectorise the loop on any SIMD
-/// width while the order of additions, and so the result, is the same on every target
-/// (Rust never contracts `a * b + c` into an FMA on its own).
+/// Sixteen independent partial sums, `acc[k]` over the terms `k, k + 16, k + 32, ...`
+/// (the last, partial group of sixteen included), then a pairwise tree over them. The
+/// compiler can vectorise the loop on any SIMD width while the order of additions, and
+/// so the result, is the same on every target (Rust never contracts `a * b + c` into an
+/// FMA on its own); no term waits on a serial tail.
 #[inline]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     let (ca, ra) = a.as_chunks::<16>();
@@ -54,9 +141,8 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
             *s += p * q;
         }
     }
-    let mut tail = 0.0f32;
-    for (p, q) in ra.iter().zip(rb) {
-        tail += p * q;
+    for ((s, p), q) in acc.iter_mut().zip(ra).zip(rb) {
+        *s += p * q;
     }
     // Pairwise tree over the partial sums: fixed order, shallow dependency chain.
     let mut width = 16;
@@ -67,12 +153,82 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
             *l += *h;
         }
     }
-    acc[0] + tail
+    acc[0]
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Distance in units in the last place between two positive finite floats.
+    fn ulps(a: f32, b: f32) -> u32 {
+        (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32
+    }
+
+    #[test]
+    fn exp_within_three_ulp_of_libm_everywhere() {
+        // Every 97th float of the whole normal range of the result, plus the edges.
+        let lo = EXP_MIN.to_bits();
+        let mut worst = (0u32, 0.0f32);
+        let mut check = |x: f32| {
+            let (got, want) = (exp(x), libm::expf(x));
+            let u = ulps(got, want);
+            if u > worst.0 {
+                worst = (u, x);
+            }
+        };
+        // Negative arguments: from -0.0 down to EXP_MIN (bits increase with magnitude).
+        let mut b = 0x8000_0000u32;
+        while b <= lo {
+            check(f32::from_bits(b));
+            b += 97;
+        }
+        let mut x = 0.0f32;
+        while x <= EXP_MAX {
+            check(x);
+            x = f32::from_bits(x.to_bits() + 97);
+        }
+        for x in [EXP_MIN, EXP_MAX, 0.0, -0.0, 1.0, -1.0, 0.5, core::f32::consts::LN_2] {
+            check(x);
+        }
+        assert!(worst.0 <= 3, "{} ulp at x = {}", worst.0, worst.1);
+    }
+
+    #[test]
+    fn exp_in_place_is_exp_of_each_lane() {
+        for n in [0usize, 1, 7, 8, 9, 17] {
+            let xs: [f32; 17] = core::array::from_fn(|i| -3.0 + 0.7 * i as f32);
+            let mut v = xs;
+            exp_in_place(&mut v[..n]);
+            for i in 0..17 {
+                let want = if i < n { exp(xs[i]).to_bits() } else { xs[i].to_bits() };
+                assert_eq!(v[i].to_bits(), want, "n={n} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn exp_edges() {
+        assert_eq!(exp(0.0), 1.0);
+        assert_eq!(exp(-0.0), 1.0);
+        assert_eq!(exp(1.0), core::f32::consts::E);
+        assert_eq!(exp(-100.0), 0.0);
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp(100.0), f32::INFINITY);
+        assert_eq!(exp(f32::INFINITY), f32::INFINITY);
+        assert!(exp(f32::NAN).is_nan());
+        assert!(exp(EXP_MIN) >= f32::MIN_POSITIVE);
+        assert!(exp(EXP_MAX).is_finite());
+        // Monotone across the reduction's interval boundaries.
+        let mut prev = 0.0f32;
+        let mut x = -20.0f32;
+        while x < 20.0 {
+            let y = exp(x);
+            assert!(y >= prev, "exp not monotone at {x}");
+            prev = y;
+            x += 0.001;
+        }
+    }
 
     #[test]
     fn logistic_matches_closed_form_and_is_symmetric() {
@@ -93,6 +249,26 @@ mod tests {
         assert_eq!(unit(7.0, 1.0), 1.0);
         assert_eq!(unit(f32::NAN, 1.0), 1.0);
         assert_eq!(unit(f32::NAN, 0.0), 0.0);
+    }
+
+    #[test]
+    fn dot_sums_in_the_documented_order() {
+        for n in [0usize, 3, 16, 20, 72] {
+            let a: [f32; 72] = core::array::from_fn(|i| libm::sinf(i as f32 * 1.37) * 1e3);
+            let b: [f32; 72] = core::array::from_fn(|i| libm::cosf(i as f32 * 0.61) * 1e-2);
+            let mut lane = [0.0f32; 16];
+            for i in 0..n {
+                lane[i % 16] += a[i] * b[i];
+            }
+            let mut w = 16;
+            while w > 1 {
+                w /= 2;
+                for k in 0..w {
+                    lane[k] += lane[k + w];
+                }
+            }
+            assert_eq!(dot(&a[..n], &b[..n]).to_bits(), lane[0].to_bits(), "n={n}");
+        }
     }
 
     #[test]

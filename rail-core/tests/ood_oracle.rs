@@ -32,19 +32,60 @@ proptest! {
     }
 }
 
+/// The documented summation order, written out plainly: `y_i = (s_0 + s_1) + (s_2 + s_3)`
+/// with `s_k` summing `W_ij e_j` over `j = k, k + 4, ...` (j <= i) from `0.0`, then
+/// `sqrt(dot(y, y))`.
+fn reference_distance<const N: usize>(rows: &[[f32; N]; N], mean: &[f32; N], z: &[f32; N]) -> f32 {
+    let e: [f32; N] = core::array::from_fn(|j| z[j] - mean[j]);
+    let y: [f32; N] = core::array::from_fn(|i| {
+        let mut s = [0.0f32; 4];
+        for j in 0..=i {
+            s[j % 4] += rows[i][j] * e[j];
+        }
+        (s[0] + s[1]) + (s[2] + s[3])
+    });
+    libm::sqrtf(rail_core::math::dot(&y, &y))
+}
+
+/// Both layouts (panels on the host and the M4F, rows on the M3) and the plain reference
+/// give the same bits, and both layouts hand back the same factor.
+fn layouts_agree<const N: usize>(w: &[f32], z: &[f32]) -> Result<(), TestCaseError> {
+    let mut rows = [[0.0f32; N]; N];
+    for i in 0..N {
+        for j in 0..=i {
+            rows[i][j] = if i == j { w[i * N + j].abs() + 0.1 } else { w[i * N + j] };
+        }
+    }
+    let mean = [0.5; N];
+    let a = OodModel::<N>::new(mean, rows, 8.0, 2.0).unwrap();
+    let b = a.clone().with_other_layout();
+    let z: [f32; N] = z.try_into().unwrap();
+    let want = reference_distance(&rows, &mean, &z).to_bits();
+    prop_assert_eq!(a.distance(&z).unwrap().to_bits(), want);
+    prop_assert_eq!(b.distance(&z).unwrap().to_bits(), want);
+    prop_assert_eq!(a.whitening(), rows);
+    prop_assert_eq!(b.whitening(), rows);
+    prop_assert_eq!(a.clone().with_other_layout().with_other_layout(), a);
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
-    /// Row and column layouts sum every term in the same order: bit-identical distances,
-    /// so the host (columns) and the Cortex-M build (rows) agree.
+    /// 72 beams: whole tiles of every width.
     #[test]
     fn both_layouts_agree_bit_for_bit(w in prop::collection::vec(-2.0f32..2.0, 72 * 72),
                                       z in prop::collection::vec(0.0f32..=1.0, 72)) {
-        let mut rows = [[0.0f32; 72]; 72];
-        for i in 0..72 { for j in 0..=i { rows[i][j] = if i == j { w[i * 72 + j].abs() + 0.1 } else { w[i * 72 + j] }; } }
-        let a = OodModel::<72>::new([0.5; 72], rows, 8.0, 2.0).unwrap();
-        let b = a.clone().with_other_layout();
-        let z: [f32; 72] = z.try_into().unwrap();
-        prop_assert_eq!(a.distance(&z).unwrap().to_bits(), b.distance(&z).unwrap().to_bits());
-        prop_assert_eq!(a.whitening(), b.whitening());
+        layouts_agree::<72>(&w, &z)?;
+    }
+
+    /// Beam counts that leave rows for the narrower tiles and columns past the last
+    /// group of four.
+    #[test]
+    fn odd_beam_counts_agree_bit_for_bit(w in prop::collection::vec(-2.0f32..2.0, 37 * 37),
+                                         z in prop::collection::vec(0.0f32..=1.0, 37)) {
+        layouts_agree::<37>(&w, &z)?;
+        layouts_agree::<5>(&w[..25], &z[..5])?;
+        layouts_agree::<1>(&w[..1], &z[..1])?;
+        layouts_agree::<19>(&w[..19 * 19], &z[..19])?;
     }
 }

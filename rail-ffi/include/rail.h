@@ -8,6 +8,12 @@
 
 #include <stddef.h>
 #include <stdint.h>
+/* Alignment of RailController (64 bytes: the OOD cue's vector loads stay inside cache lines). */
+#if defined(_MSC_VER)
+#define RAIL_ALIGNED(n) __declspec(align(n))
+#else
+#define RAIL_ALIGNED(n) __attribute__((aligned(n)))
+#endif
 
 /*
  LiDAR beams of the C ABI's controller.
@@ -361,11 +367,16 @@ typedef struct RailConfig {
 } RailConfig;
 
 /*
- Caller-owned storage for one controller (about 24 KB, 8-byte aligned): declare it
- `static` (or embed it in your own state) and pass it to `rail_init`. Zeroed storage
- reads as "not initialised". The fields are private to rail-ffi: never touch them.
+ Caller-owned storage for one controller (about 24 KB, 64-byte aligned so the OOD
+ cue's vector loads never straddle a cache line): declare it `static` (or embed it in
+ your own state) and pass it to `rail_init`. Zeroed storage reads as "not
+ initialised". The fields are private to rail-ffi: never touch them.
  */
-typedef struct RailController {
+typedef struct RAIL_ALIGNED(64) RailController {
+    /*
+     The controller itself.
+     */
+    uint64_t storage[RAIL_CONTROLLER_WORDS];
     /*
      Set by `rail_init` once `storage` holds a valid controller.
      */
@@ -374,10 +385,6 @@ typedef struct RailController {
      Padding, zero.
      */
     uint32_t reserved;
-    /*
-     The controller itself.
-     */
-    uint64_t storage[RAIL_CONTROLLER_WORDS];
 } RailController;
 
 /*

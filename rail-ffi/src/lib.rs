@@ -94,7 +94,10 @@ struct Inner {
 }
 
 const _: () = assert!(size_of::<Inner>() <= 8 * RAIL_CONTROLLER_WORDS, "raise RAIL_CONTROLLER_WORDS");
-const _: () = assert!(align_of::<Inner>() <= align_of::<u64>(), "controller storage is only 8-byte aligned");
+const _: () =
+    assert!(align_of::<Inner>() <= align_of::<RailController>(), "controller storage is only 64-byte aligned");
+// The storage must start the struct so that it has the struct's alignment.
+const _: () = assert!(core::mem::offset_of!(RailController, storage) == 0, "storage must come first");
 
 /// Result of every call: `RAIL_OK` (0) or a negative error.
 #[repr(i32)]
@@ -640,17 +643,18 @@ impl RailConfig {
     }
 }
 
-/// Caller-owned storage for one controller (about 24 KB, 8-byte aligned): declare it
-/// `static` (or embed it in your own state) and pass it to `rail_init`. Zeroed storage
-/// reads as "not initialised". The fields are private to rail-ffi: never touch them.
-#[repr(C)]
+/// Caller-owned storage for one controller (about 24 KB, 64-byte aligned so the OOD
+/// cue's vector loads never straddle a cache line): declare it `static` (or embed it in
+/// your own state) and pass it to `rail_init`. Zeroed storage reads as "not
+/// initialised". The fields are private to rail-ffi: never touch them.
+#[repr(C, align(64))]
 pub struct RailController {
+    /// The controller itself.
+    pub storage: [u64; RAIL_CONTROLLER_WORDS],
     /// Set by `rail_init` once `storage` holds a valid controller.
     pub magic: u32,
     /// Padding, zero.
     pub reserved: u32,
-    /// The controller itself.
-    pub storage: [u64; RAIL_CONTROLLER_WORDS],
 }
 
 impl RailController {

@@ -192,7 +192,8 @@ fn null_and_uninitialised_pointers_are_refused() {
 fn controller_storage_is_declared_large_enough() {
     assert!(size_of::<Inner>() <= 8 * RAIL_CONTROLLER_WORDS);
     assert_eq!(rail_controller_size(), size_of::<RailController>());
-    assert_eq!(rail_controller_align(), 8);
+    assert_eq!(rail_controller_align(), 64);
+    assert_eq!(align_of::<Inner>(), 64, "the OOD factor is 64-byte aligned inside the controller");
 }
 
 /// The committed header is what cbindgen generates from these sources.

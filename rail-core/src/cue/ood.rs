@@ -11,65 +11,287 @@ use super::CueReading;
 use crate::config::{ConfigError, ConfigErrorKind};
 use crate::math::{dot, logistic};
 
-/// Column storage with register tiling everywhere except soft-float Arm (Cortex-M3),
-/// where every multiply-add is a library call and the row form does the fewest.
-/// Measured under QEMU on the M4F: tiled columns of 8 take 7,280 instructions for the
-/// 72-beam product, serial rows 12,920 (BENCHMARKS.md).
-const DEFAULT_BY_COLUMNS: bool = !cfg!(all(target_arch = "arm", not(target_abi = "eabihf")));
+/// Packed panels everywhere except soft-float Arm (Cortex-M3), where every multiply-add
+/// is a library call and the row form does the fewest.
+const DEFAULT_PANELS: bool = !cfg!(all(target_arch = "arm", not(target_abi = "eabihf")));
 
-/// Outputs per register tile: 16 fill four SSE or one AVX-512 register on a host; the
-/// M4F has 32 single-precision registers, and 16 accumulators spill.
-const TILE: usize = if cfg!(target_arch = "arm") { 8 } else { 16 };
+/// Independent partial sums per output: `y_i = (s_0 + s_1) + (s_2 + s_3)` where `s_k`
+/// sums the terms `j = k, k + 4, k + 8, ...` in ascending order from `0.0`. This is the
+/// one summation order of the product on every target and in both layouts; four chains
+/// instead of one let a superscalar core overlap the adds instead of waiting on each.
+const CHAINS: usize = 4;
 
-/// `y = W e` for column storage (`factor[j][i] = W[i][j]`), `T` outputs at a time: a tile
-/// of accumulators stays in registers while the columns up to the tile's last row
-/// stream past. Within a tile each `y_i` sums `j = 0, 1, ...` in order from `0.0`, the
-/// same order as the row form; zeros above the diagonal inside a tile add exact zeros.
-#[inline]
-fn tiled_product<const N: usize, const T: usize>(factor: &[[f32; N]; N], e: &[f32; N], y: &mut [f32; N]) {
-    let (tiles, tail) = y.as_chunks_mut::<T>();
-    let mut i0 = 0usize;
-    for tile in tiles.iter_mut() {
-        let mut acc = [0.0f32; T];
-        for (col, ej) in factor.iter().zip(e).take(i0 + T) {
-            if let Some(w) = col.get(i0..).and_then(|c| c.first_chunk::<T>()) {
-                for (a, wij) in acc.iter_mut().zip(w) {
-                    *a += wij * ej;
+/// Rows per register tile, chosen so that `CHAINS` accumulator sets fill, but do not
+/// overflow, the vector registers: four 512-bit (AVX-512), eight 256-bit (AVX) or eight
+/// 128-bit (SSE2, Neon) registers; on the Cortex-M4F 4 x 4 of its 32 single-precision
+/// registers. Narrower tiles take the rows a wide tile leaves over.
+const TILE: usize = if cfg!(target_arch = "arm") {
+    4
+} else if cfg!(target_feature = "avx512f") {
+    32
+} else if cfg!(target_feature = "avx") {
+    16
+} else {
+    8
+};
+
+/// Tile heights from the widest down; each takes the whole tiles that fit in the rows
+/// the wider ones left (a repeated height takes none).
+const LADDER: [usize; 5] = [TILE, 16, 8, 4, 1];
+
+/// `(s_0 + s_1) + (s_2 + s_3)`: the fixed final combination of the partial sums.
+#[inline(always)]
+fn combine(s0: f32, s1: f32, s2: f32, s3: f32) -> f32 {
+    (s0 + s1) + (s2 + s3)
+}
+
+/// The tile that holds row `i` in the panel layout: `(first row, rows)`. Tiles of `TILE`
+/// rows first, then 8, 4 and single rows for what is left over.
+fn tile_of<const N: usize>(i: usize) -> (usize, usize) {
+    let mut i0 = 0;
+    for t in LADDER {
+        // `max(1)`: the heights are constants >= 1, but the optimiser must see that no
+        // division below can be by zero (no panic path).
+        let t = t.max(1);
+        if t > TILE {
+            continue;
+        }
+        let end = i0 + (N - i0) / t * t;
+        if i < end {
+            return (i0 + (i - i0) / t * t, t);
+        }
+        i0 = end;
+    }
+    (i, 1)
+}
+
+/// Panel layout: the rows `i0 .. i0 + T` of a tile occupy the same `T * N` slots as in
+/// row storage (so the tile's panel starts `i0 * N` floats in, 64-byte aligned for 72
+/// beams), but column by column: slot `i0 * N + j * T + (i - i0)` holds `W[i][j]` for
+/// the `i0 + T` columns up to the tile's last row. The product then streams each panel
+/// front to back with aligned vector loads.
+fn panel_slot<const N: usize>(i: usize, j: usize) -> Option<usize> {
+    let (i0, t) = tile_of::<N>(i);
+    if j < i0 + t {
+        Some(i0 * N + j * t + (i - i0))
+    } else {
+        None
+    }
+}
+
+/// Rearrange the rows of one tile between row storage and its panel (`to_panel`) or back.
+fn repack_tile<const N: usize, const T: usize>(flat: &mut [f32], i0: usize, to_panel: bool) {
+    let Some(block) = flat.get_mut(i0 * N..(i0 + T) * N) else { return };
+    let mut tmp = [[0.0f32; N]; T];
+    let cols = (i0 + T).min(N);
+    if to_panel {
+        for (r, row) in tmp.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = block.get(r * N + j).copied().unwrap_or(0.0);
+            }
+        }
+        block.fill(0.0);
+        for (r, row) in tmp.iter().enumerate() {
+            for (j, x) in row.iter().enumerate().take(cols) {
+                if let Some(slot) = block.get_mut(j * T + r) {
+                    *slot = *x;
                 }
             }
         }
-        *tile = acc;
-        i0 += T;
-    }
-    for (col, ej) in factor.iter().zip(e) {
-        if let Some(w) = col.get(i0..) {
-            for (yi, wij) in tail.iter_mut().zip(w) {
-                *yi += wij * ej;
+    } else {
+        for (r, row) in tmp.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate().take(cols) {
+                *x = block.get(j * T + r).copied().unwrap_or(0.0);
+            }
+        }
+        for (r, row) in tmp.iter().enumerate() {
+            if let Some(dst) = block.get_mut(r * N..(r + 1) * N) {
+                for (d, x) in dst.iter_mut().zip(row) {
+                    *d = *x;
+                }
             }
         }
     }
 }
+
+/// `e_j` as the product multiplies it: plain (`L = 1`), or already broadcast into a
+/// whole SSE register (`L = 4`) on x86 without AVX, where a broadcast at every column
+/// would cost one shuffle per four multiply-adds.
+const SPLAT: usize =
+    if cfg!(all(any(target_arch = "x86", target_arch = "x86_64"), not(target_feature = "avx"))) { 4 } else { 1 };
+
+/// Skip the zero upper half of the diagonal block of each tile? Measured: 7 % off the
+/// product with SSE2's 8-row tiles, 8 % on with AVX-512's 32-row tiles (whose split
+/// loop loses more than the skipped multiplies save).
+const SKIP_UPPER: bool = SPLAT > 1;
+
+/// `e` with every entry repeated `L` times, 16-byte aligned for the SSE loads.
+#[repr(C, align(16))]
+struct Splat<const N: usize, const L: usize>([[f32; L]; N]);
+
+/// `y_i` for the tiles of `T` rows from row `i0` on, while whole tiles fit: `CHAINS x T`
+/// accumulators stay in registers while the panel's columns stream past. Zeros above the diagonal inside a tile add exact zeros
+/// (a partial sum starts at `+0.0` and so is never `-0.0`), so a tile's result is the
+/// row form's bit for bit. Returns the first row it did not do.
+#[inline(always)]
+fn panel_pass<const N: usize, const T: usize, const L: usize>(
+    flat: &[f32],
+    e: &Splat<N, L>,
+    y: &mut [f32; N],
+    mut i0: usize,
+) -> usize {
+    while let Some(tile) = y.get_mut(i0..).and_then(|r| r.first_chunk_mut::<T>()) {
+        let cols = i0 + T;
+        let panel = flat.get(i0 * N..i0 * N + cols * T).unwrap_or(&[]);
+        let (columns, _) = panel.as_chunks::<T>();
+        // Four named accumulator sets, not an array of them: the compiler then
+        // vectorises along the tile's rows, never across the chains.
+        let (mut s0, mut s1, mut s2, mut s3) = ([0.0f32; T], [0.0f32; T], [0.0f32; T], [0.0f32; T]);
+        let (groups, rest) = columns.as_chunks::<CHAINS>();
+        let (egroups, _) = e.0.as_chunks::<CHAINS>();
+        // The last `T / 2` columns are zero in the tile's upper half of rows (above the
+        // diagonal): from there on only the lower half is multiplied. Exact zeros
+        // skipped, so the result is the same bits.
+        let full = if SKIP_UPPER && T >= 8 && T % 8 == 0 { (i0 + T / 2) / CHAINS } else { groups.len() };
+        let mut g = groups.iter().zip(egroups);
+        for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g.by_ref().take(full) {
+            axpy(&mut s0, c0, e0);
+            axpy(&mut s1, c1, e1);
+            axpy(&mut s2, c2, e2);
+            axpy(&mut s3, c3, e3);
+        }
+        for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g {
+            axpy_lower(&mut s0, c0, e0);
+            axpy_lower(&mut s1, c1, e1);
+            axpy_lower(&mut s2, c2, e2);
+            axpy_lower(&mut s3, c3, e3);
+        }
+        // Up to three columns past the last whole group of four (tiles of fewer than
+        // four rows, or a beam count that is not a multiple of four).
+        let mut erest = e.0.iter().skip(groups.len() * CHAINS);
+        for (acc, col) in [&mut s0, &mut s1, &mut s2].into_iter().zip(rest) {
+            if let Some(ej) = erest.next() {
+                axpy(acc, col, ej);
+            }
+        }
+        for ((((yi, a), b), c), d) in tile.iter_mut().zip(&s0).zip(&s1).zip(&s2).zip(&s3) {
+            *yi = combine(*a, *b, *c, *d);
+        }
+        i0 += T;
+    }
+    i0
+}
+
+/// `acc += col * e_j` (`ej` holds `e_j`, repeated `L` times).
+#[inline(always)]
+fn axpy<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
+    let x = ej.first().copied().unwrap_or(0.0);
+    if L == 1 || T % L != 0 {
+        for (a, wij) in acc.iter_mut().zip(col) {
+            *a += wij * x;
+        }
+    } else {
+        let (acc_v, _) = acc.as_chunks_mut::<L>();
+        let (col_v, _) = col.as_chunks::<L>();
+        for (a, w) in acc_v.iter_mut().zip(col_v) {
+            for ((ai, wi), x) in a.iter_mut().zip(w).zip(ej) {
+                *ai += wi * x;
+            }
+        }
+    }
+}
+
+/// [`axpy`] on the lower half of the tile's rows only.
+#[inline(always)]
+fn axpy_lower<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
+    let (_, acc) = acc.split_at_mut(T / 2);
+    let (_, col) = col.split_at(T / 2);
+    let x = ej.first().copied().unwrap_or(0.0);
+    if L == 1 || (T / 2) % L != 0 {
+        for (a, wij) in acc.iter_mut().zip(col) {
+            *a += wij * x;
+        }
+    } else {
+        let (acc_v, _) = acc.as_chunks_mut::<L>();
+        let (col_v, _) = col.as_chunks::<L>();
+        for (a, w) in acc_v.iter_mut().zip(col_v) {
+            for ((ai, wi), x) in a.iter_mut().zip(w).zip(ej) {
+                *ai += wi * x;
+            }
+        }
+    }
+}
+
+/// `|W e|^2` from the panels: the widest tiles first, then narrower ones.
+#[inline]
+fn panel_norm2<const N: usize>(factor: &[[f32; N]; N], e: &[f32; N]) -> f32 {
+    let flat = factor.as_flattened();
+    let mut ev = Splat([[0.0f32; SPLAT]; N]);
+    for (v, ej) in ev.0.iter_mut().zip(e) {
+        *v = [*ej; SPLAT];
+    }
+    let mut y = [0.0f32; N];
+    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, &ev, &mut y, 0);
+    if TILE > 16 {
+        i0 = panel_pass::<N, 16, SPLAT>(flat, &ev, &mut y, i0);
+    }
+    if TILE > 8 {
+        i0 = panel_pass::<N, 8, SPLAT>(flat, &ev, &mut y, i0);
+    }
+    if TILE > 4 {
+        i0 = panel_pass::<N, 4, SPLAT>(flat, &ev, &mut y, i0);
+    }
+    panel_pass::<N, 1, SPLAT>(flat, &ev, &mut y, i0);
+    dot(&y, &y)
+}
+
+/// `|W e|^2` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
+/// its `i + 1` non-zero entries with the same partial sums as the tiles.
+#[inline]
+fn row_norm2<const N: usize>(factor: &[[f32; N]; N], e: &[f32; N]) -> f32 {
+    let mut y = [0.0f32; N];
+    for (i, (yi, row)) in y.iter_mut().zip(factor).enumerate() {
+        let mut s = [0.0f32; CHAINS];
+        for (j, (wij, ej)) in row.iter().zip(e).take(i + 1).enumerate() {
+            if let Some(sk) = s.get_mut(j % CHAINS) {
+                *sk += wij * ej;
+            }
+        }
+        let [a, b, c, d] = s;
+        *yi = combine(a, b, c, d);
+    }
+    dot(&y, &y)
+}
+
+/// The whitening factor's storage, 64-byte aligned so that the panels' vector loads
+/// never straddle a cache line.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C, align(64))]
+struct Factor<const N: usize>([[f32; N]; N]);
 
 /// The clean-scan model of an `N`-beam LiDAR: mean, whitening factor and the centre and
 /// scale of the Mahalanobis distance.
 ///
 /// The factor is given row by row (row `i` of the lower-triangular `W = L^-1`; entries
 /// above the diagonal are ignored). Every `y_i = sum_j W_ij e_j` is summed in the same
-/// order, `j` ascending from `0.0`, on every target, so the host and the MCU agree bit
-/// for bit; only the memory layout differs:
-/// - normally the factor is stored by columns and the product runs tile by tile: 16
-///   (host) or 8 (Cortex-M4F) outputs stay in registers while the columns up to the
-///   tile's last row stream past;
-/// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one sequential
-///   dot product over the `i + 1` non-zero entries, the fewest library calls.
+/// order on every target, four partial sums over `j mod 4` combined as
+/// `(s_0 + s_1) + (s_2 + s_3)`, and `|y|^2` is [`crate::math::dot`], so the host and the
+/// MCU agree bit for bit; only the memory layout differs:
+/// - normally the factor is stored as packed panels, one per register tile of 16 (AVX
+///   hosts), 8 (SSE2 hosts) or 4 (Cortex-M4F) rows, and the product runs tile by tile:
+///   the tile's outputs, four partial sums each, stay in registers while the panel's
+///   columns stream past;
+/// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one dot
+///   product over its `i + 1` non-zero entries, the fewest library calls.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct OodModel<const N: usize = 72> {
     mean: [f32; N],
-    /// `factor[j][i] = W[i][j]` when `by_columns`, else `factor[i][j] = W[i][j]`; zero
-    /// above the diagonal either way.
-    factor: [[f32; N]; N],
-    by_columns: bool,
+    /// `W` in panels (see `panel_slot`) when `panels`, else row by row
+    /// (`factor[i][j] = W[i][j]`); zero above the diagonal either way.
+    factor: Factor<N>,
+    panels: bool,
     mu_m: f32,
     delta_m: f32,
     range_tolerance: f32,
@@ -108,40 +330,38 @@ impl<const N: usize> OodModel<N> {
         if delta_m <= 0.0 {
             return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
         }
-        let mut m = Self { mean, factor: whitening, by_columns: false, mu_m, delta_m, range_tolerance: 1e-3 };
-        if DEFAULT_BY_COLUMNS {
-            m.transpose_storage();
+        let mut m = Self { mean, factor: Factor(whitening), panels: false, mu_m, delta_m, range_tolerance: 1e-3 };
+        if DEFAULT_PANELS {
+            m.switch_layout();
         }
         Ok(m)
     }
 
-    /// Switch between row and column storage (same values, same results).
-    fn transpose_storage(&mut self) {
-        for i in 0..N {
-            for j in 0..i {
-                let (a, b) = (self.entry(i, j), self.entry(j, i));
-                self.set_entry(i, j, b);
-                self.set_entry(j, i, a);
+    /// Switch between row storage and panels (same values, same results). Tile by tile
+    /// in place, with one tile of scratch on the stack.
+    fn switch_layout(&mut self) {
+        let to_panels = !self.panels;
+        let flat = self.factor.0.as_flattened_mut();
+        let mut i0 = 0;
+        while i0 < N {
+            let (_, t) = tile_of::<N>(i0);
+            match t {
+                32 => repack_tile::<N, 32>(flat, i0, to_panels),
+                16 => repack_tile::<N, 16>(flat, i0, to_panels),
+                8 => repack_tile::<N, 8>(flat, i0, to_panels),
+                4 => repack_tile::<N, 4>(flat, i0, to_panels),
+                _ => repack_tile::<N, 1>(flat, i0, to_panels),
             }
+            i0 += t;
         }
-        self.by_columns = !self.by_columns;
-    }
-
-    fn entry(&self, r: usize, c: usize) -> f32 {
-        self.factor.get(r).and_then(|x| x.get(c)).copied().unwrap_or(0.0)
-    }
-
-    fn set_entry(&mut self, r: usize, c: usize, v: f32) {
-        if let Some(x) = self.factor.get_mut(r).and_then(|x| x.get_mut(c)) {
-            *x = v;
-        }
+        self.panels = to_panels;
     }
 
     /// The same model with the other memory layout (row storage where columns are the
     /// default and vice versa), to check that both layouts give bit-identical distances.
     #[doc(hidden)]
     pub fn with_other_layout(mut self) -> Self {
-        self.transpose_storage();
+        self.switch_layout();
         self
     }
 
@@ -174,15 +394,18 @@ impl<const N: usize> OodModel<N> {
             }
         }
         let s = libm::sqrtf(N as f32);
-        // Diagonal: the same in either layout.
-        Self {
+        let mut m = Self {
             mean: [mean; N],
-            factor,
-            by_columns: DEFAULT_BY_COLUMNS,
+            factor: Factor(factor),
+            panels: false,
             mu_m: s,
             delta_m: 0.25 * s,
             range_tolerance: 1e-3,
+        };
+        if DEFAULT_PANELS {
+            m.switch_layout();
         }
+        m
     }
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
@@ -200,7 +423,7 @@ impl<const N: usize> OodModel<N> {
     }
 
     /// Lower-triangular whitening factor `W = L^-1`, row by row (a copy, for saving and
-    /// inspection; the hot loop uses the transposed storage).
+    /// inspection; the hot loop uses the panel storage).
     pub fn whitening(&self) -> [[f32; N]; N] {
         let mut w = [[0.0f32; N]; N];
         for (i, row) in w.iter_mut().enumerate() {
@@ -213,11 +436,11 @@ impl<const N: usize> OodModel<N> {
 
     /// Entry `W[i][j]` of the whitening factor (0 above the diagonal or out of range).
     pub fn whitening_at(&self, i: usize, j: usize) -> f32 {
-        if self.by_columns {
-            self.entry(j, i)
-        } else {
-            self.entry(i, j)
+        if i >= N || j > i {
+            return 0.0;
         }
+        let slot = if self.panels { panel_slot::<N>(i, j) } else { Some(i * N + j) };
+        slot.and_then(|k| self.factor.0.as_flattened().get(k)).copied().unwrap_or(0.0)
     }
 
     /// Centre `mu_m` of the Mahalanobis distance.
@@ -252,19 +475,8 @@ impl<const N: usize> OodModel<N> {
         if bad {
             return None;
         }
-        let mut y = [0.0f32; N];
-        if self.by_columns {
-            tiled_product::<N, TILE>(&self.factor, &e, &mut y);
-        } else {
-            for (i, (yi, row)) in y.iter_mut().zip(&self.factor).enumerate() {
-                let mut acc = 0.0f32;
-                for (wij, ej) in row.iter().zip(&e).take(i + 1) {
-                    acc += wij * ej;
-                }
-                *yi = acc;
-            }
-        }
-        Some(libm::sqrtf(dot(&y, &y)))
+        let d2 = if self.panels { panel_norm2(&self.factor.0, &e) } else { row_norm2(&self.factor.0, &e) };
+        Some(libm::sqrtf(d2))
     }
 
     /// The OOD cue of a scan.

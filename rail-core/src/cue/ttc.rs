@@ -41,7 +41,7 @@ impl TtcCue {
             return CueReading::FAULT;
         }
         let v = if t.closing_speed > self.eps { t.closing_speed } else { self.eps };
-        CueReading::ok(libm::expf(-t.gap / (self.tau * v)))
+        CueReading::ok(crate::math::exp(-t.gap / (self.tau * v)))
     }
 }
 
