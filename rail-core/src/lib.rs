@@ -30,8 +30,11 @@
 //! - `step` and `feedback` never allocate and never panic (checked at link time in CI).
 //!
 //! Sizes are fixed by const generics: `N` LiDAR beams (72), `K` bandit arms (9), `D`
-//! pending decisions (64). Everything is `f32`, and every transcendental function comes
-//! from `libm`, so a host build and a Cortex-M4F build agree bit for bit.
+//! pending decisions (64). Everything is `f32` in a fixed order of operations: `exp` is
+//! rail-core's own branch-free polynomial ([`math::exp`], within 3 ulp of libm's), the
+//! other transcendental functions come from `libm`, sums have a documented order, and
+//! nothing relies on FMA contraction, so a host build and a Cortex-M4F build agree bit
+//! for bit.
 //!
 //! Features: `serde` (serialize config pieces and [`AuditRecord`]), `defmt` (format them
 //! on a probe).
