@@ -115,6 +115,7 @@ pub struct Rail<const N: usize = 72, const K: usize = 9, S: ShieldSet = Standard
 
 impl<const N: usize, const K: usize, const D: usize> Rail<N, K, StandardShields, D> {
     /// A controller with the standard shields and `config`, validated.
+    #[inline(always)]
     pub fn new(config: RailConfig<N, K>) -> Result<Self, ConfigError> {
         let shields = StandardShields::default();
         shields.validate()?;
@@ -125,6 +126,7 @@ impl<const N: usize, const K: usize, const D: usize> Rail<N, K, StandardShields,
 impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S, D> {
     /// A controller over a custom shield set (validate the shields' own parameters
     /// yourself); the config is validated against the set's size and the ring capacity.
+    #[inline(always)]
     pub fn with_shields(config: RailConfig<N, K>, shields: S) -> Result<Self, ConfigError> {
         config.validate(shields.len(), D)?;
         let state = RailState::fresh(&config.bandit);

@@ -303,6 +303,7 @@ impl<const N: usize> OodModel<N> {
     /// Rejects non-finite entries, a non-positive diagonal (a whitening factor
     /// `L^-1` of a positive-definite matrix has a positive diagonal), and `delta_m <= 0`.
     /// Entries above the diagonal are set to zero.
+    #[inline(always)]
     pub fn new(mean: [f32; N], mut whitening: [[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<Self, ConfigError> {
         if N == 0 {
             return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
