@@ -67,9 +67,14 @@ impl Action {
     }
 
     /// Euclidean distance between two actions, `||self - other||`.
+    ///
+    /// `sqrt(ds^2 + da^2)` rather than `hypot`: actions live in `[-1, 1]^2`, so nothing
+    /// can overflow, and a square root is one instruction on the host and the M4F where
+    /// libm's `hypotf` works in `f64`. Non-finite channels give a non-finite distance.
     #[inline]
     pub fn distance(&self, other: &Action) -> f32 {
-        libm::hypotf(self.steer - other.steer, self.accel - other.accel)
+        let (ds, da) = (self.steer - other.steer, self.accel - other.accel);
+        libm::sqrtf(ds * ds + da * da)
     }
 
     /// The channels as an array `[steer, accel]`.
@@ -107,5 +112,20 @@ pub(crate) fn sat1(x: f32) -> f32 {
         0.0
     } else {
         x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_hand_computed() {
+        assert_eq!(Action::new(0.0, 0.0).distance(&Action::new(0.0, -0.75)), 0.75);
+        assert_eq!(Action::new(1.0, -1.0).distance(&Action::new(-1.0, -1.0)), 2.0);
+        let d = Action::new(0.3, 0.4).distance(&Action::ZERO);
+        assert!((d - 0.5).abs() < 1e-7, "{d}");
+        assert_eq!(Action::new(-0.2, 0.1).distance(&Action::new(-0.2, 0.1)), 0.0);
+        assert!(Action::new(f32::NAN, 0.0).distance(&Action::ZERO).is_nan());
     }
 }
