@@ -13,7 +13,8 @@ pub const EXP_MAX: f32 = 88.72283;
 /// hardware for, and it is one opaque call where the bandit needs nine. This one is
 /// branch-free (so a loop over it vectorises) and bit-identical on every IEEE target:
 /// Cody-Waite reduction `x = n ln 2 + r`, `|r| <= ln 2 / 2`, a degree-6 Taylor
-/// polynomial for `e^r` (truncation error under `3e-8`), and `2^n` built from its
+/// polynomial for `e^r` (truncation error under `3e-8`, evaluated by Estrin's scheme for
+/// a short dependency chain), and `2^n` built from its
 /// exponent bits. Below [`EXP_MIN`] the result is `0.0` (libm would return a subnormal
 /// or zero), above [`EXP_MAX`] `+inf`, and NaN stays NaN. `libm::expf` is the oracle in
 /// the tests.
@@ -67,8 +68,14 @@ fn exp_lanes<const L: usize>(v: &mut [f32; L]) {
     for ((p, s), c) in p.iter_mut().zip(&shifted).zip(&xc) {
         let n = s - ROUND;
         let r = (c - n * LN2_HI) - n * LN2_LO;
-        // e^r - 1 - r first, so the two large terms are added last and round once each.
-        let q = r * r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0)))));
+        // e^r - 1 - r first, so the two large terms are added last and round once each;
+        // Estrin's grouping keeps the dependency chain short (the exp of the OOD cue and
+        // of the softmax sit on the tick's critical path).
+        let r2 = r * r;
+        let r4 = r2 * r2;
+        let lo = 0.5 + r * (1.0 / 6.0);
+        let hi = (1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0);
+        let q = r2 * lo + r4 * hi;
         *p = 1.0 + (r + q);
     }
     // The low mantissa bits of `shifted` hold n (two's complement, |n| <= 127); n + 127

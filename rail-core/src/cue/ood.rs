@@ -224,37 +224,33 @@ fn axpy_lower<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T]
 
 /// `|W e|^2` from the panels: the widest tiles first, then narrower ones.
 #[inline]
-fn panel_norm2<const N: usize>(factor: &[[f32; N]; N], e: &[f32; N]) -> f32 {
+fn panel_norm2<const N: usize>(factor: &[[f32; N]; N], ev: &Splat<N, SPLAT>) -> f32 {
     let flat = factor.as_flattened();
-    let mut ev = Splat([[0.0f32; SPLAT]; N]);
-    for (v, ej) in ev.0.iter_mut().zip(e) {
-        *v = [*ej; SPLAT];
-    }
     let mut y = [0.0f32; N];
-    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, &ev, &mut y, 0);
+    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, ev, &mut y, 0);
     if TILE > 16 {
-        i0 = panel_pass::<N, 16, SPLAT>(flat, &ev, &mut y, i0);
+        i0 = panel_pass::<N, 16, SPLAT>(flat, ev, &mut y, i0);
     }
     if TILE > 8 {
-        i0 = panel_pass::<N, 8, SPLAT>(flat, &ev, &mut y, i0);
+        i0 = panel_pass::<N, 8, SPLAT>(flat, ev, &mut y, i0);
     }
     if TILE > 4 {
-        i0 = panel_pass::<N, 4, SPLAT>(flat, &ev, &mut y, i0);
+        i0 = panel_pass::<N, 4, SPLAT>(flat, ev, &mut y, i0);
     }
-    panel_pass::<N, 1, SPLAT>(flat, &ev, &mut y, i0);
+    panel_pass::<N, 1, SPLAT>(flat, ev, &mut y, i0);
     dot(&y, &y)
 }
 
 /// `|W e|^2` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
 /// its `i + 1` non-zero entries with the same partial sums as the tiles.
 #[inline]
-fn row_norm2<const N: usize>(factor: &[[f32; N]; N], e: &[f32; N]) -> f32 {
+fn row_norm2<const N: usize>(factor: &[[f32; N]; N], ev: &Splat<N, SPLAT>) -> f32 {
     let mut y = [0.0f32; N];
     for (i, (yi, row)) in y.iter_mut().zip(factor).enumerate() {
         let mut s = [0.0f32; CHAINS];
-        for (j, (wij, ej)) in row.iter().zip(e).take(i + 1).enumerate() {
-            if let Some(sk) = s.get_mut(j % CHAINS) {
-                *sk += wij * ej;
+        for (j, (wij, ej)) in row.iter().zip(&ev.0).take(i + 1).enumerate() {
+            if let (Some(sk), Some(x)) = (s.get_mut(j % CHAINS), ej.first()) {
+                *sk += wij * x;
             }
         }
         let [a, b, c, d] = s;
@@ -465,13 +461,14 @@ impl<const N: usize> OodModel<N> {
     pub fn distance(&self, ranges: &[f32; N]) -> Option<f32> {
         let lo = -self.range_tolerance;
         let hi = 1.0 + self.range_tolerance;
-        let mut e = [0.0f32; N];
+        // `e = z - mu`, written straight in the form the product multiplies it in.
+        let mut e = Splat([[0.0f32; SPLAT]; N]);
         let mut bad = false;
-        for ((e, z), m) in e.iter_mut().zip(ranges).zip(&self.mean) {
+        for ((e, z), m) in e.0.iter_mut().zip(ranges).zip(&self.mean) {
             // `!(..)` so NaN counts as bad; keep scanning instead of branching out early:
             // the loop stays branch-free and vectorises.
             bad |= !((*z >= lo) & (*z <= hi));
-            *e = z - m;
+            *e = [z - m; SPLAT];
         }
         if bad {
             return None;
