@@ -58,7 +58,11 @@ fn exp_lanes<const L: usize>(v: &mut [f32; L]) {
     // the final select puts NaN back).
     let mut xc = [0.0f32; L];
     for (c, x) in xc.iter_mut().zip(&x) {
-        *c = x.max(EXP_MIN).min(EXP_MAX);
+        // Not `clamp`: that keeps NaN (and carries an assertion); NaN is handled last.
+        #[allow(clippy::manual_clamp)]
+        {
+            *c = x.max(EXP_MIN).min(EXP_MAX);
+        }
     }
     let mut shifted = [0.0f32; L];
     for (s, c) in shifted.iter_mut().zip(&xc) {

@@ -152,7 +152,7 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
         // The last `T / 2` columns are zero in the tile's upper half of rows (above the
         // diagonal): from there on only the lower half is multiplied. Exact zeros
         // skipped, so the result is the same bits.
-        let full = if SKIP_UPPER && T >= 8 && T % 8 == 0 { (i0 + T / 2) / CHAINS } else { groups.len() };
+        let full = if SKIP_UPPER && T >= 8 && T.is_multiple_of(8) { (i0 + T / 2) / CHAINS } else { groups.len() };
         let mut g = groups.iter().zip(egroups);
         for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g.by_ref().take(full) {
             axpy(&mut s0, c0, e0);
@@ -186,7 +186,7 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
 #[inline(always)]
 fn axpy<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
     let x = ej.first().copied().unwrap_or(0.0);
-    if L == 1 || T % L != 0 {
+    if L == 1 || !T.is_multiple_of(L) {
         for (a, wij) in acc.iter_mut().zip(col) {
             *a += wij * x;
         }
@@ -207,7 +207,7 @@ fn axpy_lower<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T]
     let (_, acc) = acc.split_at_mut(T / 2);
     let (_, col) = col.split_at(T / 2);
     let x = ej.first().copied().unwrap_or(0.0);
-    if L == 1 || (T / 2) % L != 0 {
+    if L == 1 || !(T / 2).is_multiple_of(L) {
         for (a, wij) in acc.iter_mut().zip(col) {
             *a += wij * x;
         }
