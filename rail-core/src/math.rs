@@ -54,15 +54,13 @@ fn exp_lanes<const L: usize>(v: &mut [f32; L]) {
     // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer (|t| < 2^22).
     const ROUND: f32 = 12_582_912.0;
     let x = *v;
-    // Clamped into the range where the result is a normal float (NaN -> EXP_MIN here;
-    // the final select puts NaN back).
+    // Clamped into the range where the result is a normal float.
     let mut xc = [0.0f32; L];
     for (c, x) in xc.iter_mut().zip(&x) {
-        // Not `clamp`: that keeps NaN (and carries an assertion); NaN is handled last.
-        #[allow(clippy::manual_clamp)]
-        {
-            *c = x.max(EXP_MIN).min(EXP_MAX);
-        }
+        // Compares, not `f32::max`/`min`: those are library calls on a Cortex-M4F (no
+        // VMAXNM before Armv8). NaN passes through and is put back by the last select.
+        let lo = if *x < EXP_MIN { EXP_MIN } else { *x };
+        *c = if lo > EXP_MAX { EXP_MAX } else { lo };
     }
     let mut shifted = [0.0f32; L];
     for (s, c) in shifted.iter_mut().zip(&xc) {
