@@ -75,7 +75,7 @@ pub fn export_actor<const IN: usize, const H: usize, const OUT: usize>(
     // which optimised builds never place on the stack (and debug builds fit a test
     // thread's 2 MiB).
     let mut a = Box::new(Actor::<IN, H, OUT>::ZERO);
-    export_mlp(sac.actor(), &mut a)?;
+    export_mlp(&sac.policy_net(), &mut a)?;
     Ok(a)
 }
 
@@ -92,6 +92,13 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
             .collect(),
     };
     f.get_mlp("actor", &mut mlp).map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
+    // An agent trained on standardised observations: fold the map in, as
+    // `Sac::policy_net` does, so the exported actor takes raw observations.
+    let cfg: crate::sac::SacConfig =
+        f.meta_json("config").map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
+    if let Some(n) = &cfg.obs_norm {
+        mlp = mlp.fold_input_affine(&n.shift, &n.scale);
+    }
     let mut a = Box::new(Actor::<IN, H, OUT>::ZERO);
     export_mlp(&mlp, &mut a)?;
     Ok(a)

@@ -1,7 +1,9 @@
 //! rail-train: the learning leg of RAIL.
 //!
 //! - [`sac`]: Soft Actor-Critic on CPU over a fused MLP ([`nn`]), matching
-//!   Stable-Baselines3's update so its hyperparameters and results carry over.
+//!   Stable-Baselines3's update so its hyperparameters and results carry over, plus two
+//!   opt-in additions for learning from a human: a behaviour-cloning term on takeover
+//!   transitions in the actor loss and fixed observation standardisation.
 //! - [`replay`]: a fixed-capacity replay buffer whose transitions carry RAIL's
 //!   annotations (policy action, shield action, IRS, cues, dominant cue, arm, authority,
 //!   takeover and other flags), with risk-prioritized sampling over a [`sumtree`].

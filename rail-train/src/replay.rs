@@ -451,6 +451,7 @@ impl Replay {
             batch.actions[k * ad..(k + 1) * ad].copy_from_slice(&self.action[i * ad..(i + 1) * ad]);
             batch.rewards[k] = self.reward[i];
             batch.terminated[k] = self.terminated[i] as f32;
+            batch.demo[k] = if TransitionFlags::from_bits(self.flags[i]).takeover { 1.0 } else { 0.0 };
         }
         self.batches_sampled += 1;
         Ok(())
@@ -612,6 +613,21 @@ mod tests {
         assert_eq!(a.shield_action, vec![0.25]);
         assert_eq!(a.cues, [0.1, 0.7, 0.2]);
         assert!(!a.flags.takeover && r.annotation(take).flags.takeover);
+    }
+
+    #[test]
+    fn sampled_batches_mark_the_human_rows() {
+        let mut r = Replay::new(cfg(8, false)).unwrap();
+        let human: Vec<bool> = (0..8).map(|i| i % 3 == 0).collect();
+        for &h in &human {
+            push_risky(&mut r, 0.1, h);
+        }
+        let (mut b, mut rng) = (Batch::default(), rng_for(5, 0));
+        r.sample(32, &mut b, &mut rng).unwrap();
+        for (&i, &d) in b.indices.iter().zip(&b.demo) {
+            assert_eq!(d, if human[i] { 1.0 } else { 0.0 }, "slot {i}");
+        }
+        assert!(b.demo.contains(&1.0) && b.demo.contains(&0.0));
     }
 
     #[test]

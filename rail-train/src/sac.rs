@@ -15,6 +15,29 @@
 //!    critics, one Adam step;
 //! 6. every `target_update_interval` updates, `Q' <- (1 - tau) Q' + tau Q`.
 //!
+//! # Learning from human corrections (behaviour cloning on takeover transitions)
+//! With [`SacConfig::bc_weight`] `w_bc > 0`, step 5 adds, as human-in-the-loop methods
+//! that learn from interventions do (HG-DAgger, IWR), a supervised term on the rows whose
+//! executed action was the human's ([`Batch::demo`] = 1, i.e. takeover transitions):
+//!
+//! ```text
+//! L_bc = w_bc * sum_i demo_i ||tanh(mu(s_i)) - a_i||^2 / max(1, sum_i demo_i)
+//! ```
+//!
+//! on the *deterministic* action `tanh(mu)`, the action evaluation executes. Without it
+//! SAC only sees the human's actions through the critics, and when the human drives most
+//! ticks the actor gets almost no signal about what to do itself. The term is unweighted
+//! by the replay's importance weights (it is not a TD estimate), and `w_bc = 0` (the
+//! default) leaves the update bit for bit as before.
+//!
+//! # Observation standardisation
+//! With [`SacConfig::obs_norm`], actor and critics see `(s - shift) / scale` instead of
+//! `s` (fixed statistics, e.g. of an expert drive, chosen once for the run): rail-sim's
+//! observations all lie in `[0, 1]`, but the informative ones (heading error, lateral
+//! offset) move by hundredths, which a ReLU net with PyTorch's init barely resolves.
+//! Callers always pass raw observations; [`Sac::policy_net`] is the actor with the map
+//! folded in, for evaluation and export.
+//!
 //! The actor's log-std is clamped to `[-20, 2]` (SB3's bounds, zero gradient outside).
 //! The tanh correction of the log-density uses the exact identity
 //! `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))` instead of SB3's `+1e-6` guard.
@@ -64,6 +87,58 @@ pub struct SacConfig {
     pub threads: usize,
     /// Seed of network initialisation and of the update noise.
     pub seed: u64,
+    /// Weight `w_bc` of the behaviour-cloning term on human-executed rows (see the
+    /// module docs); 0 is plain SAC.
+    #[serde(default)]
+    pub bc_weight: f32,
+    /// Standardise observations with fixed statistics before the networks (see the
+    /// module docs); `None` feeds them raw.
+    #[serde(default)]
+    pub obs_norm: Option<ObsNorm>,
+}
+
+/// A fixed per-column affine map of the observation, `(s - shift) / scale`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObsNorm {
+    /// `[obs_dim]` subtracted first (a mean).
+    pub shift: Vec<f32>,
+    /// `[obs_dim]` divided by next (a standard deviation), all positive.
+    pub scale: Vec<f32>,
+}
+
+impl ObsNorm {
+    /// Mean and standard deviation of each column of `rows` (row-major, `obs_dim` wide),
+    /// the deviation floored at `min_scale` so that a column (nearly) constant in the
+    /// sample does not blow up when it later moves.
+    pub fn fit(rows: &[f32], obs_dim: usize, min_scale: f32) -> Self {
+        let n = (rows.len() / obs_dim).max(1) as f64;
+        let mut mean = vec![0.0f64; obs_dim];
+        for r in rows.chunks_exact(obs_dim) {
+            for (m, &x) in mean.iter_mut().zip(r) {
+                *m += x as f64;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n);
+        let mut var = vec![0.0f64; obs_dim];
+        for r in rows.chunks_exact(obs_dim) {
+            for ((v, &x), &m) in var.iter_mut().zip(r).zip(&mean) {
+                *v += (x as f64 - m).powi(2);
+            }
+        }
+        Self {
+            shift: mean.iter().map(|&m| m as f32).collect(),
+            scale: var.iter().map(|&v| ((v / n).sqrt() as f32).max(min_scale)).collect(),
+        }
+    }
+
+    fn apply(&self, src: &[f32], dst: &mut Vec<f32>) {
+        let d = self.shift.len();
+        dst.clear();
+        dst.extend(
+            src.chunks_exact(d)
+                .flat_map(|r| r.iter().zip(&self.shift).zip(&self.scale).map(|((&x, &m), &s)| (x - m) / s)),
+        );
+    }
 }
 
 impl Default for SacConfig {
@@ -85,6 +160,8 @@ impl Default for SacConfig {
             target_update_interval: 1,
             threads: 1,
             seed: 0,
+            bc_weight: 0.0,
+            obs_norm: None,
         }
     }
 }
@@ -152,6 +229,21 @@ impl SacConfig {
         if self.target_update_interval == 0 {
             return bad("target_update_interval", 0, "must be at least 1");
         }
+        if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
+            return bad("bc_weight", self.bc_weight, "must be finite and >= 0");
+        }
+        if let Some(n) = &self.obs_norm {
+            if n.shift.len() != self.obs_dim || n.scale.len() != self.obs_dim {
+                return bad(
+                    "obs_norm",
+                    format!("{} / {} columns", n.shift.len(), n.scale.len()),
+                    "needs obs_dim columns",
+                );
+            }
+            if !n.shift.iter().all(|v| v.is_finite()) || !n.scale.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return bad("obs_norm", "a non-finite or non-positive entry", "shift finite, scale finite and > 0");
+            }
+        }
         if !(1..=64).contains(&self.threads) {
             return bad("threads", self.threads, "must be in 1..=64");
         }
@@ -182,6 +274,9 @@ pub struct Batch {
     pub weights: Vec<f32>,
     /// `[size]` replay slots the transitions came from (for priority updates).
     pub indices: Vec<usize>,
+    /// `[size]` 1.0 where the executed action is a human demonstration (a takeover
+    /// step), else 0; only the behaviour-cloning term reads it.
+    pub demo: Vec<f32>,
 }
 
 impl Batch {
@@ -202,6 +297,7 @@ impl Batch {
         self.terminated.resize(size, 0.0);
         self.weights.resize(size, 1.0);
         self.indices.resize(size, 0);
+        self.demo.resize(size, 0.0);
     }
 }
 
@@ -220,6 +316,11 @@ pub struct UpdateStats {
     pub mean_q: f32,
     /// `-mean(log pi(a_pi|s))`, a sample estimate of the policy entropy.
     pub entropy: f32,
+    /// The behaviour-cloning term `L_bc` (included in `actor_loss`; 0 when `bc_weight`
+    /// is 0 or the batch has no human rows).
+    pub bc_loss: f32,
+    /// Rows of the batch with a human action (`sum demo`).
+    pub demo_rows: usize,
     /// Per transition, `(|Q_1 - y| + |Q_2 - y|) / 2`: the TD error that prioritized
     /// replay turns into priorities.
     pub td_abs: Vec<f32>,
@@ -369,6 +470,8 @@ struct Workspace {
     y: Vec<f32>,
     dactor: Vec<f32>,
     actor_grads: Option<Mlp>,
+    norm_obs: Vec<f32>,
+    norm_next: Vec<f32>,
 }
 
 /// Stream ids of the RNGs derived from `SacConfig::seed`.
@@ -418,6 +521,16 @@ impl Sac {
         &self.actor
     }
 
+    /// The actor as a network on *raw* observations: [`Sac::actor`] with the
+    /// observation standardisation (if any) folded into its first layer. What evaluation
+    /// and export run.
+    pub fn policy_net(&self) -> Mlp {
+        match &self.cfg.obs_norm {
+            Some(n) => self.actor.fold_input_affine(&n.shift, &n.scale),
+            None => self.actor.clone(),
+        }
+    }
+
     /// Critic `j` (0 or 1).
     pub fn critic(&self, j: usize) -> &Mlp {
         &self.critics[j].net
@@ -458,6 +571,13 @@ impl Sac {
         let ad = self.cfg.act_dim;
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         assert_eq!(action.len(), ad, "action length");
+        let obs = match &self.cfg.obs_norm {
+            Some(n) => {
+                n.apply(obs, &mut self.ws.norm_obs);
+                &self.ws.norm_obs[..]
+            }
+            None => obs,
+        };
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
         let (mean, log_std) = out.split_at(ad);
         for ((a, &m), &ls) in action.iter_mut().zip(mean).zip(log_std) {
@@ -515,12 +635,23 @@ impl Sac {
         let two = self.cfg.threads > 1;
         let inv_b = 1.0 / b as f32;
         let gamma = self.cfg.gamma;
+        // The networks' view of s and s' (standardised when configured).
+        let (mut norm_obs, mut norm_next) =
+            (core::mem::take(&mut self.ws.norm_obs), core::mem::take(&mut self.ws.norm_next));
+        let (obs, next_obs): (&[f32], &[f32]) = match &self.cfg.obs_norm {
+            Some(n) => {
+                n.apply(&batch.obs[..b * od], &mut norm_obs);
+                n.apply(&batch.next_obs[..b * od], &mut norm_next);
+                (&norm_obs, &norm_next)
+            }
+            None => (&batch.obs[..b * od], &batch.next_obs[..b * od]),
+        };
         let ws = &mut self.ws;
 
         // 1. Policy samples for s (rows 0..b) and s' (rows b..2b) in one forward pass.
         ws.actor_in.clear();
-        ws.actor_in.extend_from_slice(&batch.obs[..b * od]);
-        ws.actor_in.extend_from_slice(&batch.next_obs[..b * od]);
+        ws.actor_in.extend_from_slice(obs);
+        ws.actor_in.extend_from_slice(next_obs);
         let out = self.actor.forward(&ws.actor_in, 2 * b, &mut ws.actor_tape, par);
         ws.pi_act.resize(2 * b * ad, 0.0);
         ws.logp.resize(2 * b, 0.0);
@@ -553,11 +684,8 @@ impl Sac {
         // 3. TD target from the target critics on (s', a').
         let cd = od + ad;
         ws.target_in.resize(b * cd, 0.0);
-        for ((row, s), a) in ws
-            .target_in
-            .chunks_exact_mut(cd)
-            .zip(batch.next_obs.chunks_exact(od))
-            .zip(ws.pi_act[b * ad..].chunks_exact(ad))
+        for ((row, s), a) in
+            ws.target_in.chunks_exact_mut(cd).zip(next_obs.chunks_exact(od)).zip(ws.pi_act[b * ad..].chunks_exact(ad))
         {
             row[..od].copy_from_slice(s);
             row[od..].copy_from_slice(a);
@@ -579,7 +707,7 @@ impl Sac {
         // 4. Critic step on (s, a).
         ws.critic_in.resize(b * cd, 0.0);
         for ((row, s), a) in
-            ws.critic_in.chunks_exact_mut(cd).zip(batch.obs.chunks_exact(od)).zip(batch.actions.chunks_exact(ad))
+            ws.critic_in.chunks_exact_mut(cd).zip(obs.chunks_exact(od)).zip(batch.actions.chunks_exact(ad))
         {
             row[..od].copy_from_slice(s);
             row[od..].copy_from_slice(a);
@@ -647,9 +775,17 @@ impl Sac {
                 dls[j] = if inside { du * clamp_log_std(ls_raw).exp() * noise[k] - alpha * inv_b } else { 0.0 };
             }
         }
+        let (bc_loss, demo_rows) = if self.cfg.bc_weight > 0.0 {
+            bc_term(self.cfg.bc_weight, &out[..b * 2 * ad], &batch.actions[..b * ad], &batch.demo, ad, &mut ws.dactor)
+        } else {
+            (0.0, 0)
+        };
+        actor_loss += bc_loss;
         let grads = ws.actor_grads.get_or_insert_with(|| self.actor.zeros_like());
         self.actor.backward(&ws.actor_in, b, &mut ws.actor_tape, &ws.dactor, Some(grads), None, par);
         self.actor_opt.step(&mut self.actor, grads);
+
+        (self.ws.norm_obs, self.ws.norm_next) = (norm_obs, norm_next);
 
         // 6. Targets.
         self.updates += 1;
@@ -667,6 +803,8 @@ impl Sac {
             alpha_loss: if self.cfg.auto_alpha { alpha_loss } else { 0.0 },
             mean_q,
             entropy: -mean_logp,
+            bc_loss,
+            demo_rows,
             td_abs,
         }
     }
@@ -692,6 +830,33 @@ impl Sac {
         self.log_alpha = log_alpha;
         self.alpha_opt = ScalarAdam::new(self.cfg.alpha_lr);
     }
+}
+
+/// The behaviour-cloning term on the human rows of a batch (module docs): returns
+/// `(L_bc, rows)` and adds `dL_bc/d mean` into the mean columns of `dactor`.
+///
+/// `out` is the actor's raw output `[rows x (mean | log_std)]`, `actions` the executed
+/// actions `[rows x act_dim]`, `demo` the per-row human flags (rows beyond `demo.len()`
+/// count as not human). With `a = tanh(mu)`,
+/// `dL/dmu = w_bc * 2 (a - a_h) (1 - a^2) / n_demo`; the log-std gets no gradient.
+pub fn bc_term(w_bc: f32, out: &[f32], actions: &[f32], demo: &[f32], ad: usize, dactor: &mut [f32]) -> (f32, usize) {
+    let rows = actions.len() / ad;
+    let is_demo = |i: usize| demo.get(i).is_some_and(|&d| d > 0.0);
+    let n = (0..rows).filter(|&i| is_demo(i)).count();
+    if n == 0 || w_bc == 0.0 {
+        return (0.0, n);
+    }
+    let scale = w_bc / n as f32;
+    let mut loss = 0.0f32;
+    for i in (0..rows).filter(|&i| is_demo(i)) {
+        for j in 0..ad {
+            let a = out[i * 2 * ad + j].tanh();
+            let d = a - actions[i * ad + j];
+            loss += d * d;
+            dactor[i * 2 * ad + j] += scale * 2.0 * d * (1.0 - a * a);
+        }
+    }
+    (scale * loss, n)
 }
 
 /// SB3's log-std bounds.
@@ -795,6 +960,132 @@ mod tests {
             s.update(&b);
         }
         assert!(s.alpha() < a0, "{} !< {a0}", s.alpha());
+    }
+
+    #[test]
+    fn bc_term_matches_hand_computed_values() {
+        // act_dim 1, rows [mean | log_std]; rows 0 and 1 are human, row 2 is not.
+        let out = [0.0f32, 0.3, 0.5f32.atanh(), -0.2, 1.0, 0.1];
+        let actions = [0.5f32, 0.5, -1.0];
+        let demo = [1.0f32, 1.0, 0.0];
+        let mut d = [0.25f32, 7.0, 0.0, 7.0, 0.0, 7.0];
+        let (loss, n) = bc_term(2.0, &out, &actions, &demo, 1, &mut d);
+        // w / n = 1: row 0 has a = 0, error -0.5 (squared 0.25), row 1 is exact.
+        assert_eq!(n, 2);
+        assert!((loss - 0.25).abs() < 1e-6, "{loss}");
+        // dL/dmu = 1 * 2 * (0 - 0.5) * (1 - 0^2) = -1, added to what was there.
+        assert!((d[0] - (0.25 - 1.0)).abs() < 1e-6, "{}", d[0]);
+        assert!(d[2].abs() < 1e-6, "{}", d[2]);
+        assert_eq!(d[4], 0.0, "non-human row untouched");
+        assert_eq!([d[1], d[3], d[5]], [7.0; 3], "log-std columns untouched");
+        // act_dim 2, one human row: the saturation factor (1 - a^2) scales the gradient.
+        let out = [1.0f32, -0.5, 0.0, 0.0];
+        let mut d = [0.0f32; 4];
+        let (loss, n) = bc_term(0.5, &out, &[0.0, 0.0], &[1.0], 2, &mut d);
+        let (a0, a1) = (1.0f32.tanh(), (-0.5f32).tanh());
+        assert_eq!(n, 1);
+        assert!((loss - 0.5 * (a0 * a0 + a1 * a1)).abs() < 1e-6);
+        assert!((d[0] - 0.5 * 2.0 * a0 * (1.0 - a0 * a0)).abs() < 1e-6);
+        assert!((d[1] - 0.5 * 2.0 * a1 * (1.0 - a1 * a1)).abs() < 1e-6);
+        // No human rows: no loss, no gradient.
+        let mut d = [0.0f32; 4];
+        assert_eq!(bc_term(1.0, &out, &[0.3, 0.3], &[0.0], 2, &mut d), (0.0, 0));
+        assert_eq!(d, [0.0; 4]);
+    }
+
+    #[test]
+    fn zero_bc_weight_ignores_the_demo_flags() {
+        let run = |demo: f32| {
+            let mut s = Sac::new(small_cfg()).unwrap();
+            let mut b = batch(16, 3, 2, 4);
+            b.demo.fill(demo);
+            let st = s.update(&b);
+            (st, s.actor().clone())
+        };
+        assert_eq!(run(0.0), run(1.0));
+    }
+
+    #[test]
+    fn bc_on_takeover_rows_moves_the_actor_to_the_human_actions() {
+        // Human rows carry a_h = (0.6 s_0, -0.4 s_1); the reward says nothing about them.
+        let mut b = batch(64, 3, 2, 6);
+        for i in 0..64 {
+            b.actions[2 * i] = 0.6 * b.obs[3 * i];
+            b.actions[2 * i + 1] = -0.4 * b.obs[3 * i + 1];
+            b.demo[i] = if i % 2 == 0 { 1.0 } else { 0.0 };
+        }
+        let gap = |s: &mut Sac| {
+            let (mut err, mut r, mut a) = (0.0f32, rng_for(0, 0), [0.0f32; 2]);
+            for i in (0..64).step_by(2) {
+                s.act(&b.obs[3 * i..3 * i + 3], true, &mut r, &mut a);
+                err += (a[0] - b.actions[2 * i]).powi(2) + (a[1] - b.actions[2 * i + 1]).powi(2);
+            }
+            err / 32.0
+        };
+        let train = |w: f32| {
+            let mut s = Sac::new(SacConfig { bc_weight: w, ..small_cfg() }).unwrap();
+            let before = gap(&mut s);
+            let mut bc = 0.0;
+            for _ in 0..300 {
+                bc = s.update(&b).bc_loss;
+            }
+            (before, gap(&mut s), bc)
+        };
+        let (g0, g_plain, bc_plain) = train(0.0);
+        let (g0_bc, g_bc, bc_last) = train(5.0);
+        assert_eq!(g0, g0_bc, "same seed, same initial actor");
+        assert_eq!(bc_plain, 0.0);
+        assert!(g_bc < 0.1 * g0, "BC gap {g_bc} vs initial {g0}");
+        assert!(g_bc < 0.2 * g_plain, "BC gap {g_bc} vs plain SAC {g_plain}");
+        assert!((bc_last / 5.0 - g_bc).abs() < 0.05, "reported L_bc {bc_last} matches the gap {g_bc}");
+    }
+
+    #[test]
+    fn obs_norm_fit_matches_hand_computed_values() {
+        // Columns: [1, 3] -> mean 2, sd 1; [5, 5] -> mean 5, sd 0 floored to 0.5.
+        let n = ObsNorm::fit(&[1.0, 5.0, 3.0, 5.0], 2, 0.5);
+        assert_eq!(n.shift, vec![2.0, 5.0]);
+        assert_eq!(n.scale, vec![1.0, 0.5]);
+        let mut out = Vec::new();
+        n.apply(&[4.0, 6.0, 2.0, 4.0], &mut out);
+        assert_eq!(out, vec![2.0, 2.0, 0.0, -2.0]);
+    }
+
+    #[test]
+    fn standardised_agent_acts_like_its_folded_policy_net() {
+        let norm = ObsNorm { shift: vec![0.5, -0.2, 0.1], scale: vec![0.1, 2.0, 0.02] };
+        let mut s = Sac::new(SacConfig { obs_norm: Some(norm.clone()), ..small_cfg() }).unwrap();
+        let mut b = batch(32, 3, 2, 8);
+        // A fourth of the rows are human, so both paths of the update run.
+        b.demo.iter_mut().step_by(4).for_each(|d| *d = 1.0);
+        for _ in 0..3 {
+            s.update(&b);
+        }
+        let net = s.policy_net();
+        let mut tape = Tape::default();
+        let mut r = rng_for(0, 0);
+        for obs in [[0.52f32, 0.0, 0.1], [0.3, 1.0, 0.13]] {
+            let mut a = [0.0f32; 2];
+            s.act(&obs, true, &mut r, &mut a);
+            let out = net.forward(&obs, 1, &mut tape, Par::Seq);
+            for j in 0..2 {
+                assert!((a[j] - out[j].tanh()).abs() < 1e-5, "{a:?} vs {out:?}");
+            }
+        }
+        // Invalid statistics are refused at construction.
+        let bad_scale = ObsNorm { scale: vec![1.0, 0.0, 1.0], ..norm.clone() };
+        let e = Sac::new(SacConfig { obs_norm: Some(bad_scale), ..small_cfg() }).unwrap_err();
+        assert!(e.to_string().contains("obs_norm"), "{e}");
+        let short = ObsNorm { shift: vec![0.0; 2], ..norm };
+        assert!(Sac::new(SacConfig { obs_norm: Some(short), ..small_cfg() }).is_err());
+    }
+
+    #[test]
+    fn bc_weight_is_validated() {
+        for w in [-0.1f32, f32::NAN, f32::INFINITY] {
+            let e = Sac::new(SacConfig { bc_weight: w, ..small_cfg() }).unwrap_err();
+            assert!(e.to_string().contains("bc_weight"), "{e}");
+        }
     }
 
     #[test]

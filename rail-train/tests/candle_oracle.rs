@@ -6,6 +6,7 @@ use candle_core::{Device, Tensor, Var};
 use rail_train::nn::gemm::Par;
 use rail_train::nn::{Mlp, Tape};
 use rail_train::rng::rng_for;
+use rail_train::sac::ObsNorm;
 use rail_train::{Batch, Sac, SacConfig};
 use rand::Rng;
 
@@ -115,10 +116,35 @@ fn critic_in(obs: &Tensor, act: &Tensor) -> R<Tensor> {
 
 #[test]
 fn sac_update_gradients_match_candle() -> R<()> {
+    sac_update_case(0.0, None)
+}
+
+/// Standardised observations: the reference sees `(s - shift) / scale` directly.
+#[test]
+fn sac_update_with_obs_norm_gradients_match_candle() -> R<()> {
+    sac_update_case(0.7, Some(ObsNorm { shift: vec![0.1, -0.3, 0.5], scale: vec![0.5, 2.0, 0.25] }))
+}
+
+/// The behaviour-cloning term on human rows, `w_bc * sum_demo ||tanh(mu) - a||^2 / n_demo`,
+/// added to the actor loss.
+#[test]
+fn sac_update_with_bc_term_gradients_match_candle() -> R<()> {
+    sac_update_case(0.7, None)
+}
+
+fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
     let dev = Device::Cpu;
     let (od, ad, b) = (3usize, 2usize, 24usize);
-    let cfg =
-        SacConfig { obs_dim: od, act_dim: ad, hidden: vec![32, 32], seed: 4, init_alpha: 0.3, ..SacConfig::default() };
+    let cfg = SacConfig {
+        obs_dim: od,
+        act_dim: ad,
+        hidden: vec![32, 32],
+        seed: 4,
+        init_alpha: 0.3,
+        bc_weight,
+        obs_norm: obs_norm.clone(),
+        ..SacConfig::default()
+    };
     let mut sac = Sac::new(cfg.clone()).expect("valid config");
     // Targets differ from the critics, as they do after some training.
     let mut r = rng_for(8, 0);
@@ -135,13 +161,20 @@ fn sac_update_gradients_match_candle() -> R<()> {
         *v = r.random_range(-3.0..1.0);
         batch.terminated[i] = (i % 5 == 0) as u8 as f32;
         batch.weights[i] = r.random_range(0.2..1.0);
+        batch.demo[i] = (i % 3 != 1) as u8 as f32;
     }
     let noise: Vec<f32> = (0..2 * b * ad).map(|_| r.random_range(-2.0..2.0)).collect();
     let stats = sac.update_with_noise(&batch, &noise);
     let (actor_g, g0, g1) = sac.last_grads();
 
     let t = |v: &[f32], c: usize| Tensor::from_slice(v, (v.len() / c, c), &dev);
-    let (obs, next_obs, acts) = (t(&batch.obs, od)?, t(&batch.next_obs, od)?, t(&batch.actions, ad)?);
+    let seen = |v: &[f32]| -> Vec<f32> {
+        match &obs_norm {
+            Some(n) => v.iter().enumerate().map(|(k, &x)| (x - n.shift[k % od]) / n.scale[k % od]).collect(),
+            None => v.to_vec(),
+        }
+    };
+    let (obs, next_obs, acts) = (t(&seen(&batch.obs), od)?, t(&seen(&batch.next_obs), od)?, t(&batch.actions, ad)?);
     let (rew, term, w) = (t(&batch.rewards, 1)?, t(&batch.terminated, 1)?, t(&batch.weights, 1)?);
     let eps_s = t(&noise[..b * ad], ad)?;
     let eps_n = t(&noise[b * ad..], ad)?;
@@ -171,7 +204,15 @@ fn sac_update_gradients_match_candle() -> R<()> {
     let (pa, logp) = policy(&actor, &obs, &eps_s, ad)?;
     let pin = critic_in(&obs, &pa)?;
     let qmin = uc0.forward(&pin)?.minimum(&uc1.forward(&pin)?)?;
-    let actor_loss = ((logp.clone() * alpha)? - qmin)?.mean_all()?;
+    let mut actor_loss = ((logp.clone() * alpha)? - qmin)?.mean_all()?;
+    if bc_weight > 0.0 {
+        let n_demo = batch.demo.iter().sum::<f32>() as f64;
+        let demo = t(&batch.demo, 1)?;
+        let mean_a = actor.forward(&obs)?.narrow(1, 0, ad)?.tanh()?;
+        let sq = (mean_a - &acts)?.sqr()?.broadcast_mul(&demo)?.sum_all()?;
+        actor_loss = (actor_loss + (sq * (bc_weight as f64 / n_demo))?)?;
+        assert!(stats.bc_loss > 0.0 && stats.demo_rows == 16, "{} {}", stats.bc_loss, stats.demo_rows);
+    }
     assert!((actor_loss.to_scalar::<f32>()? - stats.actor_loss).abs() < 1e-4 * stats.actor_loss.abs().max(1.0));
     let grads = actor_loss.backward()?;
     assert_grads(actor_g.expect("actor gradients after an update"), &actor.grads(&grads)?, "actor");

@@ -72,9 +72,27 @@ fn same_seed_same_run() {
 
 #[test]
 fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
-    let total = 260;
+    resume_case("resume", tiny(260));
+}
+
+/// The same with behaviour cloning on takeovers and standardised observations: the
+/// statistics travel in the agent's checkpoint.
+#[test]
+fn resume_with_bc_and_obs_norm_continues_exactly() {
+    let cfg = LoopConfig { bc_weight: 10.0, obs_norm: true, ..tiny(260) };
+    let t = RailTrainer::new(cfg.clone()).unwrap();
+    let n = t.sac.config().obs_norm.as_ref().expect("obs_norm on: the agent standardises");
+    assert!(n.scale.iter().all(|&s| s >= rail_train::rail_loop::OBS_NORM_MIN_SCALE));
+    assert!(n.shift.iter().all(|&m| (0.0..=1.0).contains(&m)), "rail-sim's observations lie in [0, 1]");
+    assert_eq!(t.sac.config().bc_weight, 10.0);
+    drop(t);
+    resume_case("resume-bc", cfg);
+}
+
+fn resume_case(name: &str, cfg: LoopConfig) {
+    let total = cfg.steps;
     // Uninterrupted reference.
-    let mut full = RailTrainer::new(tiny(total)).unwrap();
+    let mut full = RailTrainer::new(cfg.clone()).unwrap();
     let mut boundary = None;
     full.run_until(
         total,
@@ -89,9 +107,9 @@ fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
     let boundary = boundary.expect("an episode ends between 100 and 260 steps");
 
     // Interrupted run: stop at the same episode boundary, checkpoint, drop everything.
-    let dir = RunDir::create(tmpdir("resume")).unwrap();
-    dir.write_config(&tiny(total)).unwrap();
-    let mut first = RailTrainer::new(tiny(total)).unwrap();
+    let dir = RunDir::create(tmpdir(name)).unwrap();
+    dir.write_config(&cfg).unwrap();
+    let mut first = RailTrainer::new(cfg.clone()).unwrap();
     first.run_until(total, |t| t.counters().env_steps < boundary, |_, _| {}).unwrap();
     assert!(first.at_episode_boundary());
     assert_eq!(first.counters().env_steps, boundary);
@@ -110,6 +128,7 @@ fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
 
     assert_eq!(resumed.counters(), full.counters());
     assert_eq!(resumed.sac.actor(), full.sac.actor(), "resumed learning equals uninterrupted learning");
+    assert_eq!(resumed.sac.config(), full.sac.config());
     assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());

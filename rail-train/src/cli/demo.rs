@@ -1,5 +1,13 @@
 //! `rail demo`: train a small RAIL agent for a few minutes, evaluate it nominal and
 //! under CAN injection and LiDAR spoofing on held-out test scenes, print the metrics.
+//!
+//! The agent learns from the human's corrections: behaviour cloning on the takeover
+//! transitions in the actor loss (`--bc-weight`), observations standardised with the
+//! expert drive's statistics (`--raw-obs` turns it off), and a simulated human whose
+//! takeovers last at least 5 ticks instead of 20 (`--human-min-takeover`), so the agent
+//! drives often enough to be corrected in the states its own policy reaches. With
+//! `--bc-weight 0 --raw-obs --human-min-takeover 20` it is the plain-SAC demo, whose
+//! agent-alone TSR is 0.
 
 use super::CliError;
 use crate::cli::eval::eval_in;
@@ -25,6 +33,25 @@ pub struct DemoArgs {
     /// Learning rate (the demo's short budget uses a larger one than the paper's 1e-4).
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f32,
+    /// Weight of the behaviour-cloning term on the human's takeover actions in the
+    /// actor loss (0: plain SAC, which leaves the agent unable to drive alone).
+    #[arg(long, default_value_t = 100.0)]
+    pub bc_weight: f32,
+    /// Feed SAC raw observations instead of standardising them with the expert drive's
+    /// statistics.
+    #[arg(long)]
+    pub raw_obs: bool,
+    /// Minimum length of a takeover of the simulated human, ticks (rail-sim's default
+    /// is 20): with 2 s per correction the human drives ~95 % of the ticks and the agent
+    /// never visits, let alone gets corrected in, the states its own policy leads to.
+    #[arg(long, default_value_t = 5)]
+    pub human_min_takeover: u32,
+    /// Deviation from the expert that makes the simulated human take over (rail-sim: 0.4).
+    #[arg(long)]
+    pub human_deviation: Option<f32>,
+    /// Gradient updates per environment step.
+    #[arg(long, default_value_t = 1)]
+    pub updates_per_step: usize,
     /// Test scenes per setting.
     #[arg(long, default_value_t = 10)]
     pub scenes: u64,
@@ -42,12 +69,21 @@ pub struct DemoArgs {
 impl DemoArgs {
     /// The training config of the demo.
     pub fn loop_config(&self) -> LoopConfig {
+        let mut human = crate::rail_loop::HumanSettings::default();
+        human.min_takeover_steps = self.human_min_takeover;
+        if let Some(v) = self.human_deviation {
+            human.deviation_threshold = v;
+        }
         LoopConfig {
+            human,
             seed: self.seed,
             steps: self.steps,
             batch: self.batch,
             hidden: self.hidden.clone(),
             lr: self.lr,
+            bc_weight: self.bc_weight,
+            updates_per_step: self.updates_per_step,
+            obs_norm: !self.raw_obs,
             replay_capacity: self.steps.max(self.batch as u64) as usize,
             checkpoint_every: (self.steps / 2).max(1),
             ..LoopConfig::default()
@@ -62,8 +98,8 @@ pub fn run(args: &DemoArgs) -> Result<(), CliError> {
     let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
     dir.write_config(&cfg)?;
     eprintln!(
-        "rail demo: training RAIL (SAC {:?}, batch {}) for {} steps on rail-sim's training scenes, simulated human on",
-        cfg.hidden, cfg.batch, cfg.steps
+        "rail demo: training RAIL (SAC {:?}, batch {}, BC weight {} on takeovers) for {} steps on rail-sim's training scenes, simulated human on",
+        cfg.hidden, cfg.batch, cfg.bc_weight, cfg.steps
     );
     let t = train_in(&dir, RailTrainer::new(cfg)?, args.quiet)?;
     let t_train = t0.elapsed().as_secs_f64();

@@ -74,7 +74,7 @@ pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalRepor
     bar.set_style(
         ProgressStyle::with_template("eval  {bar:30} {pos}/{len} episodes eta {eta}").map_err(|e| e.to_string())?,
     );
-    let report = evaluate(&cfg, sac.actor(), &rail, ecfg, state.counters, &|| bar.inc(1))?;
+    let report = evaluate(&cfg, &sac.policy_net(), &rail, ecfg, state.counters, &|| bar.inc(1))?;
     bar.finish_and_clear();
     dir.write_json("eval.json", &report)?;
     Ok(report)

@@ -74,6 +74,12 @@ pub struct TrainArgs {
     /// SAC compute threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Weight of the behaviour-cloning term on takeover transitions (0: plain SAC).
+    #[arg(long)]
+    pub bc_weight: Option<f32>,
+    /// Standardise SAC's observations with the expert drive's statistics.
+    #[arg(long)]
+    pub obs_norm: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -102,6 +108,12 @@ impl TrainArgs {
         }
         if let Some(v) = self.lr {
             c.lr = v;
+        }
+        if let Some(v) = self.bc_weight {
+            c.bc_weight = v;
+        }
+        if self.obs_norm {
+            c.obs_norm = true;
         }
         if let Some(v) = self.learning_starts {
             c.learning_starts = v;

@@ -118,6 +118,24 @@ impl Mlp {
         }
     }
 
+    /// The network `x -> self((x - shift) / scale)` (per input column), with the affine
+    /// input map folded into the first layer: `W'_jk = W_jk / scale_j`,
+    /// `b'_k = b_k - sum_j shift_j W_jk / scale_j`. Lets a net trained on standardised
+    /// inputs run on raw ones (evaluation, export) with no extra stage.
+    pub fn fold_input_affine(&self, shift: &[f32], scale: &[f32]) -> Mlp {
+        let mut net = self.clone();
+        let l = &mut net.layers[0];
+        assert!(shift.len() == l.in_dim && scale.len() == l.in_dim, "input map width");
+        for j in 0..l.in_dim {
+            for k in 0..l.out_dim {
+                let w = l.w[j * l.out_dim + k] / scale[j];
+                l.w[j * l.out_dim + k] = w;
+                l.b[k] -= shift[j] * w;
+            }
+        }
+        net
+    }
+
     /// Forward pass of `rows` inputs (`x` row-major `[rows x in]`), keeping every
     /// layer's output in `tape` for a later [`Mlp::backward`]. Returns the output,
     /// row-major `[rows x out]`.
@@ -357,6 +375,17 @@ mod tests {
                 Linear { in_dim: 2, out_dim: 1, w: vec![1.0, -2.0], b: vec![0.25] },
             ],
         }
+    }
+
+    #[test]
+    fn folded_input_map_matches_hand_computation() {
+        // tiny() on x' = (x - [1, -1]) / [2, 0.5]: x = [3, -0.5] -> x' = [1, 1] -> 3.25.
+        let net = tiny().fold_input_affine(&[1.0, -1.0], &[2.0, 0.5]);
+        let mut tape = Tape::new(&net, 2);
+        // x = [-1, -1] -> x' = [-1, 0] -> -2.75.
+        let y = net.forward(&[3.0, -0.5, -1.0, -1.0], 2, &mut tape, Par::Seq).to_vec();
+        assert!((y[0] - 3.25).abs() < 1e-6 && (y[1] + 2.75).abs() < 1e-6, "{y:?}");
+        assert_eq!(net.layers[1], tiny().layers[1], "only the first layer changes");
     }
 
     #[test]

@@ -35,7 +35,7 @@ use crate::metrics::{EpisodeAccumulator, EpisodeStats, MetricsConfig, TickRecord
 use crate::replay::{PriorityConfig, RailAnnotation, Replay, ReplayConfig, Transition, TransitionFlags};
 use crate::rewards::{DualReward, DualRewardConfig, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
-use crate::sac::{Batch, Sac, SacConfig};
+use crate::sac::{Batch, ObsNorm, Sac, SacConfig};
 use rail_core::{Action, AuditRecord, CueInputs, Rail, RailConfig, StepInput, Threat};
 use rail_sim::human::{HumanConfig, HumanDecision, Operator, SimulatedHuman};
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, StepInfo, StepOutcome, LIDAR_BEAMS, OBS_DIM};
@@ -214,6 +214,13 @@ pub struct LoopConfig {
     pub ood_calibration_scenes: u64,
     /// SAC compute threads.
     pub threads: usize,
+    /// Weight of the behaviour-cloning term on takeover transitions in the actor loss
+    /// ([`SacConfig::bc_weight`]): how strongly the policy learns from the human's
+    /// corrections directly. 0 is plain SAC on the dual reward.
+    pub bc_weight: f32,
+    /// Standardise the observation for actor and critics with the mean and deviation
+    /// of the expert's drive on the OOD calibration scenes ([`observation_norm`]).
+    pub obs_norm: bool,
 }
 
 impl Default for LoopConfig {
@@ -241,6 +248,8 @@ impl Default for LoopConfig {
             checkpoint_every: 5_000,
             ood_calibration_scenes: 6,
             threads: 1,
+            bc_weight: 0.0,
+            obs_norm: false,
         }
     }
 }
@@ -291,6 +300,7 @@ impl LoopConfig {
             tau: self.tau,
             threads: self.threads,
             seed: self.seed,
+            bc_weight: self.bc_weight,
             ..SacConfig::default()
         }
     }
@@ -343,6 +353,31 @@ pub fn calibrated_rail_config(
     let mut cfg = RailConfig::<LIDAR_BEAMS, 9> { ood, ..RailConfig::default() };
     cfg.bandit.seed = seed;
     Ok(cfg)
+}
+
+/// Smallest deviation [`observation_norm`] divides by: a column the expert's drive
+/// barely moves (e.g. the lane index on a one-lane stretch) must not be blown up when the
+/// agent does move it.
+pub const OBS_NORM_MIN_SCALE: f32 = 0.01;
+
+/// Mean and deviation of each observation column while the expert drives the first
+/// `scenes` training scenes (400 ticks each, as the OOD calibration): fixed statistics for
+/// standardising SAC's inputs, deterministic in the config alone.
+pub fn observation_norm(sim: &SimConfig, scenes: u64) -> Result<ObsNorm, LoopError> {
+    let mut env = DrivingEnv::new(sim.clone())?;
+    let mut obs = vec![0.0; OBS_DIM];
+    let mut rows = Vec::new();
+    for i in 0..scenes {
+        env.reset(train_scene(i), &mut obs);
+        for _ in 0..400u32 {
+            rows.extend_from_slice(&obs);
+            let a = env.expert_action();
+            if env.step_action(a, Some(&mut obs)).done() {
+                break;
+            }
+        }
+    }
+    Ok(ObsNorm::fit(&rows, OBS_DIM, OBS_NORM_MIN_SCALE))
 }
 
 /// One record of a [`RailLog`]: what `Rail::step` got and what `Rail::feedback` got.
@@ -629,7 +664,11 @@ impl RailTrainer {
         let mut world =
             build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
         world.log = Some(RailLog::default());
-        let sac = Sac::new(cfg.sac_config())?;
+        let mut sac_cfg = cfg.sac_config();
+        if cfg.obs_norm {
+            sac_cfg.obs_norm = Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?);
+        }
+        let sac = Sac::new(sac_cfg)?;
         let replay = Replay::new(cfg.replay_config())?;
         let reward = DualReward::new(cfg.reward.clone())?;
         Ok(Self {

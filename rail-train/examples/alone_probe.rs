@@ -1,0 +1,81 @@
+//! Diagnostic: drive the test scenes with a checkpoint's actor alone (no human, no
+//! safety layer) and say how each episode ends and how far the actor is from the expert.
+//!
+//! `cargo run --release -p rail-train --example alone_probe -- RUN_DIR/checkpoints/step-N`
+
+use rail_core::Action;
+use rail_sim::{DrivingEnv, Env, Scenes, OBS_DIM};
+use rail_train::eval::GreedyActor;
+use rail_train::rail_loop::LoopConfig;
+use rail_train::run_dir::RunDir;
+
+fn main() {
+    let ck = std::path::PathBuf::from(std::env::args().nth(1).expect("checkpoint dir"));
+    let sac = RunDir::load_sac(&ck).unwrap();
+    let mut pi = GreedyActor::new(sac.policy_net());
+    let rp = rail_train::replay::Replay::load(&ck.join("replay.safetensors")).unwrap();
+    let mut b = rail_train::Batch::default();
+    let mut r = rail_train::rng::rng_for(0, 0);
+    rp.clone().sample(4096, &mut b, &mut r).unwrap();
+    let (mut e_h, mut n_h, mut e_a) = ([0.0f64; 2], 0, [0.0f64; 2]);
+    for k in 0..b.size {
+        let a = pi.act(&b.obs[k * OBS_DIM..(k + 1) * OBS_DIM]);
+        let d = [(a.steer - b.actions[2 * k]) as f64, (a.accel - b.actions[2 * k + 1]) as f64];
+        if b.demo[k] > 0.0 {
+            n_h += 1;
+            e_h[0] += d[0].abs();
+            e_h[1] += d[1].abs();
+        } else {
+            e_a[0] += d[0].abs();
+            e_a[1] += d[1].abs();
+        }
+    }
+    println!(
+        "replay human rows {n_h}/{}: mean |steer err| {:.3} |accel err| {:.3}; agent rows |steer-exec| {:.3}",
+        b.size,
+        e_h[0] / n_h as f64,
+        e_h[1] / n_h as f64,
+        e_a[0] / (b.size - n_h).max(1) as f64
+    );
+    let mut env = DrivingEnv::new(LoopConfig::default().sim.sim_config()).unwrap();
+    let mut obs = vec![0.0f32; OBS_DIM];
+    let (mut succ, mut crash, mut oor) = (0, 0, 0);
+    let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
+    for i in 0..10 {
+        env.reset(Scenes::test().seed(i), &mut obs);
+        loop {
+            let a = pi.act(&obs);
+            let e = env.expert_action();
+            ds += ((a.steer - e.steer) as f64).abs();
+            da += ((a.accel - e.accel) as f64).abs();
+            n += 1;
+            let out = env.step_action(Action::new(a.steer, a.accel), Some(&mut obs));
+            if out.done() {
+                succ += out.info.success as u32;
+                crash += out.info.crash() as u32;
+                oor += out.info.out_of_road as u32;
+                print!(
+                    "[{} t{} rc{:.2} v{:.1}] ",
+                    if out.info.success {
+                        "ok"
+                    } else if out.info.crash() {
+                        "crash"
+                    } else if out.info.out_of_road {
+                        "oor"
+                    } else {
+                        "to"
+                    },
+                    out.info.step,
+                    out.info.route_completion,
+                    out.info.speed
+                );
+                break;
+            }
+        }
+    }
+    println!(
+        "\nsuccess {succ} crash {crash} oor {oor}; mean |steer - expert| {:.3} |accel - expert| {:.3}",
+        ds / n as f64,
+        da / n as f64
+    );
+}
