@@ -185,20 +185,7 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
 /// `acc += col * e_j` (`ej` holds `e_j`, repeated `L` times).
 #[inline(always)]
 fn axpy<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
-    let x = ej.first().copied().unwrap_or(0.0);
-    if L == 1 || !T.is_multiple_of(L) {
-        for (a, wij) in acc.iter_mut().zip(col) {
-            *a += wij * x;
-        }
-    } else {
-        let (acc_v, _) = acc.as_chunks_mut::<L>();
-        let (col_v, _) = col.as_chunks::<L>();
-        for (a, w) in acc_v.iter_mut().zip(col_v) {
-            for ((ai, wi), x) in a.iter_mut().zip(w).zip(ej) {
-                *ai += wi * x;
-            }
-        }
-    }
+    axpy_rows(acc, col, ej);
 }
 
 /// [`axpy`] on the lower half of the tile's rows only.
@@ -206,8 +193,15 @@ fn axpy<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: 
 fn axpy_lower<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
     let (_, acc) = acc.split_at_mut(T / 2);
     let (_, col) = col.split_at(T / 2);
+    axpy_rows(acc, col, ej);
+}
+
+/// The body of [`axpy`] over any run of rows: whole splats of `L` lanes when the run
+/// divides into them, else every row times `e_j` alone.
+#[inline(always)]
+fn axpy_rows<const L: usize>(acc: &mut [f32], col: &[f32], ej: &[f32; L]) {
     let x = ej.first().copied().unwrap_or(0.0);
-    if L == 1 || !(T / 2).is_multiple_of(L) {
+    if L == 1 || !acc.len().is_multiple_of(L) {
         for (a, wij) in acc.iter_mut().zip(col) {
             *a += wij * x;
         }
