@@ -13,29 +13,13 @@
 //! ```
 
 use rail_core::bandit::BanditState;
-use rail_core::{Action, BanditConfig, CueInputs, OodModel, Rail, RailConfig, StepInput, Threat};
+use rail_core::{BanditConfig, Rail, RailConfig};
 use std::hint::black_box;
 use std::time::Instant;
 
-fn dense_model() -> OodModel<72> {
-    let mut w = [[0.0f32; 72]; 72];
-    for (i, row) in w.iter_mut().enumerate() {
-        for (j, x) in row.iter_mut().enumerate().take(i + 1) {
-            *x = if i == j { 4.0 } else { 0.01 * libm::sinf((i * 72 + j) as f32) };
-        }
-    }
-    OodModel::new([0.6; 72], w, 8.5, 2.0).expect("valid model")
-}
-
-fn inputs(risky: bool) -> StepInput<72> {
-    let mut cues = CueInputs::<72>::clear(12.0);
-    cues.ranges = core::array::from_fn(|i| 0.55 + 0.1 * libm::cosf(i as f32));
-    cues.kappa_plan = 0.01;
-    cues.yaw_rate = 0.12;
-    cues.threat =
-        Some(if risky { Threat { gap: 1.0, closing_speed: 9.0 } } else { Threat { gap: 60.0, closing_speed: 1.0 } });
-    StepInput { cues, action: Action::new(0.05, 0.4), human: None }
-}
+#[path = "scene/mod.rs"]
+mod scene;
+use scene::{dense_model, inputs};
 
 /// Nanoseconds per call of `f`: the fastest of 400 batches of 200 calls.
 fn min_ns(mut f: impl FnMut()) -> f64 {
