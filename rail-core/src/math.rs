@@ -14,10 +14,9 @@ pub const EXP_MAX: f32 = 88.72283;
 /// branch-free (so a loop over it vectorises) and bit-identical on every IEEE target:
 /// Cody-Waite reduction `x = n ln 2 + r`, `|r| <= ln 2 / 2`, a degree-6 Taylor
 /// polynomial for `e^r` (truncation error under `3e-8`, evaluated by Estrin's scheme for
-/// a short dependency chain), and `2^n` built from its
-/// exponent bits. Below [`EXP_MIN`] the result is `0.0` (libm would return a subnormal
-/// or zero), above [`EXP_MAX`] `+inf`, and NaN stays NaN. `libm::expf` is the oracle in
-/// the tests.
+/// a short dependency chain), and `2^n` built from its exponent bits. Below [`EXP_MIN`]
+/// the result is `0.0` (libm would return a subnormal or zero), above [`EXP_MAX`]
+/// `+inf`, and NaN stays NaN. `libm::expf` is the oracle in the tests.
 #[inline]
 pub fn exp(x: f32) -> f32 {
     let mut v = [x];

@@ -45,8 +45,8 @@ fn combine(s0: f32, s1: f32, s2: f32, s3: f32) -> f32 {
     (s0 + s1) + (s2 + s3)
 }
 
-/// The tile that holds row `i` in the panel layout: `(first row, rows)`. Tiles of `TILE`
-/// rows first, then 8, 4 and single rows for what is left over.
+/// The tile that holds row `i` in the panel layout: `(first row, rows)`, the heights of
+/// [`LADDER`] from the widest down.
 fn tile_of<const N: usize>(i: usize) -> (usize, usize) {
     let mut i0 = 0;
     for t in LADDER {
@@ -130,9 +130,10 @@ const SKIP_UPPER: bool = SPLAT > 1;
 struct Splat<const N: usize, const L: usize>([[f32; L]; N]);
 
 /// `y_i` for the tiles of `T` rows from row `i0` on, while whole tiles fit: `CHAINS x T`
-/// accumulators stay in registers while the panel's columns stream past. Zeros above the diagonal inside a tile add exact zeros
-/// (a partial sum starts at `+0.0` and so is never `-0.0`), so a tile's result is the
-/// row form's bit for bit. Returns the first row it did not do.
+/// accumulators stay in registers while the panel's columns stream past. Zeros above
+/// the diagonal inside a tile add exact zeros (a partial sum starts at `+0.0` and so is
+/// never `-0.0`), so a tile's result is the row form's bit for bit. Returns the first
+/// row it did not do.
 #[inline(always)]
 fn panel_pass<const N: usize, const T: usize, const L: usize>(
     flat: &[f32],
@@ -168,11 +169,9 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
         }
         // Up to three columns past the last whole group of four (tiles of fewer than
         // four rows, or a beam count that is not a multiple of four).
-        let mut erest = e.0.iter().skip(groups.len() * CHAINS);
-        for (acc, col) in [&mut s0, &mut s1, &mut s2].into_iter().zip(rest) {
-            if let Some(ej) = erest.next() {
-                axpy(acc, col, ej);
-            }
+        let erest = e.0.iter().skip(groups.len() * CHAINS);
+        for ((acc, col), ej) in [&mut s0, &mut s1, &mut s2].into_iter().zip(rest).zip(erest) {
+            axpy(acc, col, ej);
         }
         for ((((yi, a), b), c), d) in tile.iter_mut().zip(&s0).zip(&s1).zip(&s2).zip(&s3) {
             *yi = combine(*a, *b, *c, *d);
@@ -268,10 +267,10 @@ struct Factor<const N: usize>([[f32; N]; N]);
 /// order on every target, four partial sums over `j mod 4` combined as
 /// `(s_0 + s_1) + (s_2 + s_3)`, and `|y|^2` is [`crate::math::dot`], so the host and the
 /// MCU agree bit for bit; only the memory layout differs:
-/// - normally the factor is stored as packed panels, one per register tile of 16 (AVX
-///   hosts), 8 (SSE2 hosts) or 4 (Cortex-M4F) rows, and the product runs tile by tile:
-///   the tile's outputs, four partial sums each, stay in registers while the panel's
-///   columns stream past;
+/// - normally the factor is stored as packed panels, one per register tile of 32
+///   (AVX-512 hosts), 16 (AVX), 8 (SSE2) or 4 (Cortex-M4F) rows, and the product runs
+///   tile by tile: the tile's outputs, four partial sums each, stay in registers while
+///   the panel's columns stream past;
 /// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one dot
 ///   product over its `i + 1` non-zero entries, the fewest library calls.
 #[derive(Clone, Debug, PartialEq)]
@@ -348,7 +347,7 @@ impl<const N: usize> OodModel<N> {
         self.panels = to_panels;
     }
 
-    /// The same model with the other memory layout (row storage where columns are the
+    /// The same model with the other memory layout (row storage where panels are the
     /// default and vice versa), to check that both layouts give bit-identical distances.
     #[doc(hidden)]
     pub fn with_other_layout(mut self) -> Self {
