@@ -321,34 +321,48 @@ pub fn train_scene(e: u64) -> u64 {
     Scenes::train().seed(e)
 }
 
-/// Fit rail-core's OOD model on clean scans of the expert driving `scenes` training
-/// scenes (even ticks fit the covariance, odd ticks set the threshold), and return the
-/// paper-default controller config with it and the bandit seeded from `seed`.
+/// The expert's calibration drive: the first `scenes` training scenes, at most 400 ticks
+/// each (enough for scan variety; the fits need no whole routes). `visit(tick, obs,
+/// scan)` sees every tick's observation and LiDAR scan before the expert acts. The OOD
+/// calibration and the observation statistics both read this one drive.
+fn expert_drive(
+    sim: &SimConfig,
+    scenes: u64,
+    mut visit: impl FnMut(u32, &[f32], &[f32; LIDAR_BEAMS]) -> Result<(), LoopError>,
+) -> Result<(), LoopError> {
+    let mut env = DrivingEnv::new(sim.clone())?;
+    let mut obs = vec![0.0; OBS_DIM];
+    for i in 0..scenes {
+        env.reset(train_scene(i), &mut obs);
+        for t in 0..400u32 {
+            visit(t, &obs, env.scan())?;
+            let a = env.expert_action();
+            if env.step_action(a, Some(&mut obs)).done() {
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Fit rail-core's OOD model on clean scans of the expert's drive ([`expert_drive`]; even
+/// ticks fit the covariance, odd ticks set the threshold), and return the paper-default
+/// controller config with it and the bandit seeded from `seed`.
 pub fn calibrated_rail_config(
     sim: &SimConfig,
     scenes: u64,
     seed: u64,
 ) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
-    let mut env = DrivingEnv::new(sim.clone())?;
-    let mut obs = vec![0.0; OBS_DIM];
     let mut cal = rail_std::ood::OodCalibration::<LIDAR_BEAMS>::new();
     let mut heldout = Vec::new();
-    for i in 0..scenes {
-        env.reset(train_scene(i), &mut obs);
-        // 400 ticks per scene are enough: the fit needs scan variety, not whole routes.
-        for t in 0..400u32 {
-            let scan = *env.scan();
-            if t % 2 == 0 {
-                cal.update(&scan)?;
-            } else {
-                heldout.push(scan);
-            }
-            let a = env.expert_action();
-            if env.step_action(a, None).done() {
-                break;
-            }
+    expert_drive(sim, scenes, |t, _, scan| {
+        if t % 2 == 0 {
+            cal.update(scan)?;
+        } else {
+            heldout.push(*scan);
         }
-    }
+        Ok(())
+    })?;
     let (ood, _report) = cal.finish(&heldout, &rail_std::ood::CalibrationOptions::default())?;
     let mut cfg = RailConfig::<LIDAR_BEAMS, 9> { ood, ..RailConfig::default() };
     cfg.bandit.seed = seed;
@@ -360,23 +374,15 @@ pub fn calibrated_rail_config(
 /// agent does move it.
 pub const OBS_NORM_MIN_SCALE: f32 = 0.01;
 
-/// Mean and deviation of each observation column while the expert drives the first
-/// `scenes` training scenes (400 ticks each, as the OOD calibration): fixed statistics for
-/// standardising SAC's inputs, deterministic in the config alone.
+/// Mean and deviation of each observation column over the expert's drive
+/// ([`expert_drive`], the OOD calibration's): fixed statistics for standardising SAC's
+/// inputs, deterministic in the config alone.
 pub fn observation_norm(sim: &SimConfig, scenes: u64) -> Result<ObsNorm, LoopError> {
-    let mut env = DrivingEnv::new(sim.clone())?;
-    let mut obs = vec![0.0; OBS_DIM];
     let mut rows = Vec::new();
-    for i in 0..scenes {
-        env.reset(train_scene(i), &mut obs);
-        for _ in 0..400u32 {
-            rows.extend_from_slice(&obs);
-            let a = env.expert_action();
-            if env.step_action(a, Some(&mut obs)).done() {
-                break;
-            }
-        }
-    }
+    expert_drive(sim, scenes, |_, obs, _| {
+        rows.extend_from_slice(obs);
+        Ok(())
+    })?;
     Ok(ObsNorm::fit(&rows, OBS_DIM, OBS_NORM_MIN_SCALE))
 }
 
