@@ -215,31 +215,32 @@ fn axpy_rows<const L: usize>(acc: &mut [f32], col: &[f32], ej: &[f32; L]) {
     }
 }
 
-/// `|W e|^2` from the panels: the widest tiles first, then narrower ones.
-#[inline]
-fn panel_norm2<const N: usize>(factor: &[[f32; N]; N], ev: &Splat<N, SPLAT>) -> f32 {
-    let flat = factor.as_flattened();
-    let mut y = [0.0f32; N];
-    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, ev, &mut y, 0);
+/// `y = W e` from the panels: the widest tiles first, then narrower ones.
+///
+/// Never inlined: the product is vectorised by the compiler from the tiles' fixed-size
+/// accumulators, and inside a large caller it has been seen to give up on that (a
+/// five-fold slower product). Out of line, every caller runs the same code.
+#[inline(never)]
+fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
+    let flat = factor.0.as_flattened();
+    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0);
     if TILE > 16 {
-        i0 = panel_pass::<N, 16, SPLAT>(flat, ev, &mut y, i0);
+        i0 = panel_pass::<N, 16, SPLAT>(flat, ev, y, i0);
     }
     if TILE > 8 {
-        i0 = panel_pass::<N, 8, SPLAT>(flat, ev, &mut y, i0);
+        i0 = panel_pass::<N, 8, SPLAT>(flat, ev, y, i0);
     }
     if TILE > 4 {
-        i0 = panel_pass::<N, 4, SPLAT>(flat, ev, &mut y, i0);
+        i0 = panel_pass::<N, 4, SPLAT>(flat, ev, y, i0);
     }
-    panel_pass::<N, 1, SPLAT>(flat, ev, &mut y, i0);
-    dot(&y, &y)
+    panel_pass::<N, 1, SPLAT>(flat, ev, y, i0);
 }
 
-/// `|W e|^2` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
+/// `y = W e` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
 /// its `i + 1` non-zero entries with the same partial sums as the tiles.
-#[inline]
-fn row_norm2<const N: usize>(factor: &[[f32; N]; N], ev: &Splat<N, SPLAT>) -> f32 {
-    let mut y = [0.0f32; N];
-    for (i, (yi, row)) in y.iter_mut().zip(factor).enumerate() {
+#[inline(never)]
+fn row_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
+    for (i, (yi, row)) in y.iter_mut().zip(&factor.0).enumerate() {
         let mut s = [0.0f32; CHAINS];
         for (j, (wij, ej)) in row.iter().zip(&ev.0).take(i + 1).enumerate() {
             if let (Some(sk), Some(x)) = (s.get_mut(j % CHAINS), ej.first()) {
@@ -249,7 +250,6 @@ fn row_norm2<const N: usize>(factor: &[[f32; N]; N], ev: &Splat<N, SPLAT>) -> f3
         let [a, b, c, d] = s;
         *yi = combine(a, b, c, d);
     }
-    dot(&y, &y)
 }
 
 /// The whitening factor's storage, 64-byte aligned so that the panels' vector loads
@@ -466,8 +466,13 @@ impl<const N: usize> OodModel<N> {
         if bad {
             return None;
         }
-        let d2 = if self.panels { panel_norm2(&self.factor.0, &e) } else { row_norm2(&self.factor.0, &e) };
-        Some(libm::sqrtf(d2))
+        let mut y = [0.0f32; N];
+        if self.panels {
+            panel_product(&self.factor, &e, &mut y);
+        } else {
+            row_product(&self.factor, &e, &mut y);
+        }
+        Some(libm::sqrtf(dot(&y, &y)))
     }
 
     /// The OOD cue of a scan.
