@@ -193,41 +193,39 @@ impl<const K: usize> BanditState<K> {
 
     /// Draw an arm from the softmax of `scores / T`.
     ///
-    /// Shifted by the maximum score so `exp` never overflows; a non-finite score (only
-    /// possible from a non-finite context, which the controller never passes) falls
-    /// back to arm 0's weight of zero.
+    /// Shifted by the maximum score so `exp` never overflows. A non-finite score (only
+    /// possible from a non-finite context, which the controller never passes) gets
+    /// weight zero; if no score is finite, arm 0 is returned with probability `1 / K`.
+    ///
+    /// The arithmetic is laid out for a short dependency chain from the scores to the
+    /// arm, since it sits at the end of the tick's: the maximum is a pairwise tree, and
+    /// the running sums are taken in groups of [`PREFIX_GROUP`] arms that are summed side
+    /// by side and then offset by the total of the groups before them.
     #[inline]
     pub fn sample(&mut self, scores: &[f32; K]) -> Selection {
-        let mut zmax = f32::NEG_INFINITY;
-        for z in scores {
-            if *z > zmax {
-                zmax = *z;
-            }
+        let mut z = [0.0f32; K];
+        for (zk, s) in z.iter_mut().zip(scores) {
+            *zk = if s.is_finite() { *s } else { f32::NEG_INFINITY };
         }
+        let zmax = max_tree(&z);
         let inv_t = 1.0 / self.temperature;
         let mut w = [0.0f32; K];
-        for (wk, z) in w.iter_mut().zip(scores) {
-            *wk = (z - zmax) * inv_t;
+        for (wk, zk) in w.iter_mut().zip(&z) {
+            *wk = (zk - zmax) * inv_t;
         }
         crate::math::exp_in_place(&mut w);
-        // Running sums in arm order: `prefix[k]` is the upper end of arm k's interval.
-        let mut prefix = [0.0f32; K];
-        let mut total = 0.0f32;
-        for (p, wk) in prefix.iter_mut().zip(w.iter_mut()) {
-            if !wk.is_finite() {
-                *wk = 0.0;
-            }
-            total += *wk;
-            *p = total;
-        }
+        let prefix = grouped_prefix(&w);
+        let total = prefix.last().copied().unwrap_or(0.0);
+        // `!(>)`: no finite score leaves NaN weights, which must land here too.
         if !(total > 0.0) {
             return Selection { arm: 0, probability: 1.0 / K as f32 };
         }
         let u = self.rng.next_f32() * total;
         // The drawn arm is the first whose interval ends above `u`, that is the number of
-        // intervals ending at or below it (no data-dependent branch to mispredict; an arm
-        // of weight zero has an empty interval and is never first). If rounding puts `u`
-        // at the top end, the last arm with positive weight takes it.
+        // intervals ending at or below it (no data-dependent branch to mispredict; the
+        // running sums never decrease, and an arm of weight zero has an empty interval
+        // and is never first). If rounding puts `u` at the top end, the last arm with
+        // positive weight takes it.
         let mut below = 0usize;
         let mut last = 0usize;
         for (k, (p, wk)) in prefix.iter().zip(&w).enumerate() {
@@ -257,6 +255,59 @@ impl<const K: usize> BanditState<K> {
         self.temperature = if t > cfg.temperature_min { t } else { cfg.temperature_min };
         self.updates = self.updates.saturating_add(1);
     }
+}
+
+/// Arms per group of the softmax's running sums (see [`BanditState::sample`]).
+pub const PREFIX_GROUP: usize = 3;
+
+/// The largest element by a pairwise tree: `log2 K` compares deep instead of `K`. The
+/// maximum of finite numbers and `-inf` does not depend on the order it is taken in.
+#[inline]
+fn max_tree<const K: usize>(z: &[f32; K]) -> f32 {
+    let mut m = *z;
+    let mut n = K;
+    while n > 1 {
+        let half = n.div_ceil(2);
+        let (lo, hi) = m.split_at_mut(half);
+        for (l, h) in lo.iter_mut().zip(hi.iter()).take(n / 2) {
+            *l = if *h > *l { *h } else { *l };
+        }
+        n = half;
+    }
+    m.first().copied().unwrap_or(f32::NEG_INFINITY)
+}
+
+/// Running sums of non-negative weights, `PREFIX_GROUP` arms to a group: within a group
+/// the sums run from the group's first weight, then every sum of group `g` gets the
+/// total of groups `0 .. g` added once. The groups' sums do not wait on each other, so
+/// the chain is `PREFIX_GROUP - 1 + groups - 1` additions instead of `K`.
+///
+/// The result never decreases along the arms (each step adds a non-negative number to
+/// the same offset, and rounding is monotone), and an arm of weight zero repeats the
+/// sum before it exactly, which is what the draw relies on.
+#[inline]
+fn grouped_prefix<const K: usize>(w: &[f32; K]) -> [f32; K] {
+    let mut p = *w;
+    for group in p.chunks_mut(PREFIX_GROUP) {
+        let mut run = 0.0f32;
+        for (i, x) in group.iter_mut().enumerate() {
+            run = if i == 0 { *x } else { run + *x };
+            *x = run;
+        }
+    }
+    let mut offset = 0.0f32;
+    for (g, group) in p.chunks_mut(PREFIX_GROUP).enumerate() {
+        let group_total = group.last().copied().unwrap_or(0.0);
+        if g > 0 {
+            for x in group.iter_mut() {
+                *x += offset;
+            }
+            offset += group_total;
+        } else {
+            offset = group_total;
+        }
+    }
+    p
 }
 
 #[cfg(test)]
@@ -300,6 +351,50 @@ mod tests {
             let f = counts[k] as f32 / n as f32;
             assert!((f - p).abs() < 0.015, "arm {k}: {f} vs {p}");
         }
+    }
+
+    #[test]
+    fn grouped_prefix_hand_computed_and_monotone() {
+        let w = [1.0f32, 2.0, 3.0, 0.0, 4.0, 5.0, 6.0, 0.0, 0.0];
+        assert_eq!(grouped_prefix(&w), [1.0, 3.0, 6.0, 6.0, 10.0, 15.0, 21.0, 21.0, 21.0]);
+        // Weights of very different sizes: never decreasing, zero weights repeat exactly.
+        let w: [f32; 9] = core::array::from_fn(|k| if k % 4 == 1 { 0.0 } else { libm::expf(-3.7 * k as f32) * 1e3 });
+        let p = grouped_prefix(&w);
+        for k in 1..9 {
+            assert!(p[k] >= p[k - 1], "{p:?}");
+            if w[k] == 0.0 {
+                assert_eq!(p[k].to_bits(), p[k - 1].to_bits());
+            }
+        }
+        let sum: f64 = w.iter().map(|x| *x as f64).sum();
+        assert!((p[8] as f64 - sum).abs() < 1e-4 * sum);
+    }
+
+    #[test]
+    fn max_tree_is_the_maximum() {
+        assert_eq!(max_tree(&[0.5f32, -1.0, 3.0, 2.0, 3.0, f32::NEG_INFINITY, 0.0, 1.0, 2.9]), 3.0);
+        assert_eq!(max_tree(&[f32::NEG_INFINITY; 9]), f32::NEG_INFINITY);
+        assert_eq!(max_tree(&[7.0f32]), 7.0);
+        for k in 0..9 {
+            let mut z = [0.0f32; 9];
+            z[k] = 1.0;
+            assert_eq!(max_tree(&z), 1.0, "max at {k}");
+        }
+    }
+
+    #[test]
+    fn non_finite_scores_get_no_weight() {
+        let cfg = BanditConfig::standard();
+        let mut s = BanditState::new(&cfg);
+        let mut z = [0.0f32; 9];
+        z[2] = f32::NAN;
+        z[5] = f32::INFINITY;
+        for _ in 0..2_000 {
+            let a = s.sample(&z).arm;
+            assert!(a != 2 && a != 5, "drew a non-finite arm");
+        }
+        let sel = s.sample(&[f32::NAN; 9]);
+        assert_eq!(sel, Selection { arm: 0, probability: 1.0 / 9.0 });
     }
 
     #[test]

@@ -217,10 +217,13 @@ fn axpy_rows<const L: usize>(acc: &mut [f32], col: &[f32], ej: &[f32; L]) {
 
 /// `y = W e` from the panels: the widest tiles first, then narrower ones.
 ///
-/// Never inlined: the product is vectorised by the compiler from the tiles' fixed-size
-/// accumulators, and inside a large caller it has been seen to give up on that (a
-/// five-fold slower product). Out of line, every caller runs the same code.
-#[inline(never)]
+/// Never inlined on vector hosts: the product is vectorised by the compiler from the
+/// tiles' fixed-size accumulators, and inside a large caller it has been seen to give
+/// up on that (a five-fold slower product); out of line, every caller runs the same
+/// code. Inlined on Arm, where it is scalar anyway and the call costs more than it
+/// buys (measured on the M4F: 330 more instructions per tick).
+#[cfg_attr(target_arch = "arm", inline)]
+#[cfg_attr(not(target_arch = "arm"), inline(never))]
 fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
     let flat = factor.0.as_flattened();
     let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0);
@@ -238,7 +241,8 @@ fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &m
 
 /// `y = W e` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
 /// its `i + 1` non-zero entries with the same partial sums as the tiles.
-#[inline(never)]
+#[cfg_attr(target_arch = "arm", inline)]
+#[cfg_attr(not(target_arch = "arm"), inline(never))]
 fn row_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
     for (i, (yi, row)) in y.iter_mut().zip(&factor.0).enumerate() {
         let mut s = [0.0f32; CHAINS];
@@ -290,8 +294,9 @@ impl<const N: usize> OodModel<N> {
     /// A model from calibrated parts.
     ///
     /// Rejects non-finite entries, a non-positive diagonal (a whitening factor
-    /// `L^-1` of a positive-definite matrix has a positive diagonal), and `delta_m <= 0`.
-    /// Entries above the diagonal are set to zero.
+    /// `L^-1` of a positive-definite matrix has a positive diagonal), and a `delta_m`
+    /// that is not positive or so small that `1 / delta_m` overflows. Entries above the
+    /// diagonal are set to zero.
     #[inline(always)]
     pub fn new(mean: [f32; N], mut whitening: [[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<Self, ConfigError> {
         if N == 0 {
@@ -317,7 +322,9 @@ impl<const N: usize> OodModel<N> {
         if !delta_m.is_finite() {
             return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NonFinite));
         }
-        if delta_m <= 0.0 {
+        // `!(1 / delta_m finite)` too: a subnormal delta_m would make the scale infinite
+        // and a scan at exactly mu_m NaN.
+        if delta_m <= 0.0 || !(1.0 / delta_m).is_finite() {
             return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
         }
         let mut m = Self { mean, factor: Factor(whitening), panels: false, mu_m, delta_m, range_tolerance: 1e-3 };
@@ -479,7 +486,9 @@ impl<const N: usize> OodModel<N> {
     #[inline]
     pub fn evaluate(&self, ranges: &[f32; N]) -> CueReading {
         match self.distance(ranges) {
-            Some(d) => CueReading::ok(logistic((d - self.mu_m) / self.delta_m)),
+            // A multiply by `1 / delta_m` (config only, so computed off the path from the scan)
+            // instead of a division on it; `new` keeps `1 / delta_m` finite.
+            Some(d) => CueReading::ok(logistic((d - self.mu_m) * (1.0 / self.delta_m))),
             None => CueReading::FAULT,
         }
     }
@@ -539,6 +548,8 @@ mod tests {
         let mut w = [[1.0f32, 0.0], [0.0, 1.0]];
         assert!(OodModel::<2>::new([f32::NAN, 0.0], w, 1.0, 1.0).is_err());
         assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 0.0).is_err());
+        assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 1e-39).is_err(), "1 / delta_m overflows");
+        assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 1e-30).is_ok());
         w[1][0] = f32::INFINITY;
         assert!(OodModel::<2>::new([0.0; 2], w, 1.0, 1.0).is_err());
         assert!(OodModel::<2>::isotropic(0.5, 0.0).is_err());
