@@ -152,3 +152,27 @@ fn eval_report_serialises_and_carries_training_counters() {
     assert!(rep.table().contains("nominal"));
     assert!(rep.setting("nominal").is_some() && rep.setting("can").is_none());
 }
+
+/// Reports are written as JSON and compared after reading back, so every `f64` must
+/// survive the trip bit for bit: serde_json's default reader can be one ulp off
+/// (0.19956243187189104 came back as ...102), hence its `float_roundtrip` feature.
+#[test]
+fn f64_survives_json_bit_for_bit() {
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let mut values = vec![0.19956243187189104f64, 0.1, 1.0 / 3.0, f64::MIN_POSITIVE, f64::MAX, 5e-324];
+    for _ in 0..100_000 {
+        // splitmix64 over finite doubles of every magnitude
+        x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = x;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        let v = f64::from_bits(z ^ (z >> 31));
+        if v.is_finite() {
+            values.push(v);
+        }
+    }
+    for v in values {
+        let back: f64 = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
+        assert_eq!(back.to_bits(), v.to_bits(), "{v:e}");
+    }
+}
