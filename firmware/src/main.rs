@@ -122,11 +122,14 @@ fn fail(out: &mut Out, what: &dyn core::fmt::Display) -> ! {
     loop {}
 }
 
-/// Validate the stream's configuration and move the controller into `slot`.
+/// Build the controller in `slot` with the stream's configuration, in place.
 #[inline(never)]
 fn build(slot: &'static mut MaybeUninit<Rail>) -> Result<&'static mut Rail, ConfigError> {
-    let rail = Rail::new(rail_stream::config()?)?;
-    Ok(slot.write(rail))
+    // Straight into the slot, then configured in place: no copy of the 20.7 KB model on
+    // the stack (`Rail::new(rail_stream::config()?)` would make several).
+    let rail = Rail::default_in(slot)?;
+    rail.reconfigure(rail_stream::configure)?;
+    Ok(rail)
 }
 
 #[entry]

@@ -3,6 +3,7 @@
 #![no_main]
 
 use core::hint::black_box;
+use core::mem::MaybeUninit;
 use rail_core::{Action, CueInputs, Rail, RailConfig, StepInput, Threat};
 
 #[panic_handler]
@@ -47,6 +48,37 @@ pub extern "C" fn main(_argc: i32, _argv: *const *const u8) -> i32 {
         acc += v[black_box(7usize)];
     }
     rail.reset();
+    // The in-place construction path firmware uses: default_in, reconfigure, load_with
+    // and load, on arbitrary (black-boxed) values, so every panic path must be gone.
+    static mut SLOT: MaybeUninit<Rail> = MaybeUninit::uninit();
+    // SAFETY: the only reference ever taken to SLOT, in a single-threaded binary.
+    let slot = unsafe { &mut *core::ptr::addr_of_mut!(SLOT) };
+    let Ok(built) = Rail::default_in(slot) else {
+        return 3;
+    };
+    let mean = black_box([0.6f32; 72]);
+    let scale = black_box(4.0f32);
+    let edited = built.reconfigure(|cfg| {
+        cfg.authority.tau = black_box(0.25);
+        cfg.ood.load_with(
+            &mean,
+            |w| {
+                for (i, row) in w.iter_mut().enumerate() {
+                    for (j, x) in row.iter_mut().enumerate() {
+                        *x = if i == j { scale } else { 0.0 };
+                    }
+                }
+            },
+            black_box(8.5),
+            black_box(2.0),
+        )?;
+        let w = black_box(rail.config().ood.whitening());
+        cfg.ood.load(&mean, &w, black_box(8.5), black_box(2.0))
+    });
+    if edited.is_err() {
+        return 4;
+    }
+    acc += built.step(&black_box(StepInput { cues, action: Action::ZERO, human: None })).audit.irs;
     black_box(acc);
     0
 }

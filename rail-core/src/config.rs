@@ -83,7 +83,22 @@ pub struct RailConfig<const N: usize = 72, const K: usize = 9> {
 impl<const N: usize> Default for RailConfig<N, 9> {
     /// The paper's defaults: weights `(0.3, 0.4, 0.3)`, `tau = 0.3`, the nine standard
     /// arms, and an uncalibrated isotropic OOD model (calibrate it with rail-std).
+    #[inline(always)]
     fn default() -> Self {
+        // mean 0.8 / std 0.25 leaves a typical open-road scan in distribution.
+        Self::default_with_ood(OodModel::isotropic_unchecked(DEFAULT_OOD_MEAN, DEFAULT_OOD_STD))
+    }
+}
+
+/// Mean of the default configuration's isotropic OOD placeholder.
+pub(crate) const DEFAULT_OOD_MEAN: f32 = 0.8;
+/// Standard deviation of the default configuration's isotropic OOD placeholder.
+pub(crate) const DEFAULT_OOD_STD: f32 = 0.25;
+
+impl<const N: usize> RailConfig<N, 9> {
+    /// The defaults around a given OOD model.
+    #[inline(always)]
+    pub(crate) fn default_with_ood(ood: OodModel<N>) -> Self {
         Self {
             weights: [0.3, 0.4, 0.3],
             authority: AuthorityMap::default(),
@@ -91,8 +106,7 @@ impl<const N: usize> Default for RailConfig<N, 9> {
             alpha_rate: 0.25,
             curvature: CurvatureCue::default(),
             ttc: TtcCue::default(),
-            // mean 0.8 / std 0.25 leaves a typical open-road scan in distribution.
-            ood: OodModel::isotropic_unchecked(0.8, 0.25),
+            ood,
             bandit: BanditConfig::standard(),
         }
     }

@@ -5,9 +5,11 @@ use crate::audit::{AuditRecord, Flags};
 use crate::authority::{rate_limit, Ema};
 use crate::bandit::{BanditConfig, BanditState};
 use crate::config::{ConfigError, RailConfig};
+use crate::cue::ood::OodModel;
 use crate::inputs::StepInput;
 use crate::irs::noisy_or;
 use crate::shield::{ShieldContext, ShieldSet, StandardShields};
+use core::mem::MaybeUninit;
 use heapless::Deque;
 
 /// Default capacity of the pending-decision ring (bounds the feedback horizon).
@@ -123,6 +125,57 @@ impl<const N: usize, const K: usize, const D: usize> Rail<N, K, StandardShields,
     }
 }
 
+impl<const N: usize, const D: usize> Rail<N, 9, StandardShields, D> {
+    /// The default controller (the paper's defaults, the standard shields, the
+    /// isotropic OOD placeholder), written straight into `slot`: the way to build one on
+    /// a microcontroller, where [`Rail::new`]'s by-value configuration is copied on the
+    /// stack several times. Then [`Rail::reconfigure`] sets the real configuration in
+    /// place, with [`OodModel::load`](crate::OodModel::load) or
+    /// [`OodModel::load_with`](crate::OodModel::load_with) for the calibrated model.
+    /// Measured on a Cortex-M4F (`.ci/firmware.sh`), building the 72-beam controller this
+    /// way peaks at 3.5 KB of stack, against 171 KB through `Rail::new`.
+    ///
+    /// Fails only if the ring capacity `D` is shorter than the default feedback horizon.
+    ///
+    /// ```
+    /// use core::mem::MaybeUninit;
+    /// use rail_core::Rail;
+    ///
+    /// // On an MCU: `cortex_m::singleton!(: MaybeUninit<Rail> = MaybeUninit::uninit())`.
+    /// let mut slot = Box::new(MaybeUninit::<Rail>::uninit());
+    /// let rail = Rail::default_in(&mut slot).unwrap();
+    /// rail.reconfigure(|cfg| {
+    ///     cfg.authority.tau = 0.25;
+    ///     let mean = [0.7; 72];
+    ///     cfg.ood.load_with(&mean, |w| {
+    ///         for (i, row) in w.iter_mut().enumerate() {
+    ///             row.fill(0.0);
+    ///             row[i] = 5.0;
+    ///         }
+    ///     }, 8.5, 2.0)
+    /// })
+    /// .unwrap();
+    /// assert_eq!(rail.config().authority.tau, 0.25);
+    /// assert_eq!(rail.config().ood.whitening_at(3, 3), 5.0);
+    /// ```
+    #[inline(always)]
+    pub fn default_in(slot: &mut MaybeUninit<Self>) -> Result<&mut Self, ConfigError> {
+        // The only part of the defaults that depends on the type's parameters.
+        let bandit = BanditConfig::standard();
+        let shields = StandardShields::default();
+        bandit.validate(shields.len(), D)?;
+        // Zeros for the model first, so the value is written straight into the slot, then
+        // the placeholder filled in place: no copy of the model on the stack.
+        let rail = slot.write(Self {
+            config: RailConfig::default_with_ood(OodModel::zeroed()),
+            shields,
+            state: RailState::fresh(&bandit),
+        });
+        rail.config.ood.set_isotropic(crate::config::DEFAULT_OOD_MEAN, crate::config::DEFAULT_OOD_STD);
+        Ok(rail)
+    }
+}
+
 impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S, D> {
     /// A controller over a custom shield set (validate the shields' own parameters
     /// yourself); the config is validated against the set's size and the ring capacity.
@@ -146,6 +199,33 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     /// The mutable state.
     pub fn state(&self) -> &RailState<K, D> {
         &self.state
+    }
+
+    /// Change the configuration in place: `edit` changes what it needs (for the OOD
+    /// model use [`OodModel::load`](crate::OodModel::load) or
+    /// [`OodModel::load_with`](crate::OodModel::load_with), which copy nothing of the
+    /// model's size on the stack), then the whole configuration is validated as
+    /// [`Rail::with_shields`] validates it, and the state starts afresh as after
+    /// construction.
+    ///
+    /// If `edit` or the validation fails, every setting but the OOD model is restored and
+    /// the state is kept. The OOD model is valid whatever `edit` did (it can only be
+    /// changed through its own checked constructors), so it stays as `edit` left it.
+    pub fn reconfigure(
+        &mut self,
+        edit: impl FnOnce(&mut RailConfig<N, K>) -> Result<(), ConfigError>,
+    ) -> Result<(), ConfigError> {
+        let c = &self.config;
+        let saved = (c.weights, c.authority, c.ema_beta, c.alpha_rate, c.curvature, c.ttc, c.bandit);
+        let result = edit(&mut self.config).and_then(|()| self.config.validate(self.shields.len(), D));
+        match result {
+            Ok(()) => self.reset(),
+            Err(_) => {
+                let c = &mut self.config;
+                (c.weights, c.authority, c.ema_beta, c.alpha_rate, c.curvature, c.ttc, c.bandit) = saved;
+            }
+        }
+        result
     }
 
     /// Back to the state right after construction (same seed, same prior).

@@ -219,18 +219,25 @@ pub fn fill_whitening(w: &mut [[f32; N]; N]) {
 ///   most `0.3`, which never exceeds the default `tau = 0.3`; the stream wants each
 ///   fault to engage its shield on its own.
 pub fn config() -> Result<RailConfig<N, K>, ConfigError> {
-    // A struct literal rather than `RailConfig::default()` + field updates: the default
-    // would build (and then drop) a second 20.7 KB OOD model on the MCU's stack.
-    Ok(RailConfig {
-        weights: [0.3, 0.4, 0.3],
-        authority: AuthorityMap { tau: 0.2, full: 0.5 },
-        ema_beta: 0.5,
-        alpha_rate: 0.25,
-        curvature: CurvatureCue::default(),
-        ttc: TtcCue::default(),
-        ood: ood_model()?,
-        bandit: BanditConfig::standard(),
-    })
+    let mut cfg = RailConfig::default();
+    configure(&mut cfg)?;
+    Ok(cfg)
+}
+
+/// Set [`config`]'s values in place, the OOD model written straight into `cfg`'s own
+/// storage: the firmware builds its controller with `Rail::default_in` and
+/// `rail.reconfigure(rail_stream::configure)`, so the 20.7 KB model is never copied on
+/// the MCU's stack.
+pub fn configure(cfg: &mut RailConfig<N, K>) -> Result<(), ConfigError> {
+    cfg.weights = [0.3, 0.4, 0.3];
+    cfg.authority = AuthorityMap { tau: 0.2, full: 0.5 };
+    cfg.ema_beta = 0.5;
+    cfg.alpha_rate = 0.25;
+    cfg.curvature = CurvatureCue::default();
+    cfg.ttc = TtcCue::default();
+    cfg.bandit = BanditConfig::standard();
+    let s = libm::sqrtf(N as f32);
+    cfg.ood.load_with(&core::array::from_fn(corridor_range), fill_whitening, s, 0.25 * s)
 }
 
 /// Planned curvature of the route: gentle S-curves (radius >= 50 m, period 15 s).
@@ -506,6 +513,7 @@ mod tests {
     #[test]
     fn ood_model_is_valid_dense_and_in_distribution_for_clean_scans() {
         let m = ood_model().unwrap();
+        assert_eq!(config().unwrap().ood, m, "configure loads the same model in place");
         let w = whitening();
         assert_eq!(m.whitening(), w, "the model keeps the factor as given");
         assert!((w[0][0] - 1.0 / 0.06).abs() < 1e-3);

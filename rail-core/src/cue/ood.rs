@@ -297,36 +297,14 @@ impl<const N: usize> OodModel<N> {
     /// `L^-1` of a positive-definite matrix has a positive diagonal), and a `delta_m`
     /// that is not positive or so small that `1 / delta_m` overflows. Entries above the
     /// diagonal are set to zero.
+    ///
+    /// This moves a `4 N^2`-byte matrix by value. On a microcontroller prefer building
+    /// the controller in place ([`crate::Rail::default_in`]) and [`OodModel::load`] /
+    /// [`OodModel::load_with`], which never copy it on the stack.
     #[inline(always)]
     pub fn new(mean: [f32; N], mut whitening: [[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<Self, ConfigError> {
-        if N == 0 {
-            return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
-        }
-        if !mean.iter().all(|m| m.is_finite()) {
-            return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
-        }
-        for (i, row) in whitening.iter_mut().enumerate() {
-            for (j, w) in row.iter_mut().enumerate() {
-                if j > i {
-                    *w = 0.0;
-                } else if !w.is_finite() {
-                    return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NonFinite));
-                } else if j == i && *w <= 0.0 {
-                    return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NotPositive));
-                }
-            }
-        }
-        if !mu_m.is_finite() {
-            return Err(ConfigError::new("ood.mu_m", ConfigErrorKind::NonFinite));
-        }
-        if !delta_m.is_finite() {
-            return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NonFinite));
-        }
-        // `!(1 / delta_m finite)` too: a subnormal delta_m would make the scale infinite
-        // and a scan at exactly mu_m NaN.
-        if delta_m <= 0.0 || !(1.0 / delta_m).is_finite() {
-            return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
-        }
+        check_parts(&mean, &whitening, mu_m, delta_m)?;
+        zero_upper(&mut whitening);
         let mut m = Self { mean, factor: Factor(whitening), panels: false, mu_m, delta_m, range_tolerance: 1e-3 };
         if DEFAULT_PANELS {
             m.switch_layout();
@@ -334,8 +312,53 @@ impl<const N: usize> OodModel<N> {
         Ok(m)
     }
 
+    /// Replace the model in place with calibrated parts, checked as [`OodModel::new`]
+    /// checks them; borrowed, so a factor kept in flash is read where it is. On error the
+    /// model is unchanged. The range tolerance is kept.
+    pub fn load(&mut self, mean: &[f32; N], whitening: &[[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<(), ConfigError> {
+        check_parts(mean, whitening, mu_m, delta_m)?;
+        self.factor.0 = *whitening;
+        self.commit(mean, mu_m, delta_m);
+        Ok(())
+    }
+
+    /// Replace the model in place, the factor written row by row (`w[i][j] = W[i][j]`) by
+    /// `fill` straight into the model's storage, so nothing of its size is ever on the
+    /// stack. Checked as [`OodModel::new`] checks; on error the model is the isotropic
+    /// placeholder of [`OodModel::isotropic`] with mean 0.8 and standard deviation 0.25
+    /// (the default configuration's), since the old factor is already overwritten.
+    pub fn load_with(
+        &mut self,
+        mean: &[f32; N],
+        fill: impl FnOnce(&mut [[f32; N]; N]),
+        mu_m: f32,
+        delta_m: f32,
+    ) -> Result<(), ConfigError> {
+        fill(&mut self.factor.0);
+        if let Err(e) = check_parts(mean, &self.factor.0, mu_m, delta_m) {
+            self.set_isotropic(crate::config::DEFAULT_OOD_MEAN, crate::config::DEFAULT_OOD_STD);
+            return Err(e);
+        }
+        self.commit(mean, mu_m, delta_m);
+        Ok(())
+    }
+
+    /// The factor in row storage has just been written: finish a checked model.
+    fn commit(&mut self, mean: &[f32; N], mu_m: f32, delta_m: f32) {
+        zero_upper(&mut self.factor.0);
+        self.panels = false;
+        self.mean = *mean;
+        self.mu_m = mu_m;
+        self.delta_m = delta_m;
+        if DEFAULT_PANELS {
+            self.switch_layout();
+        }
+    }
+
     /// Switch between row storage and panels (same values, same results). Tile by tile
-    /// in place, with one tile of scratch on the stack.
+    /// in place, with one tile of scratch on the stack. Out of line: construction only,
+    /// and inlined at every constructor it would cost flash for nothing.
+    #[inline(never)]
     fn switch_layout(&mut self) {
         let to_panels = !self.panels;
         let flat = self.factor.0.as_flattened_mut();
@@ -383,26 +406,33 @@ impl<const N: usize> OodModel<N> {
 
     /// [`OodModel::isotropic`] for arguments the caller knows to be valid (finite mean,
     /// positive finite std, `N > 0`), so constant defaults need no panic path.
+    #[inline(always)]
     pub(crate) fn isotropic_unchecked(mean: f32, std: f32) -> Self {
-        let mut factor = [[0.0f32; N]; N];
-        for (i, row) in factor.iter_mut().enumerate() {
-            if let Some(d) = row.get_mut(i) {
-                *d = 1.0 / std;
+        let mut m = Self::zeroed();
+        m.set_isotropic(mean, std);
+        m
+    }
+
+    /// All zeros, which is not a valid model (its diagonal is zero) until
+    /// [`OodModel::set_isotropic`] or a load has run on it. A value the compiler can
+    /// write straight into its destination, so [`crate::Rail::default_in`] builds the
+    /// model in place.
+    #[inline(always)]
+    pub(crate) fn zeroed() -> Self {
+        Self { mean: [0.0; N], factor: Factor([[0.0f32; N]; N]), panels: false, mu_m: 0.0, delta_m: 1.0, range_tolerance: 1e-3 }
+    }
+
+    /// Overwrite in place with the isotropic model (valid arguments, as for
+    /// [`OodModel::isotropic_unchecked`]); the range tolerance is kept.
+    #[inline(never)]
+    pub(crate) fn set_isotropic(&mut self, mean: f32, std: f32) {
+        for (i, row) in self.factor.0.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = if i == j { 1.0 / std } else { 0.0 };
             }
         }
         let s = libm::sqrtf(N as f32);
-        let mut m = Self {
-            mean: [mean; N],
-            factor: Factor(factor),
-            panels: false,
-            mu_m: s,
-            delta_m: 0.25 * s,
-            range_tolerance: 1e-3,
-        };
-        if DEFAULT_PANELS {
-            m.switch_layout();
-        }
-        m
+        self.commit(&[mean; N], s, 0.25 * s);
     }
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
@@ -490,6 +520,52 @@ impl<const N: usize> OodModel<N> {
             // instead of a division on it; `new` keeps `1 / delta_m` finite.
             Some(d) => CueReading::ok(logistic((d - self.mu_m) * (1.0 / self.delta_m))),
             None => CueReading::FAULT,
+        }
+    }
+}
+
+/// The checks of [`OodModel::new`] on borrowed parts (entries above the diagonal are
+/// not looked at: they are set to zero).
+fn check_parts<const N: usize>(
+    mean: &[f32; N],
+    whitening: &[[f32; N]; N],
+    mu_m: f32,
+    delta_m: f32,
+) -> Result<(), ConfigError> {
+    if N == 0 {
+        return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
+    }
+    if !mean.iter().all(|m| m.is_finite()) {
+        return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
+    }
+    for (i, row) in whitening.iter().enumerate() {
+        for (j, w) in row.iter().enumerate().take(i + 1) {
+            if !w.is_finite() {
+                return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NonFinite));
+            } else if j == i && *w <= 0.0 {
+                return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NotPositive));
+            }
+        }
+    }
+    if !mu_m.is_finite() {
+        return Err(ConfigError::new("ood.mu_m", ConfigErrorKind::NonFinite));
+    }
+    if !delta_m.is_finite() {
+        return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NonFinite));
+    }
+    // `!(1 / delta_m finite)` too: a subnormal delta_m would make the scale infinite
+    // and a scan at exactly mu_m NaN.
+    if delta_m <= 0.0 || !(1.0 / delta_m).is_finite() {
+        return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
+    }
+    Ok(())
+}
+
+/// Zero every entry above the diagonal.
+fn zero_upper<const N: usize>(w: &mut [[f32; N]; N]) {
+    for (i, row) in w.iter_mut().enumerate() {
+        for x in row.iter_mut().skip(i + 1) {
+            *x = 0.0;
         }
     }
 }
