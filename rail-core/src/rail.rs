@@ -215,9 +215,38 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         &mut self,
         edit: impl FnOnce(&mut RailConfig<N, K>) -> Result<(), ConfigError>,
     ) -> Result<(), ConfigError> {
+        self.edit_validated(|config, _| edit(config))
+    }
+
+    /// [`Rail::reconfigure`] that may also change the shield set. As with
+    /// [`Rail::with_shields`], the shields' own parameters are for `edit` to check (for
+    /// the standard set, [`StandardShields::validate`]); on error the shields are
+    /// restored too.
+    pub fn reconfigure_with(
+        &mut self,
+        edit: impl FnOnce(&mut RailConfig<N, K>, &mut S) -> Result<(), ConfigError>,
+    ) -> Result<(), ConfigError>
+    where
+        S: Clone,
+    {
+        let shields = self.shields.clone();
+        let result = self.edit_validated(edit);
+        if result.is_err() {
+            self.shields = shields;
+        }
+        result
+    }
+
+    /// The body of both `reconfigure`s: edit, validate, then reset the state or restore
+    /// the settings.
+    fn edit_validated(
+        &mut self,
+        edit: impl FnOnce(&mut RailConfig<N, K>, &mut S) -> Result<(), ConfigError>,
+    ) -> Result<(), ConfigError> {
         let c = &self.config;
         let saved = (c.weights, c.authority, c.ema_beta, c.alpha_rate, c.curvature, c.ttc, c.bandit);
-        let result = edit(&mut self.config).and_then(|()| self.config.validate(self.shields.len(), D));
+        let result = edit(&mut self.config, &mut self.shields)
+            .and_then(|()| self.config.validate(self.shields.len(), D));
         match result {
             Ok(()) => self.reset(),
             Err(_) => {

@@ -156,3 +156,32 @@ fn failed_reconfigure_restores_the_settings_and_keeps_the_state() {
     assert_eq!(e.field, "site.calibration");
     assert_eq!(rail.config(), &before);
 }
+
+#[test]
+fn reconfigure_with_sets_the_shields_and_restores_them_on_error() {
+    use rail_core::StandardShields;
+    let mut rail: Rail = Rail::new(RailConfig::default()).unwrap();
+    let before = *rail.shields();
+    rail.reconfigure_with(|c, s| {
+        s.speed_cap.v_high = 12.0;
+        c.ood.set_range_tolerance(0.01)?;
+        s.validate()
+    })
+    .unwrap();
+    assert_eq!(rail.shields().speed_cap.v_high, 12.0);
+    assert_eq!(rail.config().ood.range_tolerance(), 0.01);
+    let mut by_value = Rail::with_shields(rail.config().clone(), *rail.shields()).unwrap();
+    same_run(&mut rail, &mut by_value);
+
+    let good = *rail.shields();
+    let e = rail
+        .reconfigure_with(|_, s: &mut StandardShields| {
+            s.steering_guard.wheelbase = -1.0;
+            s.validate()
+        })
+        .unwrap_err();
+    assert_eq!(e.field, "shields.steering_guard.wheelbase");
+    assert_eq!(*rail.shields(), good, "shields restored");
+    assert_ne!(good, before);
+    assert!(rail.config().ood.clone().set_range_tolerance(0.9).is_err());
+}

@@ -43,10 +43,10 @@
 extern crate std;
 
 use core::ffi::c_char;
-use core::mem::{align_of, size_of};
+use core::mem::{align_of, size_of, MaybeUninit};
 use rail_core::{
     Action, Arm, AuthorityMap, BanditConfig, BrakeBias, ConfigError, ConfigErrorKind, Cue, CueInputs, CurvatureCue,
-    OodModel, Rail, RailConfig as CoreConfig, SpeedCap, StandardShields, SteeringGuard, StepInput, Threat, TtcCue,
+    Rail, RailConfig as CoreConfig, SpeedCap, StandardShields, SteeringGuard, StepInput, Threat, TtcCue,
 };
 
 /// LiDAR beams of the C ABI's controller.
@@ -593,53 +593,61 @@ impl RailConfig {
         };
     }
 
-    /// The rail-core controller this configuration describes, validated.
+    /// The rail-core controller this configuration describes, validated (by value: for
+    /// tests; `rail_init` builds in place with [`RailConfig::apply`]).
+    #[cfg(test)]
     fn build(&self) -> Result<CoreRail, ConfigError> {
+        let mut rail = CoreRail::new(CoreConfig::default())?;
+        rail.reconfigure_with(|c, s| self.apply(c, s))?;
+        Ok(rail)
+    }
+
+    /// Write this configuration into a rail-core configuration and shield set in place:
+    /// the OOD model is loaded from the C struct where it lies (no copy of the 20.7 KB
+    /// factor on the stack), and the shields' parameters are checked.
+    fn apply(&self, c: &mut CoreConfig<RAIL_BEAMS, RAIL_ARMS>, s: &mut StandardShields) -> Result<(), ConfigError> {
         let o = &self.ood;
-        let ood = OodModel::new(o.mean, o.whitening, o.mu_m, o.delta_m)?.with_range_tolerance(o.range_tolerance)?;
+        c.ood.load(&o.mean, &o.whitening, o.mu_m, o.delta_m)?;
+        c.ood.set_range_tolerance(o.range_tolerance)?;
+        c.weights = self.weights;
+        c.authority = AuthorityMap { tau: self.authority_tau, full: self.authority_full };
+        c.ema_beta = self.ema_beta;
+        c.alpha_rate = self.alpha_rate;
         let k = &self.curvature;
-        let t = &self.ttc;
-        let b = &self.bandit;
-        let config = CoreConfig {
-            weights: self.weights,
-            authority: AuthorityMap { tau: self.authority_tau, full: self.authority_full },
-            ema_beta: self.ema_beta,
-            alpha_rate: self.alpha_rate,
-            curvature: CurvatureCue {
-                kappa_max: k.kappa_max,
-                gain: k.gain,
-                v_floor: k.v_floor,
-                speed_max: k.speed_max,
-                kappa_plan_max: k.kappa_plan_max,
-                yaw_rate_max: k.yaw_rate_max,
-            },
-            ttc: TtcCue { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max },
-            ood,
-            bandit: BanditConfig {
-                arms: b.arms.map(|a| Arm { shield: a.shield, gain: a.gain }),
-                theta0: b.theta0,
-                learning_rate: b.learning_rate,
-                baseline: b.baseline,
-                theta_max: b.theta_max,
-                temperature: b.temperature,
-                temperature_min: b.temperature_min,
-                temperature_decay: b.temperature_decay,
-                effort_penalty: b.effort_penalty,
-                horizon: b.horizon,
-                seed: b.seed,
-            },
+        c.curvature = CurvatureCue {
+            kappa_max: k.kappa_max,
+            gain: k.gain,
+            v_floor: k.v_floor,
+            speed_max: k.speed_max,
+            kappa_plan_max: k.kappa_plan_max,
+            yaw_rate_max: k.yaw_rate_max,
         };
-        let s = &self.shields;
-        let shields = StandardShields {
+        let t = &self.ttc;
+        c.ttc = TtcCue { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max };
+        let b = &self.bandit;
+        c.bandit = BanditConfig {
+            arms: b.arms.map(|a| Arm { shield: a.shield, gain: a.gain }),
+            theta0: b.theta0,
+            learning_rate: b.learning_rate,
+            baseline: b.baseline,
+            theta_max: b.theta_max,
+            temperature: b.temperature,
+            temperature_min: b.temperature_min,
+            temperature_decay: b.temperature_decay,
+            effort_penalty: b.effort_penalty,
+            horizon: b.horizon,
+            seed: b.seed,
+        };
+        let sh = &self.shields;
+        *s = StandardShields {
             steering_guard: SteeringGuard {
-                wheelbase: s.steering_guard_wheelbase,
-                max_steer: s.steering_guard_max_steer,
+                wheelbase: sh.steering_guard_wheelbase,
+                max_steer: sh.steering_guard_max_steer,
             },
             brake_bias: BrakeBias,
-            speed_cap: SpeedCap { v_high: s.speed_cap_v_high, v_low: s.speed_cap_v_low, k_p: s.speed_cap_k_p },
+            speed_cap: SpeedCap { v_high: sh.speed_cap_v_high, v_low: sh.speed_cap_v_low, k_p: sh.speed_cap_k_p },
         };
-        shields.validate()?;
-        Rail::with_shields(config, shields)
+        s.validate()
     }
 }
 
@@ -676,12 +684,24 @@ impl RailController {
         Some(unsafe { &mut *self.storage.as_mut_ptr().cast::<Inner>() })
     }
 
-    fn init(&mut self, rail: CoreRail) {
+    /// Build the controller `cfg` describes straight into `storage` (default in place,
+    /// then reconfigured in place: a few KB of stack, never a by-value copy of the
+    /// 20.7 KB model); `magic` is stamped only on success.
+    fn init_with(&mut self, cfg: &RailConfig) -> Result<(), ConfigError> {
         self.magic = 0;
-        // SAFETY: storage is large and aligned enough for `Inner` (compile-time
-        // asserts); writing without dropping is fine, `Inner` owns no resources.
-        unsafe { self.storage.as_mut_ptr().cast::<Inner>().write(Inner { rail, last: None }) };
+        let inner = self.storage.as_mut_ptr().cast::<Inner>();
+        // SAFETY: storage is large and aligned enough for `Inner` (compile-time asserts)
+        // and not otherwise borrowed while `&mut self` is held; `addr_of_mut!` takes the
+        // fields' addresses without reading the uninitialised memory, and a
+        // `MaybeUninit` may refer to it. `Inner` owns no resources, so overwriting an old
+        // controller without dropping it is fine.
+        let slot = unsafe { &mut *core::ptr::addr_of_mut!((*inner).rail).cast::<MaybeUninit<CoreRail>>() };
+        let rail = CoreRail::default_in(slot)?;
+        rail.reconfigure_with(|c, s| cfg.apply(c, s))?;
+        // SAFETY: as above; `last` is a plain field of the same allocation.
+        unsafe { core::ptr::addr_of_mut!((*inner).last).write(None) };
         self.magic = MAGIC;
+        Ok(())
     }
 }
 
@@ -758,9 +778,8 @@ pub unsafe extern "C" fn rail_init(
     let (ctrl, cfg) = unsafe { (ctrl.as_mut(), cfg.as_ref()) };
     let (Some(ctrl), Some(cfg)) = (ctrl, cfg) else { return RailStatus::RailErrNull };
     ctrl.magic = 0;
-    match cfg.build() {
-        Ok(rail) => {
-            ctrl.init(rail);
+    match ctrl.init_with(cfg) {
+        Ok(()) => {
             // SAFETY: `err` is null or valid for writes (caller).
             unsafe { put(err, RailConfigError::NONE) };
             RailStatus::RailOk

@@ -437,11 +437,17 @@ impl<const N: usize> OodModel<N> {
 
     /// Accept ranges up to this far outside `[0, 1]` as rounding, not as a fault.
     pub fn with_range_tolerance(mut self, tol: f32) -> Result<Self, ConfigError> {
+        self.set_range_tolerance(tol)?;
+        Ok(self)
+    }
+
+    /// [`OodModel::with_range_tolerance`] in place; on error the tolerance is unchanged.
+    pub fn set_range_tolerance(&mut self, tol: f32) -> Result<(), ConfigError> {
         if !(0.0..=0.5).contains(&tol) {
             return Err(ConfigError::new("ood.range_tolerance", ConfigErrorKind::OutOfRange));
         }
         self.range_tolerance = tol;
-        Ok(self)
+        Ok(())
     }
 
     /// Clean-scan mean `mu`.
