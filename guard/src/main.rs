@@ -78,6 +78,14 @@ pub extern "C" fn main(_argc: i32, _argv: *const *const u8) -> i32 {
     if edited.is_err() {
         return 4;
     }
+    let shielded = built.reconfigure_with(|cfg, shields| {
+        shields.speed_cap.v_high = black_box(14.0);
+        cfg.ood.set_range_tolerance(black_box(0.01))?;
+        shields.validate()
+    });
+    if shielded.is_err() {
+        return 5;
+    }
     acc += built.step(&black_box(StepInput { cues, action: Action::ZERO, human: None })).audit.irs;
     black_box(acc);
     0
