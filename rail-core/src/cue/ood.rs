@@ -129,19 +129,20 @@ const SKIP_UPPER: bool = SPLAT > 1;
 #[repr(C, align(16))]
 struct Splat<const N: usize, const L: usize>([[f32; L]; N]);
 
-/// `y_i` for the tiles of `T` rows from row `i0` on, while whole tiles fit: `CHAINS x T`
-/// accumulators stay in registers while the panel's columns stream past. Zeros above
-/// the diagonal inside a tile add exact zeros (a partial sum starts at `+0.0` and so is
-/// never `-0.0`), so a tile's result is the row form's bit for bit. Returns the first
-/// row it did not do.
+/// `y_i` for the tiles of `T` rows from row `i0` on, while whole tiles fit below row
+/// `end`: `CHAINS x T` accumulators stay in registers while the panel's columns stream
+/// past. Zeros above the diagonal inside a tile add exact zeros (a partial sum starts
+/// at `+0.0` and so is never `-0.0`), so a tile's result is the row form's bit for bit.
+/// Returns the first row it did not do.
 #[inline(always)]
 fn panel_pass<const N: usize, const T: usize, const L: usize>(
     flat: &[f32],
     e: &Splat<N, L>,
     y: &mut [f32; N],
     mut i0: usize,
+    end: usize,
 ) -> usize {
-    while let Some(tile) = y.get_mut(i0..).and_then(|r| r.first_chunk_mut::<T>()) {
+    while let Some(tile) = y.get_mut(i0..end.min(N)).and_then(|r| r.first_chunk_mut::<T>()) {
         let cols = i0 + T;
         let panel = flat.get(i0 * N..i0 * N + cols * T).unwrap_or(&[]);
         let (columns, _) = panel.as_chunks::<T>();
@@ -179,6 +180,77 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
         i0 += T;
     }
     i0
+}
+
+/// The `T`-row tile at row `i0` and the `U`-row tile right below it in one sweep over
+/// their columns, each column's `e_j` loaded once for both. The narrow tile has few
+/// accumulators, each with a long chain of additions; done on its own after the wide
+/// tiles, that chain is the product's tail, while here it runs alongside the wide
+/// tile's stream. Every `y_i` sums exactly as in [`panel_pass`], so the same bits.
+#[inline(always)]
+fn panel_pair<const N: usize, const T: usize, const U: usize, const L: usize>(
+    flat: &[f32],
+    e: &Splat<N, L>,
+    y: &mut [f32; N],
+    i0: usize,
+) {
+    let i1 = i0 + T;
+    let Some((ya, below)) = y.get_mut(i0..).and_then(|r| r.split_first_chunk_mut::<T>()) else { return };
+    let Some(yb) = below.first_chunk_mut::<U>() else { return };
+    let pa = flat.get(i0 * N..i0 * N + i1 * T).unwrap_or(&[]);
+    let pb = flat.get(i1 * N..i1 * N + (i1 + U) * U).unwrap_or(&[]);
+    let (ca, _) = pa.as_chunks::<T>();
+    let (cb, _) = pb.as_chunks::<U>();
+    let (ga, ra) = ca.as_chunks::<CHAINS>();
+    let (gb, rb) = cb.as_chunks::<CHAINS>();
+    let (eg, _) = e.0.as_chunks::<CHAINS>();
+    let (mut a0, mut a1, mut a2, mut a3) = ([0.0f32; T], [0.0f32; T], [0.0f32; T], [0.0f32; T]);
+    let (mut b0, mut b1, mut b2, mut b3) = ([0.0f32; U], [0.0f32; U], [0.0f32; U], [0.0f32; U]);
+    // As in `panel_pass`: from here on only the wide tile's lower half is non-zero.
+    let full = if SKIP_UPPER && T >= 8 && T.is_multiple_of(8) { (i0 + T / 2) / CHAINS } else { ga.len() };
+    let mut both = ga.iter().zip(gb.iter().zip(eg));
+    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in both.by_ref().take(full) {
+        axpy(&mut a0, c0, e0);
+        axpy(&mut b0, d0, e0);
+        axpy(&mut a1, c1, e1);
+        axpy(&mut b1, d1, e1);
+        axpy(&mut a2, c2, e2);
+        axpy(&mut b2, d2, e2);
+        axpy(&mut a3, c3, e3);
+        axpy(&mut b3, d3, e3);
+    }
+    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in both {
+        axpy_lower(&mut a0, c0, e0);
+        axpy(&mut b0, d0, e0);
+        axpy_lower(&mut a1, c1, e1);
+        axpy(&mut b1, d1, e1);
+        axpy_lower(&mut a2, c2, e2);
+        axpy(&mut b2, d2, e2);
+        axpy_lower(&mut a3, c3, e3);
+        axpy(&mut b3, d3, e3);
+    }
+    // The narrow tile's columns past the wide tile's, then each tile's last few.
+    let tail = gb.get(ga.len()..).unwrap_or(&[]).iter().zip(eg.get(ga.len()..).unwrap_or(&[]));
+    for ([d0, d1, d2, d3], [e0, e1, e2, e3]) in tail {
+        axpy(&mut b0, d0, e0);
+        axpy(&mut b1, d1, e1);
+        axpy(&mut b2, d2, e2);
+        axpy(&mut b3, d3, e3);
+    }
+    let erest = e.0.iter().skip(ga.len() * CHAINS);
+    for ((acc, col), ej) in [&mut a0, &mut a1, &mut a2].into_iter().zip(ra).zip(erest) {
+        axpy(acc, col, ej);
+    }
+    let erest = e.0.iter().skip(gb.len() * CHAINS);
+    for ((acc, col), ej) in [&mut b0, &mut b1, &mut b2].into_iter().zip(rb).zip(erest) {
+        axpy(acc, col, ej);
+    }
+    for ((((yi, a), b), c), d) in ya.iter_mut().zip(&a0).zip(&a1).zip(&a2).zip(&a3) {
+        *yi = combine(*a, *b, *c, *d);
+    }
+    for ((((yi, a), b), c), d) in yb.iter_mut().zip(&b0).zip(&b1).zip(&b2).zip(&b3) {
+        *yi = combine(*a, *b, *c, *d);
+    }
 }
 
 /// `acc += col * e_j` (`ej` holds `e_j`, repeated `L` times).
@@ -226,17 +298,35 @@ fn axpy_rows<const L: usize>(acc: &mut [f32], col: &[f32], ej: &[f32; L]) {
 #[cfg_attr(not(target_arch = "arm"), inline(never))]
 fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
     let flat = factor.0.as_flattened();
-    let mut i0 = panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0);
+    // Rows in whole widest tiles, and the first narrower height that has a tile in the
+    // rest (the ladder's order, see `tile_of`).
+    let wide_end = N / TILE * TILE;
+    let rest = N - wide_end;
+    let narrow = [16, 8, 4, 1].into_iter().find(|h| *h < TILE && *h <= rest).unwrap_or(0);
+    let mut i0 = if wide_end >= TILE && narrow > 0 {
+        // The last wide tile and the first narrow one go together (`panel_pair`).
+        let last = wide_end - TILE;
+        panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0, last);
+        match narrow {
+            16 => panel_pair::<N, TILE, 16, SPLAT>(flat, ev, y, last),
+            8 => panel_pair::<N, TILE, 8, SPLAT>(flat, ev, y, last),
+            4 => panel_pair::<N, TILE, 4, SPLAT>(flat, ev, y, last),
+            _ => panel_pair::<N, TILE, 1, SPLAT>(flat, ev, y, last),
+        }
+        wide_end + narrow
+    } else {
+        panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0, N)
+    };
     if TILE > 16 {
-        i0 = panel_pass::<N, 16, SPLAT>(flat, ev, y, i0);
+        i0 = panel_pass::<N, 16, SPLAT>(flat, ev, y, i0, N);
     }
     if TILE > 8 {
-        i0 = panel_pass::<N, 8, SPLAT>(flat, ev, y, i0);
+        i0 = panel_pass::<N, 8, SPLAT>(flat, ev, y, i0, N);
     }
     if TILE > 4 {
-        i0 = panel_pass::<N, 4, SPLAT>(flat, ev, y, i0);
+        i0 = panel_pass::<N, 4, SPLAT>(flat, ev, y, i0, N);
     }
-    panel_pass::<N, 1, SPLAT>(flat, ev, y, i0);
+    panel_pass::<N, 1, SPLAT>(flat, ev, y, i0, N);
 }
 
 /// `y = W e` for row storage (`factor[i][j] = W[i][j]`): each `y_i` is a dot product over
