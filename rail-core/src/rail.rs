@@ -245,8 +245,8 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     ) -> Result<(), ConfigError> {
         let c = &self.config;
         let saved = (c.weights, c.authority, c.ema_beta, c.alpha_rate, c.curvature, c.ttc, c.bandit);
-        let result = edit(&mut self.config, &mut self.shields)
-            .and_then(|()| self.config.validate(self.shields.len(), D));
+        let result =
+            edit(&mut self.config, &mut self.shields).and_then(|()| self.config.validate(self.shields.len(), D));
         match result {
             Ok(()) => self.reset(),
             Err(_) => {

@@ -15,7 +15,13 @@ fn fill(w: &mut [[f32; N]; N]) {
     for (i, row) in w.iter_mut().enumerate() {
         for (j, x) in row.iter_mut().enumerate() {
             // Junk above the diagonal: the constructors must ignore it.
-            *x = if i == j { 3.0 + 0.01 * i as f32 } else if j < i { 0.02 * libm::cosf((i * N + j) as f32) } else { 99.0 };
+            *x = if i == j {
+                3.0 + 0.01 * i as f32
+            } else if j < i {
+                0.02 * libm::cosf((i * N + j) as f32)
+            } else {
+                99.0
+            };
         }
     }
 }
@@ -80,7 +86,17 @@ fn failed_loads_leave_a_valid_model() {
     assert_eq!(m.load(&mean(), &whitening(), 8.0, 0.0).unwrap_err().field, "ood.delta_m");
     assert_eq!(m, good);
     // load_with has already overwritten the factor: it falls back to the placeholder.
-    let e = m.load_with(&mean(), |w| { fill(w); w[7][3] = f32::INFINITY }, 8.0, 2.0).unwrap_err();
+    let e = m
+        .load_with(
+            &mean(),
+            |w| {
+                fill(w);
+                w[7][3] = f32::INFINITY
+            },
+            8.0,
+            2.0,
+        )
+        .unwrap_err();
     assert_eq!(e.field, "ood.whitening");
     assert_eq!(m, OodModel::isotropic(0.8, 0.25).unwrap());
 }

@@ -405,7 +405,13 @@ impl<const N: usize> OodModel<N> {
     /// Replace the model in place with calibrated parts, checked as [`OodModel::new`]
     /// checks them; borrowed, so a factor kept in flash is read where it is. On error the
     /// model is unchanged. The range tolerance is kept.
-    pub fn load(&mut self, mean: &[f32; N], whitening: &[[f32; N]; N], mu_m: f32, delta_m: f32) -> Result<(), ConfigError> {
+    pub fn load(
+        &mut self,
+        mean: &[f32; N],
+        whitening: &[[f32; N]; N],
+        mu_m: f32,
+        delta_m: f32,
+    ) -> Result<(), ConfigError> {
         check_parts(mean, whitening, mu_m, delta_m)?;
         self.factor.0 = *whitening;
         self.commit(mean, mu_m, delta_m);
@@ -509,7 +515,14 @@ impl<const N: usize> OodModel<N> {
     /// model in place.
     #[inline(always)]
     pub(crate) fn zeroed() -> Self {
-        Self { mean: [0.0; N], factor: Factor([[0.0f32; N]; N]), panels: false, mu_m: 0.0, delta_m: 1.0, range_tolerance: 1e-3 }
+        Self {
+            mean: [0.0; N],
+            factor: Factor([[0.0f32; N]; N]),
+            panels: false,
+            mu_m: 0.0,
+            delta_m: 1.0,
+            range_tolerance: 1e-3,
+        }
     }
 
     /// Overwrite in place with the isotropic model (valid arguments, as for
