@@ -168,15 +168,7 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
             axpy_lower(&mut s2, c2, e2);
             axpy_lower(&mut s3, c3, e3);
         }
-        // Up to three columns past the last whole group of four (tiles of fewer than
-        // four rows, or a beam count that is not a multiple of four).
-        let erest = e.0.iter().skip(groups.len() * CHAINS);
-        for ((acc, col), ej) in [&mut s0, &mut s1, &mut s2].into_iter().zip(rest).zip(erest) {
-            axpy(acc, col, ej);
-        }
-        for ((((yi, a), b), c), d) in tile.iter_mut().zip(&s0).zip(&s1).zip(&s2).zip(&s3) {
-            *yi = combine(*a, *b, *c, *d);
-        }
+        finish_tile(tile, [&mut s0, &mut s1, &mut s2, &mut s3], rest, e, groups.len() * CHAINS);
         i0 += T;
     }
     i0
@@ -237,18 +229,26 @@ fn panel_pair<const N: usize, const T: usize, const U: usize, const L: usize>(
         axpy(&mut b2, d2, e2);
         axpy(&mut b3, d3, e3);
     }
-    let erest = e.0.iter().skip(ga.len() * CHAINS);
-    for ((acc, col), ej) in [&mut a0, &mut a1, &mut a2].into_iter().zip(ra).zip(erest) {
+    finish_tile(ya, [&mut a0, &mut a1, &mut a2, &mut a3], ra, e, ga.len() * CHAINS);
+    finish_tile(yb, [&mut b0, &mut b1, &mut b2, &mut b3], rb, e, gb.len() * CHAINS);
+}
+
+/// The end of a tile: the up to three columns past its last whole group of four (tiles
+/// of fewer than four rows, or a beam count that is not a multiple of four), from column
+/// `first` on, go to the first partial sums; then each `y_i` is their fixed combination.
+#[inline(always)]
+fn finish_tile<const N: usize, const T: usize, const L: usize>(
+    y: &mut [f32; T],
+    [s0, s1, s2, s3]: [&mut [f32; T]; CHAINS],
+    rest: &[[f32; T]],
+    e: &Splat<N, L>,
+    first: usize,
+) {
+    let erest = e.0.iter().skip(first);
+    for ((acc, col), ej) in [&mut *s0, &mut *s1, &mut *s2].into_iter().zip(rest).zip(erest) {
         axpy(acc, col, ej);
     }
-    let erest = e.0.iter().skip(gb.len() * CHAINS);
-    for ((acc, col), ej) in [&mut b0, &mut b1, &mut b2].into_iter().zip(rb).zip(erest) {
-        axpy(acc, col, ej);
-    }
-    for ((((yi, a), b), c), d) in ya.iter_mut().zip(&a0).zip(&a1).zip(&a2).zip(&a3) {
-        *yi = combine(*a, *b, *c, *d);
-    }
-    for ((((yi, a), b), c), d) in yb.iter_mut().zip(&b0).zip(&b1).zip(&b2).zip(&b3) {
+    for ((((yi, a), b), c), d) in y.iter_mut().zip(&*s0).zip(&*s1).zip(&*s2).zip(&*s3) {
         *yi = combine(*a, *b, *c, *d);
     }
 }
