@@ -85,15 +85,9 @@ impl<const N: usize> Default for RailConfig<N, 9> {
     /// arms, and an uncalibrated isotropic OOD model (calibrate it with rail-std).
     #[inline(always)]
     fn default() -> Self {
-        // mean 0.8 / std 0.25 leaves a typical open-road scan in distribution.
-        Self::default_with_ood(OodModel::isotropic_unchecked(DEFAULT_OOD_MEAN, DEFAULT_OOD_STD))
+        Self::default_with_ood(OodModel::placeholder())
     }
 }
-
-/// Mean of the default configuration's isotropic OOD placeholder.
-pub(crate) const DEFAULT_OOD_MEAN: f32 = 0.8;
-/// Standard deviation of the default configuration's isotropic OOD placeholder.
-pub(crate) const DEFAULT_OOD_STD: f32 = 0.25;
 
 impl<const N: usize> RailConfig<N, 9> {
     /// The defaults around a given OOD model.

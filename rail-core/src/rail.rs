@@ -171,7 +171,7 @@ impl<const N: usize, const D: usize> Rail<N, 9, StandardShields, D> {
             shields,
             state: RailState::fresh(&bandit),
         });
-        rail.config.ood.set_isotropic(crate::config::DEFAULT_OOD_MEAN, crate::config::DEFAULT_OOD_STD);
+        rail.config.ood.set_placeholder();
         Ok(rail)
     }
 }

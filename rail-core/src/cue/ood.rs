@@ -432,7 +432,7 @@ impl<const N: usize> OodModel<N> {
     ) -> Result<(), ConfigError> {
         fill(&mut self.factor.0);
         if let Err(e) = check_parts(mean, &self.factor.0, mu_m, delta_m) {
-            self.set_isotropic(crate::config::DEFAULT_OOD_MEAN, crate::config::DEFAULT_OOD_STD);
+            self.set_placeholder();
             return Err(e);
         }
         self.commit(mean, mu_m, delta_m);
@@ -497,16 +497,23 @@ impl<const N: usize> OodModel<N> {
         if N == 0 {
             return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
         }
-        Ok(Self::isotropic_unchecked(mean, std))
-    }
-
-    /// [`OodModel::isotropic`] for arguments the caller knows to be valid (finite mean,
-    /// positive finite std, `N > 0`), so constant defaults need no panic path.
-    #[inline(always)]
-    pub(crate) fn isotropic_unchecked(mean: f32, std: f32) -> Self {
         let mut m = Self::zeroed();
         m.set_isotropic(mean, std);
+        Ok(m)
+    }
+
+    /// The default configuration's uncalibrated model: isotropic, mean 0.8 and standard
+    /// deviation 0.25, which leaves a typical open-road scan in distribution.
+    #[inline(always)]
+    pub(crate) fn placeholder() -> Self {
+        let mut m = Self::zeroed();
+        m.set_placeholder();
         m
+    }
+
+    /// Overwrite in place with [`OodModel::placeholder`].
+    pub(crate) fn set_placeholder(&mut self) {
+        self.set_isotropic(0.8, 0.25);
     }
 
     /// All zeros, which is not a valid model (its diagonal is zero) until
@@ -526,7 +533,8 @@ impl<const N: usize> OodModel<N> {
     }
 
     /// Overwrite in place with the isotropic model (valid arguments, as for
-    /// [`OodModel::isotropic_unchecked`]); the range tolerance is kept.
+    /// [`OodModel::isotropic`]: finite mean, positive finite std, `N > 0`); the range
+    /// tolerance is kept.
     #[inline(never)]
     pub(crate) fn set_isotropic(&mut self, mean: f32, std: f32) {
         for (i, row) in self.factor.0.iter_mut().enumerate() {
