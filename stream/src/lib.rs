@@ -180,11 +180,18 @@ pub fn beam_std(j: usize) -> f32 {
 /// what a calibration over clean scans with correlated neighbours looks like. Centre
 /// `sqrt(N)`, scale `sqrt(N) / 4`.
 ///
-/// The matrix is written in place, so it costs no stack beyond the model itself.
+/// The matrix is written in place ([`load_ood_model`]), so it costs no stack beyond the
+/// model itself.
 pub fn ood_model() -> Result<OodModel<N>, ConfigError> {
+    let mut m = OodModel::isotropic(0.5, 1.0)?;
+    load_ood_model(&mut m)?;
+    Ok(m)
+}
+
+/// Load [`ood_model`]'s model into `m` in place.
+pub fn load_ood_model(m: &mut OodModel<N>) -> Result<(), ConfigError> {
     let s = libm::sqrtf(N as f32);
-    // Built straight into the argument: a 20.7 KB matrix is worth not copying on an MCU.
-    OodModel::new(core::array::from_fn(corridor_range), whitening(), s, 0.25 * s)
+    m.load_with(&core::array::from_fn(corridor_range), fill_whitening, s, 0.25 * s)
 }
 
 /// The stream's whitening factor (see [`ood_model`]), row by row.
@@ -236,8 +243,7 @@ pub fn configure(cfg: &mut RailConfig<N, K>) -> Result<(), ConfigError> {
     cfg.curvature = CurvatureCue::default();
     cfg.ttc = TtcCue::default();
     cfg.bandit = BanditConfig::standard();
-    let s = libm::sqrtf(N as f32);
-    cfg.ood.load_with(&core::array::from_fn(corridor_range), fill_whitening, s, 0.25 * s)
+    load_ood_model(&mut cfg.ood)
 }
 
 /// Planned curvature of the route: gentle S-curves (radius >= 50 m, period 15 s).
@@ -513,7 +519,10 @@ mod tests {
     #[test]
     fn ood_model_is_valid_dense_and_in_distribution_for_clean_scans() {
         let m = ood_model().unwrap();
-        assert_eq!(config().unwrap().ood, m, "configure loads the same model in place");
+        let s = libm::sqrtf(N as f32);
+        let by_value = OodModel::new(core::array::from_fn(corridor_range), whitening(), s, 0.25 * s).unwrap();
+        assert_eq!(m, by_value, "loaded in place = built by value");
+        assert_eq!(config().unwrap().ood, m);
         let w = whitening();
         assert_eq!(m.whitening(), w, "the model keeps the factor as given");
         assert!((w[0][0] - 1.0 / 0.06).abs() < 1e-3);
