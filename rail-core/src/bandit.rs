@@ -304,6 +304,8 @@ fn grouped_prefix<const K: usize>(w: &[f32; K]) -> [f32; K] {
             }
             offset += group_total;
         } else {
+            // Not `0.0 + total`: the compiler must keep that addition (it is not exact
+            // for -0.0), and it would sit on the chain the grouping exists to shorten.
             offset = group_total;
         }
     }
