@@ -89,3 +89,16 @@ proptest! {
         layouts_agree::<19>(&w[..19 * 19], &z[..19])?;
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    /// Wide scans: two 64-row tiles on AVX-512 hosts, the second starting past a full
+    /// block of columns (133 = 2 x 64 + 4 + 1), and every height of the ladder once
+    /// (120 = 64 + 32 + 16 + 8).
+    #[test]
+    fn wide_beam_counts_agree_bit_for_bit(w in prop::collection::vec(-2.0f32..2.0, 133 * 133),
+                                          z in prop::collection::vec(0.0f32..=1.0, 133)) {
+        layouts_agree::<133>(&w, &z)?;
+        layouts_agree::<120>(&w[..120 * 120], &z[..120])?;
+    }
+}

@@ -22,13 +22,13 @@ const DEFAULT_PANELS: bool = !cfg!(all(target_arch = "arm", not(target_abi = "ea
 const CHAINS: usize = 4;
 
 /// Rows per register tile, chosen so that `CHAINS` accumulator sets fill, but do not
-/// overflow, the vector registers: four 512-bit (AVX-512), eight 256-bit (AVX) or eight
-/// 128-bit (SSE2, Neon) registers; on the Cortex-M4F 4 x 4 of its 32 single-precision
-/// registers. Narrower tiles take the rows a wide tile leaves over.
+/// overflow, the vector registers: sixteen of AVX-512's 32 512-bit registers, eight
+/// 256-bit (AVX) or eight 128-bit (SSE2, Neon) registers; on the Cortex-M4F 4 x 4 of its
+/// 32 single-precision registers. Narrower tiles take the rows a wide tile leaves over.
 const TILE: usize = if cfg!(target_arch = "arm") {
     4
 } else if cfg!(target_feature = "avx512f") {
-    32
+    64
 } else if cfg!(target_feature = "avx") {
     16
 } else {
@@ -37,7 +37,7 @@ const TILE: usize = if cfg!(target_arch = "arm") {
 
 /// Tile heights from the widest down; each takes the whole tiles that fit in the rows
 /// the wider ones left (a repeated height takes none).
-const LADDER: [usize; 5] = [TILE, 16, 8, 4, 1];
+const LADDER: [usize; 6] = [TILE, 32, 16, 8, 4, 1];
 
 /// `(s_0 + s_1) + (s_2 + s_3)`: the fixed final combination of the partial sums.
 #[inline(always)]
@@ -120,10 +120,94 @@ fn repack_tile<const N: usize, const T: usize>(flat: &mut [f32], i0: usize, to_p
 const SPLAT: usize =
     if cfg!(all(any(target_arch = "x86", target_arch = "x86_64"), not(target_feature = "avx"))) { 4 } else { 1 };
 
-/// Skip the zero upper half of the diagonal block of each tile? Measured: 7 % off the
-/// product with SSE2's 8-row tiles, 8 % on with AVX-512's 32-row tiles (whose split
-/// loop loses more than the skipped multiplies save).
-const SKIP_UPPER: bool = SPLAT > 1;
+/// Rows per step of the skip over the zeros of each tile's diagonal block (0: no skip):
+/// column `i0 + d` of the tile at row `i0` is zero in the rows above `d`, so from the
+/// `q`-th step of columns on, the first `q` steps of rows are left out. One register of
+/// rows per step: SSE2's 4 (measured 7 % off the product with its 8-row tiles) and
+/// AVX-512's 16 (its 64-row tile then loads 160 of its 256 diagonal-block vectors).
+/// Off with AVX's 16-row tiles.
+const SKIP_STEP: usize = if SPLAT > 1 {
+    4
+} else if cfg!(target_feature = "avx512f") {
+    16
+} else {
+    0
+};
+
+/// Does the `T`-row tile skip the zeros of its diagonal block ([`SKIP_STEP`])?
+const fn skips<const T: usize>() -> bool {
+    SKIP_STEP > 0 && T >= 2 * SKIP_STEP && T.is_multiple_of(SKIP_STEP)
+}
+
+/// Column groups of the `T`-row tile at row `i0` that need every row: those left of the
+/// diagonal block and of its first step (all of them, `groups`, without a skip). The
+/// divisions are exact: a tile that skips has at least 8 rows and starts at a multiple
+/// of its height (the ladder's heights are powers of two, widest first).
+#[inline(always)]
+fn full_groups<const T: usize>(i0: usize, groups: usize) -> usize {
+    if skips::<T>() {
+        (i0 + SKIP_STEP) / CHAINS
+    } else {
+        groups
+    }
+}
+
+/// Column groups in step `Q` of the diagonal block of a `T`-row tile: those whose rows
+/// above `Q * SKIP_STEP` are zero. The steps `1 ..= 3` are spelled out at each tile,
+/// each with its row offset a constant, so that the accumulators stay in registers; the
+/// last of them takes all the groups left (`usize::MAX`), which is exact for any tile
+/// (further columns are zero in those rows too) and leaves no loop behind it.
+#[inline(always)]
+fn step_groups<const T: usize, const Q: usize>() -> usize {
+    let lo = Q * SKIP_STEP;
+    if !skips::<T>() || lo >= T {
+        0
+    } else if lo + SKIP_STEP >= T || Q == 3 {
+        usize::MAX
+    } else {
+        SKIP_STEP / CHAINS
+    }
+}
+
+/// Step `Q` of the diagonal block in [`panel_pass`].
+#[inline(always)]
+fn pass_step<'a, const T: usize, const L: usize, const Q: usize>(
+    cols: &mut impl Iterator<Item = (&'a [[f32; T]; CHAINS], &'a [[f32; L]; CHAINS])>,
+    [s0, s1, s2, s3]: [&mut [f32; T]; CHAINS],
+) {
+    for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in cols.take(step_groups::<T, Q>()) {
+        axpy_from::<T, L, Q>(s0, c0, e0);
+        axpy_from::<T, L, Q>(s1, c1, e1);
+        axpy_from::<T, L, Q>(s2, c2, e2);
+        axpy_from::<T, L, Q>(s3, c3, e3);
+    }
+}
+
+/// Step `Q` of the wide tile's diagonal block in [`panel_pair`], the narrow tile's
+/// columns alongside in full.
+#[inline(always)]
+fn pair_step<'a, const T: usize, const U: usize, const L: usize, const Q: usize>(
+    cols: &mut impl Iterator<Item = (&'a [[f32; T]; CHAINS], (&'a [[f32; U]; CHAINS], &'a [[f32; L]; CHAINS]))>,
+    [a0, a1, a2, a3]: [&mut [f32; T]; CHAINS],
+    [b0, b1, b2, b3]: [&mut [f32; U]; CHAINS],
+) {
+    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in cols.take(step_groups::<T, Q>()) {
+        axpy_from::<T, L, Q>(a0, c0, e0);
+        axpy(b0, d0, e0);
+        axpy_from::<T, L, Q>(a1, c1, e1);
+        axpy(b1, d1, e1);
+        axpy_from::<T, L, Q>(a2, c2, e2);
+        axpy(b2, d2, e2);
+        axpy_from::<T, L, Q>(a3, c3, e3);
+        axpy(b3, d3, e3);
+    }
+}
+
+/// Sweep the last wide tile and the first narrow one together ([`panel_pair`])? Not with
+/// AVX-512's 64-row tiles: there the compiler merges the narrow tile's accumulators
+/// across the chains, with shuffles, and the product was measured 35 % slower; the wide
+/// tile's stream is then long enough that the narrow tile's chain is a small tail.
+const PAIR: bool = TILE < 64;
 
 /// `e` with every entry repeated `L` times, 16-byte aligned for the SSE loads.
 #[repr(C, align(16))]
@@ -151,23 +235,18 @@ fn panel_pass<const N: usize, const T: usize, const L: usize>(
         let (mut s0, mut s1, mut s2, mut s3) = ([0.0f32; T], [0.0f32; T], [0.0f32; T], [0.0f32; T]);
         let (groups, rest) = columns.as_chunks::<CHAINS>();
         let (egroups, _) = e.0.as_chunks::<CHAINS>();
-        // The last `T / 2` columns are zero in the tile's upper half of rows (above the
-        // diagonal): from there on only the lower half is multiplied. Exact zeros
-        // skipped, so the result is the same bits.
-        let full = if SKIP_UPPER && T >= 8 && T.is_multiple_of(8) { (i0 + T / 2) / CHAINS } else { groups.len() };
+        // Exact zeros of the diagonal block skipped (`pass_step`), so the result
+        // is the same bits.
         let mut g = groups.iter().zip(egroups);
-        for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g.by_ref().take(full) {
+        for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g.by_ref().take(full_groups::<T>(i0, groups.len())) {
             axpy(&mut s0, c0, e0);
             axpy(&mut s1, c1, e1);
             axpy(&mut s2, c2, e2);
             axpy(&mut s3, c3, e3);
         }
-        for ([c0, c1, c2, c3], [e0, e1, e2, e3]) in g {
-            axpy_lower(&mut s0, c0, e0);
-            axpy_lower(&mut s1, c1, e1);
-            axpy_lower(&mut s2, c2, e2);
-            axpy_lower(&mut s3, c3, e3);
-        }
+        pass_step::<T, L, 1>(&mut g, [&mut s0, &mut s1, &mut s2, &mut s3]);
+        pass_step::<T, L, 2>(&mut g, [&mut s0, &mut s1, &mut s2, &mut s3]);
+        pass_step::<T, L, 3>(&mut g, [&mut s0, &mut s1, &mut s2, &mut s3]);
         finish_tile(tile, [&mut s0, &mut s1, &mut s2, &mut s3], rest, e, groups.len() * CHAINS);
         i0 += T;
     }
@@ -198,10 +277,9 @@ fn panel_pair<const N: usize, const T: usize, const U: usize, const L: usize>(
     let (eg, _) = e.0.as_chunks::<CHAINS>();
     let (mut a0, mut a1, mut a2, mut a3) = ([0.0f32; T], [0.0f32; T], [0.0f32; T], [0.0f32; T]);
     let (mut b0, mut b1, mut b2, mut b3) = ([0.0f32; U], [0.0f32; U], [0.0f32; U], [0.0f32; U]);
-    // As in `panel_pass`: from here on only the wide tile's lower half is non-zero.
-    let full = if SKIP_UPPER && T >= 8 && T.is_multiple_of(8) { (i0 + T / 2) / CHAINS } else { ga.len() };
+    // As in `panel_pass`, the wide tile's diagonal block skips its zeros.
     let mut both = ga.iter().zip(gb.iter().zip(eg));
-    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in both.by_ref().take(full) {
+    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in both.by_ref().take(full_groups::<T>(i0, ga.len())) {
         axpy(&mut a0, c0, e0);
         axpy(&mut b0, d0, e0);
         axpy(&mut a1, c1, e1);
@@ -211,16 +289,9 @@ fn panel_pair<const N: usize, const T: usize, const U: usize, const L: usize>(
         axpy(&mut a3, c3, e3);
         axpy(&mut b3, d3, e3);
     }
-    for ([c0, c1, c2, c3], ([d0, d1, d2, d3], [e0, e1, e2, e3])) in both {
-        axpy_lower(&mut a0, c0, e0);
-        axpy(&mut b0, d0, e0);
-        axpy_lower(&mut a1, c1, e1);
-        axpy(&mut b1, d1, e1);
-        axpy_lower(&mut a2, c2, e2);
-        axpy(&mut b2, d2, e2);
-        axpy_lower(&mut a3, c3, e3);
-        axpy(&mut b3, d3, e3);
-    }
+    pair_step::<T, U, L, 1>(&mut both, [&mut a0, &mut a1, &mut a2, &mut a3], [&mut b0, &mut b1, &mut b2, &mut b3]);
+    pair_step::<T, U, L, 2>(&mut both, [&mut a0, &mut a1, &mut a2, &mut a3], [&mut b0, &mut b1, &mut b2, &mut b3]);
+    pair_step::<T, U, L, 3>(&mut both, [&mut a0, &mut a1, &mut a2, &mut a3], [&mut b0, &mut b1, &mut b2, &mut b3]);
     // The narrow tile's columns past the wide tile's, then each tile's last few.
     let tail = gb.get(ga.len()..).unwrap_or(&[]).iter().zip(eg.get(ga.len()..).unwrap_or(&[]));
     for ([d0, d1, d2, d3], [e0, e1, e2, e3]) in tail {
@@ -259,12 +330,12 @@ fn axpy<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: 
     axpy_rows(acc, col, ej);
 }
 
-/// [`axpy`] on the lower half of the tile's rows only.
+/// [`axpy`] on the tile's rows from step `Q` of the diagonal block on only.
 #[inline(always)]
-fn axpy_lower<const T: usize, const L: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
-    let (_, acc) = acc.split_at_mut(T / 2);
-    let (_, col) = col.split_at(T / 2);
-    axpy_rows(acc, col, ej);
+fn axpy_from<const T: usize, const L: usize, const Q: usize>(acc: &mut [f32; T], col: &[f32; T], ej: &[f32; L]) {
+    if let (Some(acc), Some(col)) = (acc.get_mut(Q * SKIP_STEP..), col.get(Q * SKIP_STEP..)) {
+        axpy_rows(acc, col, ej);
+    }
 }
 
 /// The body of [`axpy`] over any run of rows: whole splats of `L` lanes when the run
@@ -302,12 +373,13 @@ fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &m
     // rest (the ladder's order, see `tile_of`).
     let wide_end = N / TILE * TILE;
     let rest = N - wide_end;
-    let narrow = [16, 8, 4, 1].into_iter().find(|h| *h < TILE && *h <= rest).unwrap_or(0);
-    let mut i0 = if wide_end >= TILE && narrow > 0 {
+    let narrow = [32, 16, 8, 4, 1].into_iter().find(|h| *h < TILE && *h <= rest).unwrap_or(0);
+    let mut i0 = if PAIR && wide_end >= TILE && narrow > 0 {
         // The last wide tile and the first narrow one go together (`panel_pair`).
         let last = wide_end - TILE;
         panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0, last);
         match narrow {
+            32 => panel_pair::<N, TILE, 32, SPLAT>(flat, ev, y, last),
             16 => panel_pair::<N, TILE, 16, SPLAT>(flat, ev, y, last),
             8 => panel_pair::<N, TILE, 8, SPLAT>(flat, ev, y, last),
             4 => panel_pair::<N, TILE, 4, SPLAT>(flat, ev, y, last),
@@ -317,6 +389,9 @@ fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &m
     } else {
         panel_pass::<N, TILE, SPLAT>(flat, ev, y, 0, N)
     };
+    if TILE > 32 {
+        i0 = panel_pass::<N, 32, SPLAT>(flat, ev, y, i0, N);
+    }
     if TILE > 16 {
         i0 = panel_pass::<N, 16, SPLAT>(flat, ev, y, i0, N);
     }
@@ -461,8 +536,11 @@ impl<const N: usize> OodModel<N> {
         let mut i0 = 0;
         while i0 < N {
             let (_, t) = tile_of::<N>(i0);
+            // A height above `TILE` never occurs; the guards keep the big scratch tiles
+            // out of builds whose tiles are small (the microcontrollers').
             match t {
-                32 => repack_tile::<N, 32>(flat, i0, to_panels),
+                64 if TILE >= 64 => repack_tile::<N, 64>(flat, i0, to_panels),
+                32 if TILE >= 32 => repack_tile::<N, 32>(flat, i0, to_panels),
                 16 => repack_tile::<N, 16>(flat, i0, to_panels),
                 8 => repack_tile::<N, 8>(flat, i0, to_panels),
                 4 => repack_tile::<N, 4>(flat, i0, to_panels),
