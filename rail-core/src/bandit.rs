@@ -220,21 +220,21 @@ impl<const K: usize> BanditState<K> {
         if !(total > 0.0) {
             return Selection { arm: 0, probability: 1.0 / K as f32 };
         }
+        // `u < total` always: the draw is at most `1 - 2^-24`, and the total is at least 1
+        // (the best arm's weight is `exp(0) = 1`), so the exact product is at least half
+        // an ulp of `total` below it, and rounds below it too (a tie only when `total` is a
+        // power of two, where the spacing below is half as wide and the product exact).
+        // `u_is_below_every_total` checks every total in `[1, 256)`.
         let u = self.rng.next_f32() * total;
         // The drawn arm is the first whose interval ends above `u`, that is the number of
-        // intervals ending at or below it (no data-dependent branch to mispredict; the
-        // running sums never decrease, and an arm of weight zero has an empty interval
-        // and is never first). If rounding puts `u` at the top end, the last arm with
-        // positive weight takes it.
-        let mut below = 0usize;
-        let mut last = 0usize;
-        for (k, (p, wk)) in prefix.iter().zip(&w).enumerate() {
-            below += usize::from(*p <= u);
-            if *wk > 0.0 {
-                last = k;
-            }
-        }
-        let arm = if below < K { below } else { last };
+        // intervals ending at or below it (no data-dependent branch to mispredict). The
+        // running sums never decrease and the last is `total > u`, so that number is at
+        // most `K - 1`; an arm of weight zero repeats the sum before it exactly, so its
+        // interval is empty and it is never first. (No fallback for `u` at the top end:
+        // it cannot be there, and tracking the last positive weight cost the draw a
+        // stall on its weights' round trip through memory.)
+        let below = prefix.iter().map(|p| usize::from(*p <= u)).sum::<usize>();
+        let arm = below.min(K - 1);
         let probability = w.get(arm).copied().unwrap_or(0.0) / total;
         Selection { arm: arm as u8, probability }
     }
@@ -353,6 +353,25 @@ mod tests {
             let f = counts[k] as f32 / n as f32;
             assert!((f - p).abs() < 0.015, "arm {k}: {f} vs {p}");
         }
+    }
+
+    #[test]
+    fn u_is_below_every_total() {
+        // The largest draw times every float total in [1, 256) (nine arms' weights of at
+        // most 1 each sum to less than that), exhaustively: below the total every time.
+        // Smaller draws give no larger products (rounding is monotone).
+        let r = ((u32::MAX >> 8) as f32) * (1.0 / 16_777_216.0);
+        assert_eq!(r, 1.0 - 1.0 / 16_777_216.0);
+        let (lo, hi) = (1.0f32.to_bits(), 256.0f32.to_bits());
+        let mut bad = None;
+        for bits in lo..hi {
+            let total = f32::from_bits(bits);
+            if !(r * total < total) {
+                bad = Some(total);
+                break;
+            }
+        }
+        assert_eq!(bad, None);
     }
 
     #[test]
