@@ -48,12 +48,8 @@ fn bench(c: &mut Criterion) {
     g.bench_function("irs_noisy_or", |b| b.iter(|| noisy_or(black_box(&w), black_box(&[0.2, 0.9, 0.4]))));
     let bcfg = BanditConfig::standard();
     let mut bandit = BanditState::new(&bcfg);
-    g.bench_function("bandit_select_9", |b| {
-        b.iter(|| {
-            let z = bandit.scores(black_box(&[0.2, 0.9, 0.4]));
-            bandit.sample(&z)
-        })
-    });
+    let mut z = [0.0f32; 9];
+    g.bench_function("bandit_select_9", |b| b.iter(|| bandit.select(black_box(&[0.2, 0.9, 0.4]), black_box(&mut z))));
     g.bench_function("bandit_update", |b| {
         b.iter(|| bandit.update(&bcfg, black_box(4), black_box(&[0.2, 0.9, 0.4]), black_box(1.0)))
     });

@@ -52,6 +52,7 @@ fn main() {
     let model = dense_model();
     let ranges = inputs(false).cues.ranges;
     let mut bandit = BanditState::new(&BanditConfig::standard());
+    let mut z = [0.0f32; 9];
     let mut best = [f64::MAX; 4];
     for _ in 0..runs {
         for (k, (_, risky, rail)) in rails.iter_mut().enumerate() {
@@ -65,8 +66,7 @@ fn main() {
             black_box(black_box(&model).evaluate(black_box(&ranges)));
         }));
         best[3] = best[3].min(min_ns(|| {
-            let z = bandit.scores(black_box(&[0.2, 0.9, 0.4]));
-            black_box(bandit.sample(&z));
+            black_box(bandit.select(black_box(&[0.2, 0.9, 0.4]), black_box(&mut z)));
         }));
     }
     let names = [rails[0].0, rails[1].0, "stage/cue_ood_72", "stage/bandit_select_9"];

@@ -239,6 +239,23 @@ impl<const K: usize> BanditState<K> {
         Selection { arm: arm as u8, probability }
     }
 
+    /// Score the cue vector `c` into `scores` and draw an arm: [`BanditState::sample`]
+    /// of [`BanditState::scores`]`(c)`, the same draw.
+    ///
+    /// The controller's path. Out of line, and taking the context rather than the
+    /// scores, because both were measured (72 beams, AVX-512 host, `step_min`): inlined
+    /// into the tick, the draw made it slower (+4 %), and the scores passed to an
+    /// out-of-line `sample` through memory come back in loads that straddle the stores
+    /// that wrote them, which defeats store-to-load forwarding (+6 %). Inlined on Arm,
+    /// where the call and its register spills cost more than they buy.
+    #[cfg_attr(target_arch = "arm", inline)]
+    #[cfg_attr(not(target_arch = "arm"), inline(never))]
+    pub fn select(&mut self, c: &[f32; 3], scores: &mut [f32; K]) -> Selection {
+        let z = self.scores(c);
+        *scores = z;
+        self.sample(&z)
+    }
+
     /// Move arm `arm` by `eta (f - b) c`, clip, and anneal the temperature.
     #[inline]
     pub fn update(&mut self, cfg: &BanditConfig<K>, arm: u8, c: &[f32; 3], feedback: f32) {
@@ -372,6 +389,20 @@ mod tests {
             }
         }
         assert_eq!(bad, None);
+    }
+
+    #[test]
+    fn select_is_sample_of_scores() {
+        let cfg = BanditConfig::standard();
+        let (mut a, mut b) = (BanditState::new(&cfg), BanditState::new(&cfg));
+        for t in 0..500 {
+            let c = [(t % 7) as f32 / 6.0, (t % 11) as f32 / 10.0, (t % 5) as f32 / 4.0];
+            let z = b.scores(&c);
+            let mut got = [f32::NAN; 9];
+            assert_eq!(a.select(&c, &mut got), b.sample(&z), "tick {t}");
+            assert_eq!(got, z);
+            assert_eq!(a, b);
+        }
     }
 
     #[test]

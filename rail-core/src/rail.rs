@@ -310,14 +310,16 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         let a = if a_finite { a_in.saturate() } else { Action::ZERO };
 
         // Shield selection, only when it matters.
-        let scores = st.bandit.scores(&c);
+        // The scores go in the audit every tick; an engaged tick has them from the draw.
+        let mut scores = [0.0f32; K];
         let engage = alpha > 0.0 || !a_finite;
         let (arm, a_shield) = if engage {
-            let sel = st.bandit.sample(&scores);
+            let sel = st.bandit.select(&c, &mut scores);
             let ctx = ShieldContext::from_inputs(cues_in, cfg.curvature.speed_max);
             let a_tilde = self.apply_arm(sel.arm, a, &ctx);
             (Some(sel.arm), a_tilde)
         } else {
+            scores = st.bandit.scores(&c);
             (None, a)
         };
         flags.set_if(Flags::SHIELD_ACTIVE, arm.is_some());
