@@ -436,10 +436,11 @@ struct Factor<const N: usize>([[f32; N]; N]);
 /// order on every target, four partial sums over `j mod 4` combined as
 /// `(s_0 + s_1) + (s_2 + s_3)`, and `|y|^2` is [`crate::math::dot`], so the host and the
 /// MCU agree bit for bit; only the memory layout differs:
-/// - normally the factor is stored as packed panels, one per register tile of 32
+/// - normally the factor is stored as packed panels, one per register tile of 64
 ///   (AVX-512 hosts), 16 (AVX), 8 (SSE2) or 4 (Cortex-M4F) rows, and the product runs
 ///   tile by tile: the tile's outputs, four partial sums each, stay in registers while
-///   the panel's columns stream past;
+///   the panel's columns stream past, and the zeros above the diagonal are skipped a
+///   register of rows at a time where that was measured to pay (AVX-512, SSE2);
 /// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one dot
 ///   product over its `i + 1` non-zero entries, the fewest library calls.
 #[derive(Clone, Debug, PartialEq)]
