@@ -244,7 +244,7 @@ impl<const K: usize> BanditState<K> {
     ///
     /// The controller's path. Out of line, and taking the context rather than the
     /// scores, because both were measured (72 beams, AVX-512 host, `step_min`): inlined
-    /// into the tick, the draw made it slower (+4 %), and the scores passed to an
+    /// into the tick, the draw made it slower (+3 %), and the scores passed to an
     /// out-of-line `sample` through memory come back in loads that straddle the stores
     /// that wrote them, which defeats store-to-load forwarding (+6 %). Inlined on Arm,
     /// where the call and its register spills cost more than they buy.
