@@ -709,7 +709,8 @@ impl<const N: usize> OodModel<N> {
     }
 
     /// The OOD cue of a scan.
-    #[inline]
+    #[cfg_attr(target_arch = "arm", inline)]
+    #[cfg_attr(not(target_arch = "arm"), inline(never))]
     pub fn evaluate(&self, ranges: &[f32; N]) -> CueReading {
         match self.distance(ranges) {
             // A multiply by `1 / delta_m` (config only, so computed off the path from the scan)
