@@ -119,6 +119,9 @@ pub struct AuditRecord<const K: usize = 9> {
     pub alpha: f32,
     /// The chosen arm, when a shield was engaged.
     pub arm: Option<u8>,
+    /// The probability the softmax gave the chosen arm: its propensity, what evaluating
+    /// another selection policy from the log needs. 0 when no shield was engaged.
+    pub arm_probability: f32,
     /// Bandit scores `z_k = theta_k . c_t` of every arm (computed every tick).
     #[cfg_attr(feature = "serde", serde(with = "serde_array"))]
     pub scores: [f32; K],

@@ -313,14 +313,14 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         // The scores go in the audit every tick; an engaged tick has them from the draw.
         let mut scores = [0.0f32; K];
         let engage = alpha > 0.0 || !a_finite;
-        let (arm, a_shield) = if engage {
+        let (arm, arm_probability, a_shield) = if engage {
             let sel = st.bandit.select(&c, &mut scores);
             let ctx = ShieldContext::from_inputs(cues_in, cfg.curvature.speed_max);
             let a_tilde = self.apply_arm(sel.arm, a, &ctx);
-            (Some(sel.arm), a_tilde)
+            (Some(sel.arm), sel.probability, a_tilde)
         } else {
             scores = st.bandit.scores(&c);
-            (None, a)
+            (None, 0.0, a)
         };
         flags.set_if(Flags::SHIELD_ACTIVE, arm.is_some());
 
@@ -368,6 +368,7 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
             dominant: irs.dominant,
             alpha,
             arm,
+            arm_probability,
             scores,
             action: a_in,
             shield_action: a_shield,

@@ -137,3 +137,32 @@ fn same_seed_same_run() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn the_audit_records_the_chosen_arms_probability() {
+    let mut rail = rail();
+    let a = Action::new(0.0, 0.5);
+    let cues = CueInputs { threat: Some(Threat { gap: 0.5, closing_speed: 8.0 }), ..calm() };
+    let mut engaged = 0;
+    for _ in 0..200 {
+        // The temperature the draw will use: the one before this tick's feedback.
+        let t = rail.state().bandit().temperature();
+        let out = rail.step(&StepInput { cues, action: a, human: None });
+        let au = &out.audit;
+        match au.arm {
+            None => assert_eq!(au.arm_probability, 0.0),
+            Some(k) => {
+                engaged += 1;
+                // The softmax of the recorded scores, in f64 with libm as the oracle.
+                let m = au.scores.iter().fold(f64::NEG_INFINITY, |m, z| m.max(f64::from(*z)));
+                let w: std::vec::Vec<f64> =
+                    au.scores.iter().map(|z| libm::exp((f64::from(*z) - m) / f64::from(t))).collect();
+                let p = w[usize::from(k)] / w.iter().sum::<f64>();
+                assert!((f64::from(au.arm_probability) - p).abs() < 1e-5, "{} vs {p}", au.arm_probability);
+                assert!(au.arm_probability > 0.0 && au.arm_probability <= 1.0);
+            }
+        }
+        rail.feedback(false);
+    }
+    assert!(engaged > 100, "{engaged}");
+}

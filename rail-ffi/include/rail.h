@@ -511,6 +511,10 @@ typedef struct RailAudit {
      */
     float alpha;
     /*
+     The probability the softmax gave the chosen arm (its propensity); 0 when none.
+     */
+    float arm_probability;
+    /*
      Dominant cue: 0 curvature, 1 TTC, 2 OOD.
      */
     uint8_t dominant;

@@ -383,6 +383,8 @@ pub struct RailAudit {
     pub irs_ema: f32,
     /// Executed authority.
     pub alpha: f32,
+    /// The probability the softmax gave the chosen arm (its propensity); 0 when none.
+    pub arm_probability: f32,
     /// Dominant cue: 0 curvature, 1 TTC, 2 OOD.
     pub dominant: u8,
     /// Nonzero when a shield was engaged; `arm` is then the chosen arm.
@@ -408,6 +410,7 @@ impl RailAudit {
             irs: a.irs,
             irs_ema: a.irs_ema,
             alpha: a.alpha,
+            arm_probability: a.arm_probability,
             dominant: match a.dominant {
                 Cue::Curvature => 0,
                 Cue::Ttc => 1,

@@ -3,13 +3,13 @@
 //!
 //! **JSON lines** (`.jsonl`): one object per line,
 //! `{"tick":1,"cues":[c,t,o],"irs":..,"irs_ema":..,"dominant":"ttc","alpha":..,"arm":4,
-//! "scores":[..K..],"action":{"steer":..,"accel":..},"shield_action":{..},"executed":{..},
+//! "arm_probability":..,"scores":[..K..],"action":{"steer":..,"accel":..},"shield_action":{..},"executed":{..},
 //! "flags":96,"flag_names":["above_threshold","shield_active"]}`; `arm` is `null` when no
 //! shield acted, `flag_names` is informative (ignored on reading, `flags` is the truth).
 //!
 //! **CSV** (`.csv`): a header line, then one row per tick with the columns
 //! `tick, cue_curvature, cue_ttc, cue_ood, irs, irs_ema, dominant, alpha, arm,
-//! score_0 .. score_{K-1}, action_steer, action_accel, shield_steer, shield_accel,
+//! arm_probability, score_0 .. score_{K-1}, action_steer, action_accel, shield_steer, shield_accel,
 //! executed_steer, executed_accel, flags, flag_names` (`arm` empty when none,
 //! `flag_names` joined by `|`).
 //!
@@ -184,6 +184,7 @@ pub(crate) struct JsonRecord {
     dominant: String,
     alpha: F32,
     arm: Option<u8>,
+    arm_probability: F32,
     scores: Vec<F32>,
     action: JsonAction,
     shield_action: JsonAction,
@@ -207,6 +208,7 @@ impl<const K: usize> From<&AuditRecord<K>> for JsonRecord {
             dominant: r.dominant.name().to_string(),
             alpha: F32(r.alpha),
             arm: r.arm,
+            arm_probability: F32(r.arm_probability),
             scores: r.scores.iter().copied().map(F32).collect(),
             action: r.action.into(),
             shield_action: r.shield_action.into(),
@@ -230,6 +232,7 @@ impl JsonRecord {
             dominant: cue_from_name(&self.dominant)?,
             alpha: self.alpha.0,
             arm: self.arm,
+            arm_probability: self.arm_probability.0,
             scores: core::array::from_fn(|k| self.scores[k].0),
             action: self.action.into(),
             shield_action: self.shield_action.into(),
@@ -256,11 +259,21 @@ pub fn from_json_line<const K: usize>(line: &str) -> Result<AuditRecord<K>, Stri
 
 /// The CSV header for `K` arms.
 pub fn csv_header<const K: usize>() -> Vec<String> {
-    let mut h: Vec<String> =
-        ["tick", "cue_curvature", "cue_ttc", "cue_ood", "irs", "irs_ema", "dominant", "alpha", "arm"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+    let mut h: Vec<String> = [
+        "tick",
+        "cue_curvature",
+        "cue_ttc",
+        "cue_ood",
+        "irs",
+        "irs_ema",
+        "dominant",
+        "alpha",
+        "arm",
+        "arm_probability",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     h.extend((0..K).map(|k| format!("score_{k}")));
     for s in ["action_steer", "action_accel", "shield_steer", "shield_accel", "executed_steer", "executed_accel"] {
         h.push(s.to_string());
@@ -278,6 +291,7 @@ fn csv_row<const K: usize>(r: &AuditRecord<K>) -> Vec<String> {
     v.push(r.dominant.name().into());
     v.push(format_f32(r.alpha));
     v.push(r.arm.map(|a| a.to_string()).unwrap_or_default());
+    v.push(format_f32(r.arm_probability));
     v.extend(r.scores.iter().map(|x| format_f32(*x)));
     for a in [r.action, r.shield_action, r.executed] {
         v.push(format_f32(a.steer));
@@ -289,7 +303,7 @@ fn csv_row<const K: usize>(r: &AuditRecord<K>) -> Vec<String> {
 }
 
 fn csv_parse<const K: usize>(f: &csv::StringRecord) -> Result<AuditRecord<K>, String> {
-    let want = 9 + K + 6 + 2;
+    let want = 10 + K + 6 + 2;
     if f.len() != want {
         return Err(format!("{} fields, expected {want}", f.len()));
     }
@@ -302,9 +316,9 @@ fn csv_parse<const K: usize>(f: &csv::StringRecord) -> Result<AuditRecord<K>, St
     };
     let mut scores = [0.0f32; K];
     for (k, s) in scores.iter_mut().enumerate() {
-        *s = float(9 + k)?;
+        *s = float(10 + k)?;
     }
-    let a = 9 + K;
+    let a = 10 + K;
     let flags_i = a + 6;
     let flags = Flags(f[flags_i].trim().parse::<u32>().map_err(|e| format!("column `flags`: `{}`: {e}", &f[flags_i]))?);
     // The names are redundant with the bits, so a row torn inside them is caught.
@@ -320,6 +334,7 @@ fn csv_parse<const K: usize>(f: &csv::StringRecord) -> Result<AuditRecord<K>, St
         dominant: cue_from_name(f[6].trim())?,
         alpha: float(7)?,
         arm,
+        arm_probability: float(9)?,
         scores,
         action: Action::new(float(a)?, float(a + 1)?),
         shield_action: Action::new(float(a + 2)?, float(a + 3)?),

@@ -124,6 +124,9 @@ pub fn first_difference<const K: usize>(
     if recorded.arm != replayed.arm {
         return Some(("arm".into(), format!("{:?}", recorded.arm), format!("{:?}", replayed.arm)));
     }
+    if let Some(d) = f("arm_probability", recorded.arm_probability, replayed.arm_probability) {
+        return Some(d);
+    }
     for k in 0..K {
         if let Some(d) = f(&format!("scores[{k}]"), recorded.scores[k], replayed.scores[k]) {
             return Some(d);

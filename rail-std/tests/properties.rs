@@ -21,7 +21,7 @@ prop_compose! {
     fn any_record()(
         tick in any::<u32>(),
         cues in prop::array::uniform3(any_f32()),
-        irs in any_f32(), irs_ema in any_f32(), alpha in any_f32(),
+        irs in any_f32(), irs_ema in any_f32(), alpha in any_f32(), arm_probability in any_f32(),
         dominant in 0usize..3,
         arm in prop::option::of(any::<u8>()),
         scores in prop::array::uniform9(any_f32()),
@@ -29,7 +29,7 @@ prop_compose! {
         flags in 0u32..(1 << 12),
     ) -> AuditRecord<9> {
         AuditRecord {
-            tick, cues, irs, irs_ema, alpha, arm, scores, action, shield_action, executed,
+            tick, cues, irs, irs_ema, alpha, arm, arm_probability, scores, action, shield_action, executed,
             dominant: Cue::from_index(dominant).unwrap(),
             flags: Flags(flags),
         }

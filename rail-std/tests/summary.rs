@@ -12,6 +12,7 @@ fn rec(tick: u32, irs: f32, dominant: Cue, alpha: f32, arm: Option<u8>, flags: F
         dominant,
         alpha,
         arm,
+        arm_probability: if arm.is_some() { 0.5 } else { 0.0 },
         scores: [0.0; 9],
         action: Action::ZERO,
         shield_action: Action::ZERO,

@@ -55,6 +55,7 @@ fn rec(tick: u32, cues: [f32; 3], human: bool) -> AuditRecord<9> {
         dominant: Cue::Curvature,
         alpha: 0.0,
         arm: None,
+        arm_probability: 0.0,
         scores: [0.0; 9],
         action: Action::ZERO,
         shield_action: Action::ZERO,

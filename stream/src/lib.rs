@@ -88,8 +88,9 @@ pub type Line = heapless::String<LINE_CAP>;
 
 /// The header comment that names the fields of a bit-pattern line (lines starting with
 /// `#` are not part of the diff).
-pub const HEADER: &str = "# rail-stream v1: tick u <steer> <accel> c <curv> <ttc> <ood> irs <irs> ema <irs_ema> \
-alpha <alpha> arm <arm|--> dom <cue> z <score x9> f <flags> fb <successes> <failures>; f32 as hex bits, NaN as 7fc00000";
+pub const HEADER: &str = "# rail-stream v2: tick u <steer> <accel> c <curv> <ttc> <ood> irs <irs> ema <irs_ema> \
+alpha <alpha> arm <arm|--> p <arm probability> dom <cue> z <score x9> f <flags> fb <successes> <failures>; f32 as hex \
+bits, NaN as 7fc00000";
 
 /// The part of the stream a tick belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -442,7 +443,7 @@ pub fn write_line<W: Write, const K2: usize>(w: &mut W, out: &StepOutput<K2>, fb
         Some(k) => write!(w, "{k:02x}")?,
         None => w.write_str("--")?,
     }
-    write!(w, " dom {} z", a.dominant.index())?;
+    write!(w, " p {:08x} dom {} z", bits(a.arm_probability), a.dominant.index())?;
     for z in a.scores {
         write!(w, " {:08x}", bits(z))?;
     }
@@ -639,7 +640,7 @@ mod tests {
         let mut want = std::format!("0001 u 3f000000 be800000 c {:08x} 00000000 ", bits(out.audit.cues[0]));
         want += &std::format!("{:08x}", bits(out.audit.cues[2]));
         assert!(l.starts_with(want.as_str()), "{l}");
-        assert!(l.contains(" arm -- dom "), "{l}");
+        assert!(l.contains(" arm -- p 00000000 dom "), "{l}");
         assert!(l.ends_with(" f 00000000 fb 0 0"), "{l}");
         assert!(l.len() < LINE_CAP - 16);
     }

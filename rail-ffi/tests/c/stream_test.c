@@ -52,7 +52,7 @@ static void print_line(const RailAudit *a, const RailFeedback *fb) {
     } else {
         printf("--");
     }
-    printf(" dom %u z", (unsigned)a->dominant);
+    printf(" p %08" PRIx32 " dom %u z", bits(a->arm_probability), (unsigned)a->dominant);
     for (int k = 0; k < RAIL_ARMS; k++) {
         printf(" %08" PRIx32, bits(a->scores[k]));
     }
