@@ -3,15 +3,16 @@
 //!
 //! **JSON lines** (`.jsonl`): one object per line,
 //! `{"tick":1,"cues":[c,t,o],"irs":..,"irs_ema":..,"dominant":"ttc","alpha":..,"arm":4,
-//! "arm_probability":..,"scores":[..K..],"action":{"steer":..,"accel":..},"shield_action":{..},"executed":{..},
-//! "flags":96,"flag_names":["above_threshold","shield_active"]}`; `arm` is `null` when no
-//! shield acted, `flag_names` is informative (ignored on reading, `flags` is the truth).
+//! "arm_probability":..,"scores":[..K..],"action":{"steer":..,"accel":..},
+//! "shield_action":{..},"executed":{..},"flags":96,"flag_names":["above_threshold",
+//! "shield_active"]}`; `arm` is `null` when no shield acted (and `arm_probability` 0),
+//! `flag_names` is informative (ignored on reading, `flags` is the truth).
 //!
 //! **CSV** (`.csv`): a header line, then one row per tick with the columns
 //! `tick, cue_curvature, cue_ttc, cue_ood, irs, irs_ema, dominant, alpha, arm,
-//! arm_probability, score_0 .. score_{K-1}, action_steer, action_accel, shield_steer, shield_accel,
-//! executed_steer, executed_accel, flags, flag_names` (`arm` empty when none,
-//! `flag_names` joined by `|`).
+//! arm_probability, score_0 .. score_{K-1}, action_steer, action_accel, shield_steer,
+//! shield_accel, executed_steer, executed_accel, flags, flag_names` (`arm` empty when
+//! none, `flag_names` joined by `|`).
 //!
 //! Floats are written in their shortest round-trip form; the raw policy action may be
 //! non-finite and is written `"NaN"`/`"inf"`/`"-inf"` (strings in JSON, bare words in
