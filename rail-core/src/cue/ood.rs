@@ -709,6 +709,9 @@ impl<const N: usize> OodModel<N> {
     }
 
     /// The OOD cue of a scan.
+    // Out of line on vector hosts for the product's reason: its code then does not
+    // depend on the caller (inlined into a `step`-only binary it once made the nominal
+    // tick 184 instead of 151 ns; see BENCHMARKS.md).
     #[cfg_attr(target_arch = "arm", inline)]
     #[cfg_attr(not(target_arch = "arm"), inline(never))]
     pub fn evaluate(&self, ranges: &[f32; N]) -> CueReading {
