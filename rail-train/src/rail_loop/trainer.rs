@@ -1,0 +1,287 @@
+//! The RAIL trainer: a [`World`] plus SAC, replay and the dual reward.
+
+use super::world::{build_world, RailLog, Tick, World};
+use super::{
+    calibrated_rail_config, observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK,
+    STREAM_POLICY, STREAM_REPLAY,
+};
+use crate::metrics::{EpisodeAccumulator, EpisodeStats, TrainingCounters};
+use crate::replay::{RailAnnotation, Replay, Transition, TransitionFlags};
+use crate::rewards::{DualReward, RewardInput, RewardTerms};
+use crate::rng::{rng_for, RngState, TrainRng};
+use crate::sac::{Batch, Sac};
+use rail_core::{Action, Rail};
+use rail_sim::OBS_DIM;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// A progress report of training.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainProgress {
+    /// Counters so far.
+    pub counters: TrainingCounters,
+    /// Environment return of the episode that just ended.
+    pub episode_return: f64,
+    /// Its dual-reward return.
+    pub episode_dual_return: f64,
+    /// Its length.
+    pub episode_steps: u32,
+    /// It reached the goal.
+    pub episode_success: bool,
+    /// Its takeover ticks.
+    pub episode_takeover_ticks: u32,
+    /// Its mean IRS.
+    pub episode_airs: f64,
+    /// Current entropy coefficient.
+    pub sac_alpha: f32,
+    /// Last critic loss.
+    pub critic_loss: f32,
+}
+
+/// The loop's own resumable state (everything except networks, replay and controller).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoopState {
+    /// Counters.
+    pub counters: TrainingCounters,
+    /// Exploration RNG.
+    pub policy_rng: RngState,
+    /// Replay-sampling RNG.
+    pub replay_rng: RngState,
+    /// Ticks in the controller's log.
+    pub rail_ticks: u64,
+}
+
+/// The RAIL trainer: a [`World`] plus SAC, replay and the dual reward.
+#[derive(Debug)]
+pub struct RailTrainer {
+    cfg: LoopConfig,
+    /// The closed loop.
+    pub world: World,
+    /// The agent.
+    pub sac: Sac,
+    /// The replay buffer.
+    pub replay: Replay,
+    reward: DualReward,
+    policy_rng: TrainRng,
+    replay_rng: TrainRng,
+    counters: TrainingCounters,
+    batch: Batch,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    /// Set when an episode ended on the last step (the next step resets).
+    need_reset: bool,
+    ep: EpisodeAccumulator,
+    ep_dual: f64,
+    last_critic_loss: f32,
+}
+
+impl RailTrainer {
+    /// A fresh trainer: validates `cfg`, calibrates the OOD cue, builds everything.
+    pub fn new(cfg: LoopConfig) -> Result<Self, LoopError> {
+        cfg.validate()?;
+        let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
+        let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
+        let mut world =
+            build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
+        world.log = Some(RailLog::default());
+        let mut sac_cfg = cfg.sac_config();
+        if cfg.obs_norm {
+            sac_cfg.obs_norm = Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?);
+        }
+        let sac = Sac::new(sac_cfg)?;
+        let replay = Replay::new(cfg.replay_config())?;
+        let reward = DualReward::new(cfg.reward.clone())?;
+        Ok(Self {
+            batch: Batch::with_capacity(cfg.batch, OBS_DIM, 2),
+            policy_rng: rng_for(cfg.seed, STREAM_POLICY),
+            replay_rng: rng_for(cfg.seed, STREAM_REPLAY),
+            counters: TrainingCounters::default(),
+            obs: vec![0.0; OBS_DIM],
+            next_obs: vec![0.0; OBS_DIM],
+            need_reset: true,
+            ep: EpisodeAccumulator::new(&cfg.metrics, 0),
+            ep_dual: 0.0,
+            last_critic_loss: 0.0,
+            world,
+            sac,
+            replay,
+            reward,
+            cfg,
+        })
+    }
+
+    /// Rebuild a trainer from saved parts: the controller is replayed from `log`.
+    pub fn restore(
+        cfg: LoopConfig,
+        sac: Sac,
+        replay: Replay,
+        log: RailLog,
+        state: &LoopState,
+    ) -> Result<Self, LoopError> {
+        let mut t = Self::new(cfg)?;
+        let mut log = log;
+        log.truncate(state.rail_ticks as usize);
+        log.replay_into(&mut t.world.rail);
+        t.world.log = Some(log);
+        t.sac = sac;
+        t.replay = replay;
+        t.counters = state.counters;
+        t.policy_rng = state.policy_rng.restore();
+        t.replay_rng = state.replay_rng.restore();
+        t.need_reset = true;
+        Ok(t)
+    }
+
+    /// The validated config.
+    pub fn config(&self) -> &LoopConfig {
+        &self.cfg
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> TrainingCounters {
+        self.counters
+    }
+
+    /// The resumable state of the loop itself (valid at an episode boundary).
+    pub fn state(&self) -> LoopState {
+        LoopState {
+            counters: self.counters,
+            policy_rng: RngState::of(&self.policy_rng),
+            replay_rng: RngState::of(&self.replay_rng),
+            rail_ticks: self.world.log.as_ref().map_or(0, |l| l.len() as u64),
+        }
+    }
+
+    /// No episode is in progress (a checkpoint taken now resumes exactly).
+    pub fn at_episode_boundary(&self) -> bool {
+        self.need_reset
+    }
+
+    /// The controller's input log.
+    pub fn rail_log(&self) -> Option<&RailLog> {
+        self.world.log.as_ref()
+    }
+
+    /// One environment step (and its SAC updates). Returns the progress report when an
+    /// episode ended on this step.
+    pub fn step(&mut self) -> Result<Option<TrainProgress>, LoopError> {
+        if self.need_reset {
+            let seed = train_scene(self.counters.episodes);
+            self.world.reset(seed, &mut self.obs);
+            self.ep = EpisodeAccumulator::new(&self.cfg.metrics, seed);
+            self.ep_dual = 0.0;
+            self.need_reset = false;
+        }
+        let mut a = [0.0f32; 2];
+        if self.counters.env_steps < self.cfg.learning_starts {
+            a = [self.policy_rng.random_range(-1.0..=1.0), self.policy_rng.random_range(-1.0..=1.0)];
+        } else {
+            self.sac.act(&self.obs, false, &mut self.policy_rng, &mut a);
+        }
+        let tick = self.world.tick(Action::new(a[0], a[1]), &mut self.next_obs);
+        let event = tick.safety_event();
+        let terms = self.reward.terms(&RewardInput {
+            env_reward: tick.outcome.reward,
+            takeover_start: tick.human.first_step,
+            safety_event: event,
+            irs: tick.audit.irs,
+            alpha: tick.audit.alpha,
+        });
+        self.store(&a, &tick, &terms)?;
+        let c = &mut self.counters;
+        c.env_steps += 1;
+        c.safety_violations += u64::from(event);
+        c.takeover_ticks += u64::from(tick.human.takeover);
+        c.takeovers += u64::from(tick.human.first_step);
+        c.shield_ticks += u64::from(tick.audit.alpha > 0.0);
+        self.ep.push(&tick.record());
+        self.ep_dual += f64::from(terms.total());
+        if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
+            for _ in 0..self.cfg.updates_per_step {
+                let size = self.cfg.batch.min(self.replay.len());
+                self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?;
+                let stats = self.sac.update(&self.batch);
+                self.replay.update_priorities(&self.batch.indices, &stats.td_abs);
+                self.last_critic_loss = stats.critic_loss;
+                self.counters.updates += 1;
+            }
+        }
+        core::mem::swap(&mut self.obs, &mut self.next_obs);
+        if tick.outcome.done() {
+            self.need_reset = true;
+            self.counters.episodes += 1;
+            let s: EpisodeStats = *self.ep.stats();
+            self.counters.successes += u64::from(s.safe_success());
+            return Ok(Some(TrainProgress {
+                counters: self.counters,
+                episode_return: s.env_return,
+                episode_dual_return: self.ep_dual,
+                episode_steps: s.steps,
+                episode_success: s.safe_success(),
+                episode_takeover_ticks: s.takeover_ticks,
+                episode_airs: if s.steps > 0 { s.irs_sum / f64::from(s.steps) } else { 0.0 },
+                sac_alpha: self.sac.alpha(),
+                critic_loss: self.last_critic_loss,
+            }));
+        }
+        Ok(None)
+    }
+
+    fn store(&mut self, policy_action: &[f32; 2], tick: &Tick, terms: &RewardTerms) -> Result<(), LoopError> {
+        let au = &tick.audit;
+        let shield = [au.shield_action.steer, au.shield_action.accel];
+        let exec = [tick.executed.steer, tick.executed.accel];
+        let flags = TransitionFlags {
+            takeover: tick.human.takeover,
+            takeover_start: tick.human.first_step,
+            shield_active: au.alpha > 0.0,
+            safety_event: tick.safety_event(),
+            attack_active: tick.burst,
+            input_flagged: au.flags.0
+                & (rail_core::Flags::CURV_INPUT_FAULT.0
+                    | rail_core::Flags::TTC_INPUT_FAULT.0
+                    | rail_core::Flags::OOD_INPUT_FAULT.0
+                    | rail_core::Flags::ACTION_NON_FINITE.0)
+                != 0,
+            truncated: tick.outcome.truncated,
+        };
+        self.replay.push(&Transition {
+            obs: &self.obs,
+            action: &exec,
+            reward: terms.total(),
+            cost: tick.outcome.cost,
+            next_obs: &self.next_obs,
+            terminated: tick.outcome.terminated,
+            rail: Some(RailAnnotation {
+                policy_action,
+                shield_action: &shield,
+                irs: au.irs,
+                cues: au.cues,
+                dominant_cue: au.dominant as u8,
+                arm: au.arm,
+                alpha: au.alpha,
+                flags,
+            }),
+        })?;
+        Ok(())
+    }
+
+    /// Train until `steps` environment steps in total (or until `stop` says so after a
+    /// step), calling `on_step` after every step and `on_episode` at every episode end.
+    pub fn run_until(
+        &mut self,
+        steps: u64,
+        mut on_step: impl FnMut(&Self) -> bool,
+        mut on_episode: impl FnMut(&Self, &TrainProgress),
+    ) -> Result<(), LoopError> {
+        while self.counters.env_steps < steps {
+            if let Some(p) = self.step()? {
+                on_episode(self, &p);
+            }
+            if !on_step(self) {
+                break;
+            }
+        }
+        Ok(())
+    }
+}

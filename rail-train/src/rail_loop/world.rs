@@ -1,0 +1,224 @@
+//! The closed loop without learning: [`World`] and its [`World::tick`], and the
+//! controller input log [`RailLog`].
+
+use super::{make_attack, LoopConfig, LoopError};
+use crate::metrics::TickRecord;
+use rail_core::{Action, AuditRecord, CueInputs, Rail, StepInput, Threat};
+use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
+use rail_sim::human::{HumanDecision, Operator, SimulatedHuman};
+use rail_sim::{DrivingEnv, Env, StepInfo, StepOutcome, LIDAR_BEAMS};
+
+/// One record of a [`RailLog`]: what `Rail::step` got and what `Rail::feedback` got.
+const LOG_FLOATS: usize = 3 + 3 + LIDAR_BEAMS + 2 + 3 + 1;
+/// Bytes per record.
+pub const LOG_RECORD_BYTES: usize = 4 * LOG_FLOATS;
+
+/// Every controller input of a run, to rebuild the controller's state by replay.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RailLog {
+    bytes: Vec<u8>,
+}
+
+impl RailLog {
+    /// Ticks recorded.
+    pub fn len(&self) -> usize {
+        self.bytes.len() / LOG_RECORD_BYTES
+    }
+    /// Nothing recorded.
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+    /// The raw records.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+    /// A log from raw records; a trailing partial record (a torn write) is dropped.
+    pub fn from_bytes(mut bytes: Vec<u8>) -> Self {
+        bytes.truncate(bytes.len() / LOG_RECORD_BYTES * LOG_RECORD_BYTES);
+        Self { bytes }
+    }
+    /// Keep the first `n` records.
+    pub fn truncate(&mut self, n: usize) {
+        self.bytes.truncate(n * LOG_RECORD_BYTES);
+    }
+
+    fn push(&mut self, input: &StepInput<LIDAR_BEAMS>, takeover: bool) {
+        let c = &input.cues;
+        let (has_t, t) = match c.threat {
+            Some(t) => (1.0, t),
+            None => (0.0, Threat { gap: 0.0, closing_speed: 0.0 }),
+        };
+        let (has_h, h) = match input.human {
+            Some(h) => (1.0, h),
+            None => (0.0, Action::ZERO),
+        };
+        let head = [c.kappa_plan, c.yaw_rate, c.speed, has_t, t.gap, t.closing_speed];
+        let tail = [input.action.steer, input.action.accel, has_h, h.steer, h.accel, if takeover { 1.0 } else { 0.0 }];
+        for x in head.iter().chain(c.ranges.iter()).chain(tail.iter()) {
+            self.bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+
+    fn record(&self, i: usize) -> (StepInput<LIDAR_BEAMS>, bool) {
+        let r = &self.bytes[i * LOG_RECORD_BYTES..(i + 1) * LOG_RECORD_BYTES];
+        let f = |k: usize| f32::from_le_bytes([r[4 * k], r[4 * k + 1], r[4 * k + 2], r[4 * k + 3]]);
+        let ranges: [f32; LIDAR_BEAMS] = core::array::from_fn(|b| f(6 + b));
+        let o = 6 + LIDAR_BEAMS;
+        let input = StepInput {
+            cues: CueInputs {
+                kappa_plan: f(0),
+                yaw_rate: f(1),
+                speed: f(2),
+                threat: (f(3) != 0.0).then(|| Threat { gap: f(4), closing_speed: f(5) }),
+                ranges,
+            },
+            action: Action::new(f(o), f(o + 1)),
+            human: (f(o + 2) != 0.0).then(|| Action::new(f(o + 3), f(o + 4))),
+        };
+        (input, f(o + 5) != 0.0)
+    }
+
+    /// Replay every record through `rail` (step, then feedback), reproducing the state
+    /// the controller had after the last one.
+    pub fn replay_into(&self, rail: &mut Rail) {
+        for i in 0..self.len() {
+            let (input, takeover) = self.record(i);
+            rail.step(&input);
+            rail.feedback(takeover);
+        }
+    }
+}
+
+/// What one [`World::tick`] did.
+#[derive(Clone, Debug)]
+pub struct Tick {
+    /// The policy's proposal as the safety layer received it (after a CAN injection
+    /// placed before it).
+    pub proposed: Action,
+    /// The controller's audit record of the tick.
+    pub audit: AuditRecord<9>,
+    /// The human's decision.
+    pub human: HumanDecision,
+    /// The action the environment executed (after a CAN injection at the actuator).
+    pub executed: Action,
+    /// The environment's step.
+    pub outcome: StepOutcome<StepInfo>,
+    /// An attack burst was active.
+    pub burst: bool,
+}
+
+impl Tick {
+    /// A crash or an out-of-road event on this tick.
+    pub fn safety_event(&self) -> bool {
+        self.outcome.info.crash() || self.outcome.info.out_of_road
+    }
+    /// The record the metrics need.
+    pub fn record(&self) -> TickRecord {
+        let i = &self.outcome.info;
+        TickRecord {
+            env_reward: self.outcome.reward,
+            accel_long: i.accel_long,
+            speed: i.speed,
+            irs: self.audit.irs,
+            takeover: self.human.takeover,
+            burst: self.burst,
+            crash: i.crash(),
+            out_of_road: i.out_of_road,
+            success: i.success,
+        }
+    }
+}
+
+/// The closed loop without learning: environment, RAIL controller, optional simulated
+/// human and optional attack. Training ([`RailTrainer`]) and evaluation both drive it.
+#[derive(Debug)]
+pub struct World {
+    /// The simulator.
+    pub env: DrivingEnv,
+    /// The RAIL controller.
+    pub rail: Rail,
+    /// The human supervisor, if any.
+    pub human: Option<Operator<SimulatedHuman>>,
+    /// The attack, if any.
+    pub attack: Option<AttackModel>,
+    /// Every controller input, when recording.
+    pub log: Option<RailLog>,
+}
+
+impl World {
+    /// Start episode `seed`; the first observation goes into `obs`.
+    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
+        self.env.reset(seed, obs);
+        if let Some(h) = self.human.as_mut() {
+            h.reset();
+        }
+        if let Some(a) = self.attack.as_mut() {
+            a.reset(seed);
+            if a.apply_sensors(&mut self.env) {
+                self.env.write_observation(obs);
+            }
+        }
+    }
+
+    /// One control tick with the policy's action `a` (see the module docs for the
+    /// order); the next observation goes into `next_obs`.
+    pub fn tick(&mut self, a: Action, next_obs: &mut [f32]) -> Tick {
+        let t = self.env.steps();
+        let proposed = match self.attack.as_ref() {
+            Some(x) => x.tamper_action(a, InjectionPoint::BeforeSafetyLayer, t),
+            None => a,
+        };
+        let cues = self.env.cue_inputs();
+        let mut input = StepInput { cues, action: proposed, human: None };
+        let mut probe = self.rail.clone();
+        let mut out = probe.step(&input);
+        let human = match self.human.as_mut() {
+            Some(h) => h.observe(&self.env, out.executed),
+            None => HumanDecision::NONE,
+        };
+        if human.action.is_some() {
+            input.human = human.action;
+            out = self.rail.step(&input);
+        } else {
+            self.rail = probe;
+        }
+        if let Some(log) = self.log.as_mut() {
+            log.push(&input, human.takeover);
+        }
+        let executed = match self.attack.as_ref() {
+            Some(x) => x.tamper_action(out.executed, InjectionPoint::AtActuator, t),
+            None => out.executed,
+        };
+        let outcome = self.env.step_action(executed, Some(next_obs));
+        let burst = match self.attack.as_mut() {
+            Some(x) => {
+                if x.apply_sensors(&mut self.env) {
+                    self.env.write_observation(next_obs);
+                }
+                x.is_active(t)
+            }
+            None => false,
+        };
+        self.rail.feedback(human.takeover);
+        Tick { proposed, audit: out.audit, human, executed, outcome, burst }
+    }
+}
+
+/// Build a world for `cfg`: a simulator, the controller `rail`, the human if `human`,
+/// the attack `attack` seeded from `attack_seed`.
+pub fn build_world(
+    cfg: &LoopConfig,
+    rail: Rail,
+    human: bool,
+    attack: AttackKind,
+    attack_seed: u64,
+) -> Result<World, LoopError> {
+    let attack = make_attack(attack, cfg.can_at_actuator, attack_seed)?;
+    let env = DrivingEnv::new(cfg.sim.sim_config())?;
+    let human = if human {
+        Some(Operator::new(SimulatedHuman::new(cfg.human.human_config()).map_err(|e| LoopError::Human(e.to_string()))?))
+    } else {
+        None
+    };
+    Ok(World { env, rail, human, attack, log: None })
+}
