@@ -35,10 +35,26 @@ pub extern "C" fn main(_argc: i32, _argv: *const *const u8) -> i32 {
             action: Action::new(black_box(0.1), black_box(0.3)),
             human: black_box(if i % 7 == 0 { Some(Action::new(0.0, -1.0)) } else { None }),
         });
-        let out = rail.step(&input);
+        let out = if black_box(i % 2 == 0) {
+            rail.step(&input)
+        } else {
+            // The two-phase tick, and a stale commit (refused, not a panic).
+            let proposal = rail.propose(&input.cues, input.action);
+            acc += proposal.executed().accel;
+            let Ok(out) = rail.commit(proposal, input.human) else {
+                return 6;
+            };
+            if rail.commit(black_box(proposal), None).is_ok() {
+                return 7;
+            }
+            out
+        };
         acc += out.executed.steer + out.audit.irs;
         let report = rail.feedback(black_box(i % 11 == 0));
         acc += f32::from(report.successes);
+        if black_box(i == 50) {
+            acc += f32::from(rail.begin_episode());
+        }
     }
     // The gate's own test: with `--features canary` a reachable panic is planted, and
     // the release link must fail.

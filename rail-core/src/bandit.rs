@@ -208,6 +208,16 @@ impl<const K: usize> BanditState<K> {
     /// by side and then offset by the total of the groups before them.
     #[inline]
     pub fn sample(&mut self, scores: &[f32; K]) -> Selection {
+        let mut rng = self.rng;
+        let sel = self.sample_with(&mut rng, scores);
+        self.rng = rng;
+        sel
+    }
+
+    /// [`BanditState::sample`] drawing from `rng` instead of the state's own generator,
+    /// which is left as it is: how a tick is proposed without changing the state.
+    #[inline]
+    pub fn sample_with(&self, rng: &mut Pcg32, scores: &[f32; K]) -> Selection {
         let mut z = [0.0f32; K];
         for (zk, s) in z.iter_mut().zip(scores) {
             *zk = if s.is_finite() { *s } else { f32::NEG_INFINITY };
@@ -230,7 +240,7 @@ impl<const K: usize> BanditState<K> {
         // an ulp of `total` below it, and rounds below it too (a tie only when `total` is a
         // power of two, where the spacing below is half as wide and the product exact).
         // `u_is_below_every_total` checks every total in `[1, 256)`.
-        let u = self.rng.next_f32() * total;
+        let u = rng.next_f32() * total;
         // The drawn arm is the first whose interval ends above `u`, that is the number of
         // intervals ending at or below it (no data-dependent branch to mispredict). The
         // running sums never decrease and the last is `total > u`, so that number is at
@@ -247,18 +257,39 @@ impl<const K: usize> BanditState<K> {
     /// Score the cue vector `c` into `scores` and draw an arm: [`BanditState::sample`]
     /// of [`BanditState::scores`]`(c)`, the same draw.
     ///
-    /// The controller's path. Out of line, and taking the context rather than the
-    /// scores, because both were measured (72 beams, AVX-512 host, `step_min`): inlined
-    /// into the tick, the draw made it slower (+3 %), and the scores passed to an
-    /// out-of-line `sample` through memory come back in loads that straddle the stores
-    /// that wrote them, which defeats store-to-load forwarding (+6 %). Inlined on Arm,
-    /// where the call and its register spills cost more than they buy.
+    #[inline]
+    pub fn select(&mut self, c: &[f32; 3], scores: &mut [f32; K]) -> Selection {
+        let mut rng = self.rng;
+        let sel = self.select_with(&mut rng, c, scores);
+        self.rng = rng;
+        sel
+    }
+
+    /// [`BanditState::select`] drawing from `rng`, the state left as it is (see
+    /// [`BanditState::sample_with`]). The controller's path.
+    // Out of line, and taking the context rather than the scores, because both were
+    // measured (72 beams, AVX-512 host, `step_min`): inlined into the tick, the draw made
+    // it slower, and the scores passed to an out-of-line `sample` through memory come
+    // back in loads that straddle the stores that wrote them, which defeats
+    // store-to-load forwarding. Inlined on Arm, where the call and its register spills
+    // cost more than they buy.
     #[cfg_attr(target_arch = "arm", inline)]
     #[cfg_attr(not(target_arch = "arm"), inline(never))]
-    pub fn select(&mut self, c: &[f32; 3], scores: &mut [f32; K]) -> Selection {
+    pub fn select_with(&self, rng: &mut Pcg32, c: &[f32; 3], scores: &mut [f32; K]) -> Selection {
         let z = self.scores(c);
         *scores = z;
-        self.sample(&z)
+        self.sample_with(rng, &z)
+    }
+
+    /// The sampling generator.
+    pub fn rng(&self) -> &Pcg32 {
+        &self.rng
+    }
+
+    /// Replace the sampling generator (a committed tick's draw).
+    #[inline]
+    pub(crate) fn set_rng(&mut self, rng: Pcg32) {
+        self.rng = rng;
     }
 
     /// Move arm `arm` by `eta (f - b) c`, clip, and anneal the temperature.

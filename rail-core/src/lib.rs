@@ -15,7 +15,10 @@
 //!   -> u_t = (1 - alpha_t) a_t + alpha_t a~_t -> human override -> clamp to [-1, 1]^2
 //! ```
 //!
-//! then [`Rail::feedback`] closes the tick for the bandit's delayed reward.
+//! then [`Rail::feedback`] closes the tick for the bandit's delayed reward. A caller that
+//! must know what would execute before its human decides splits the tick in two,
+//! [`Rail::propose`] and [`Rail::commit`], which together are `step`. A closed loop calls
+//! [`Rail::begin_episode`] at the start of every episode.
 //!
 //! Guarantees (each one a property test in `tests/`):
 //! - the IRS is in `[0, 1]`, at least the largest weighted cue, monotone in every cue;
@@ -61,6 +64,7 @@ pub mod mlp;
 pub mod rail;
 pub mod rng;
 pub mod shield;
+pub mod state;
 
 pub use action::{Action, Channel};
 pub use audit::{AuditRecord, Flags};
@@ -70,5 +74,6 @@ pub use config::{ConfigError, ConfigErrorKind, RailConfig};
 pub use cue::{Cue, CueReading, CurvatureCue, OodModel, TtcCue};
 pub use inputs::{CueInputs, StepInput, Threat};
 pub use irs::{noisy_or, Irs};
-pub use rail::{FeedbackReport, Pending, Rail, RailState, StepOutput};
+pub use rail::{FeedbackReport, Proposal, Rail, StaleProposal, StepOutput};
 pub use shield::{BrakeBias, Shield, ShieldContext, ShieldSet, SpeedCap, StandardShields, SteeringGuard};
+pub use state::{Pending, RailState};

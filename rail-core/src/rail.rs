@@ -3,31 +3,16 @@
 use crate::action::{sat1, Action};
 use crate::audit::{AuditRecord, Flags};
 use crate::authority::{rate_limit, Ema};
-use crate::bandit::{BanditConfig, BanditState};
+use crate::bandit::BanditConfig;
 use crate::config::{ConfigError, RailConfig};
 use crate::cue::ood::OodModel;
-use crate::inputs::StepInput;
+use crate::inputs::{CueInputs, StepInput};
 use crate::irs::noisy_or;
+use crate::rng::Pcg32;
 use crate::shield::{ShieldContext, ShieldSet, StandardShields};
 use core::mem::MaybeUninit;
-use heapless::Deque;
 
-/// Default capacity of the pending-decision ring (bounds the feedback horizon).
-pub const DEFAULT_RING: usize = 64;
-
-/// One engaged decision waiting for its delayed feedback.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct Pending {
-    /// Tick the decision was taken at.
-    pub tick: u32,
-    /// The arm chosen.
-    pub arm: u8,
-    /// The context `c_t` it was chosen in.
-    pub context: [f32; 3],
-    /// Effort `|a~_t - a_t|`.
-    pub effort: f32,
-}
+pub use crate::state::{Pending, RailState, DEFAULT_RING};
 
 /// What one [`Rail::step`] returns.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,54 +32,77 @@ pub struct FeedbackReport {
     pub failures: u16,
 }
 
-/// The controller's mutable state, separate from its validated configuration.
-#[derive(Clone, Debug)]
-pub struct RailState<const K: usize = 9, const D: usize = DEFAULT_RING> {
-    tick: u32,
+/// A tick worked out by [`Rail::propose`] but not applied yet: everything
+/// [`Rail::step`] computes except the human override. [`Rail::commit`] applies it.
+///
+/// It holds what the tick writes into the state (the new EMA, authority, the bandit
+/// generator after its draw, the decision to remember) and the audit record of the tick
+/// as it stands without a human, so it is small next to the controller: what a caller
+/// keeps while the human decides, instead of a copy of the whole controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[must_use = "a proposal changes nothing until it is committed"]
+pub struct Proposal<const K: usize = 9> {
+    /// The controller's generation it was made in (see [`Rail::commit`]).
+    generation: u32,
     ema: Ema,
-    alpha: f32,
-    bandit: BanditState<K>,
-    pending: Deque<Pending, D>,
-    takeover: bool,
+    rng: Pcg32,
+    /// `|a~_t - a_t|` of the engaged decision (0 when none was).
+    effort: f32,
+    /// The blended action before the human override and the final saturation.
+    blended: Action,
+    /// The record without a human: `executed` is what runs if no human acts.
+    audit: AuditRecord<K>,
 }
 
-impl<const K: usize, const D: usize> RailState<K, D> {
-    /// The state right after construction: no ticks, no authority, the bandit's prior.
-    fn fresh(bandit: &BanditConfig<K>) -> Self {
-        Self {
-            tick: 0,
-            ema: Ema::new(),
-            alpha: 0.0,
-            bandit: BanditState::new(bandit),
-            pending: Deque::new(),
-            takeover: false,
-        }
+impl<const K: usize> Proposal<K> {
+    /// What is executed if no human acts on this tick.
+    pub fn executed(&self) -> Action {
+        self.audit.executed
     }
 
-    /// Ticks run so far.
+    /// The audit record the tick has if no human acts (a committed human action adds the
+    /// `HUMAN_*` flags and replaces `executed`).
+    pub fn audit(&self) -> &AuditRecord<K> {
+        &self.audit
+    }
+
+    /// The tick this proposal is for (the state's tick plus one).
     pub fn tick(&self) -> u32 {
-        self.tick
+        self.audit.tick
     }
-    /// Current smoothed IRS.
-    pub fn irs_ema(&self) -> f32 {
-        self.ema.value()
-    }
-    /// Authority of the last tick.
-    pub fn alpha(&self) -> f32 {
-        self.alpha
-    }
-    /// The bandit.
-    pub fn bandit(&self) -> &BanditState<K> {
-        &self.bandit
-    }
-    /// Decisions still waiting for feedback, oldest first.
-    pub fn pending(&self) -> impl Iterator<Item = &Pending> {
-        self.pending.iter()
+}
+
+/// Why [`Rail::commit`] refused a proposal: the controller's state changed after the
+/// proposal was made (another commit, a [`Rail::feedback`], a reset, a new episode, a
+/// reconfiguration or a restored state), so applying it would write values computed
+/// from a state that is gone. Nothing was changed; propose again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct StaleProposal {
+    /// The tick the proposal was for.
+    pub proposed_tick: u32,
+    /// The controller's tick when it was refused.
+    pub state_tick: u32,
+}
+
+impl core::fmt::Display for StaleProposal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "stale proposal for tick {}: the controller's state changed since (now at tick {})",
+            self.proposed_tick, self.state_tick
+        )
     }
 }
 
 /// The RAIL safety layer for an `N`-beam LiDAR, `K` arms over shield set `S`, and a
 /// pending-decision ring of capacity `D`.
+///
+/// A tick is [`Rail::step`], or [`Rail::propose`] then [`Rail::commit`] when the
+/// caller must see what would execute before a human decides; then
+/// [`Rail::feedback`]. At the start of each episode of a closed loop call
+/// [`Rail::begin_episode`]: it clears the episode's transients and keeps what the bandit
+/// has learned. [`Rail::reset`] is a full restart (the bandit's prior and seed again).
 ///
 /// ```
 /// use rail_core::{Action, CueInputs, Rail, RailConfig, StepInput};
@@ -113,6 +121,9 @@ pub struct Rail<const N: usize = 72, const K: usize = 9, S: ShieldSet = Standard
     config: RailConfig<N, K>,
     shields: S,
     state: RailState<K, D>,
+    /// Bumped by every change of `state` (and by every reconfiguration), so a proposal
+    /// made before a change is recognised as stale. Not part of the state's data.
+    generation: u32,
 }
 
 impl<const N: usize, const K: usize, const D: usize> Rail<N, K, StandardShields, D> {
@@ -170,6 +181,7 @@ impl<const N: usize, const D: usize> Rail<N, 9, StandardShields, D> {
             config: RailConfig::default_with_ood(OodModel::zeroed()),
             shields,
             state: RailState::fresh(&bandit),
+            generation: 0,
         });
         rail.config.ood.set_placeholder();
         Ok(rail)
@@ -183,7 +195,7 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     pub fn with_shields(config: RailConfig<N, K>, shields: S) -> Result<Self, ConfigError> {
         config.validate(shields.len(), D)?;
         let state = RailState::fresh(&config.bandit);
-        Ok(Self { config, shields, state })
+        Ok(Self { config, shields, state, generation: 0 })
     }
 
     /// The validated configuration.
@@ -243,6 +255,8 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         &mut self,
         edit: impl FnOnce(&mut RailConfig<N, K>, &mut S) -> Result<(), ConfigError>,
     ) -> Result<(), ConfigError> {
+        // Even a failed edit may have changed the OOD model a proposal was made with.
+        self.generation = self.generation.wrapping_add(1);
         let c = &self.config;
         let saved = (c.weights, c.authority, c.ema_beta, c.alpha_rate, c.curvature, c.ttc, c.bandit);
         let result =
@@ -257,12 +271,40 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         result
     }
 
-    /// Back to the state right after construction (same seed, same prior).
+    /// Back to the state right after construction (same seed, same prior): a full
+    /// restart that forgets what the bandit learned. Between episodes of a closed loop
+    /// call [`Rail::begin_episode`] instead.
     pub fn reset(&mut self) {
         self.state = RailState::fresh(&self.config.bandit);
+        self.generation = self.generation.wrapping_add(1);
     }
 
-    /// Run one control tick.
+    /// Start a new episode; the one way a closed loop (training, evaluation, the
+    /// vehicle after a stop) should begin each episode.
+    ///
+    /// Clears the episode's transients: the smoothed IRS (the next tick primes it
+    /// afresh), the authority (back to 0, ramping up at the rate limit), the takeover
+    /// latch, and the pending decisions. Keeps what carries across episodes: the bandit's
+    /// parameters, temperature, update count and generator, so it goes on learning, and
+    /// the tick counter, so audit ticks stay unique over the controller's life.
+    ///
+    /// The pending decisions are dropped unscored, since their horizon reaches into an
+    /// episode that has ended, and the number dropped is returned. A caller that knows
+    /// how they ended scores them first: for example [`Rail::feedback`]`(true)` after a
+    /// crash or a takeover at the end of the episode.
+    pub fn begin_episode(&mut self) -> u16 {
+        let st = &mut self.state;
+        let dropped = u16::try_from(st.pending.len()).unwrap_or(u16::MAX);
+        st.pending.clear();
+        st.ema = Ema::new();
+        st.alpha = 0.0;
+        st.takeover = false;
+        self.generation = self.generation.wrapping_add(1);
+        dropped
+    }
+
+    /// Run one control tick: [`Rail::propose`] then [`Rail::commit`] with the input's
+    /// human action, in one call.
     ///
     /// Fault rules, in order:
     /// 1. each cue whose inputs are non-finite or out of range reads maximal risk
@@ -276,11 +318,42 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     ///    one is saturated (`HUMAN_OUT_OF_RANGE`);
     /// 4. the executed action is always finite and inside `[-1, 1]^2`.
     pub fn step(&mut self, input: &StepInput<N>) -> StepOutput<K> {
+        let proposal = self.work_out(&input.cues, input.action);
+        // Fresh by construction: nothing ran between the two.
+        self.apply(proposal, input.human)
+    }
+
+    /// The first half of a tick: everything [`Rail::step`] computes from the cues and
+    /// the policy's action `action` (fault rules 1, 2 and 4), without changing the
+    /// controller. [`Proposal::executed`] is what runs if no human acts; hand the
+    /// proposal and the human's decision to [`Rail::commit`].
+    ///
+    /// ```
+    /// use rail_core::{Action, CueInputs, Rail, RailConfig, StepInput};
+    ///
+    /// let mut rail: Rail = Rail::new(RailConfig::default()).unwrap();
+    /// let mut twin = rail.clone();
+    /// let cues = CueInputs::clear(10.0);
+    /// let proposal = rail.propose(&cues, Action::new(0.1, 0.2));
+    /// // The human sees `proposal.executed()` and decides to brake.
+    /// let human = Some(Action::new(0.0, -1.0));
+    /// let out = rail.commit(proposal, human).unwrap();
+    /// assert_eq!(out, twin.step(&StepInput { cues, action: Action::new(0.1, 0.2), human }));
+    /// // A proposal is for one state: once committed, it is stale.
+    /// assert!(rail.commit(proposal, None).is_err());
+    /// ```
+    pub fn propose(&self, cues: &CueInputs<N>, action: Action) -> Proposal<K> {
+        self.work_out(cues, action)
+    }
+
+    /// The body of [`Rail::propose`], inlined into [`Rail::step`] so the one-call tick
+    /// keeps the proposal in registers rather than returning it through memory.
+    #[inline(always)]
+    fn work_out(&self, cues_in: &CueInputs<N>, action: Action) -> Proposal<K> {
         let cfg = &self.config;
-        let st = &mut self.state;
-        st.tick = st.tick.wrapping_add(1);
+        let st = &self.state;
+        let tick = st.tick.wrapping_add(1);
         let mut flags = Flags::EMPTY;
-        let cues_in = &input.cues;
 
         // Cues.
         let curv = cfg.curvature.evaluate(cues_in.kappa_plan, cues_in.yaw_rate, cues_in.speed);
@@ -294,16 +367,16 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
 
         // IRS -> EMA -> authority -> rate limit.
         let irs = noisy_or(&cfg.weights, &c);
-        let ema = st.ema.update(irs.value, cfg.ema_beta);
+        let mut ema_next = st.ema;
+        let ema = ema_next.update(irs.value, cfg.ema_beta);
         flags.set_if(Flags::ABOVE_THRESHOLD, ema > cfg.authority.tau);
         let target = cfg.authority.alpha(ema);
         let limited = rate_limit(st.alpha, target, cfg.alpha_rate);
         flags.set_if(Flags::RATE_LIMITED, limited != target);
         let alpha = crate::math::unit(limited, 1.0);
-        st.alpha = alpha;
 
         // Policy action.
-        let a_in = input.action;
+        let a_in = action;
         let a_finite = a_in.is_finite();
         flags.set_if(Flags::ACTION_NON_FINITE, !a_finite);
         flags.set_if(Flags::ACTION_OUT_OF_RANGE, a_finite && !a_in.is_valid());
@@ -312,9 +385,10 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         // Shield selection, only when it matters.
         // The scores go in the audit every tick; an engaged tick has them from the draw.
         let mut scores = [0.0f32; K];
+        let mut rng = *st.bandit.rng();
         let engage = alpha > 0.0 || !a_finite;
         let (arm, arm_probability, a_shield) = if engage {
-            let sel = st.bandit.select(&c, &mut scores);
+            let sel = st.bandit.select_with(&mut rng, &c, &mut scores);
             let ctx = ShieldContext::from_inputs(cues_in, cfg.curvature.speed_max);
             let a_tilde = self.apply_arm(sel.arm, a, &ctx);
             (Some(sel.arm), sel.probability, a_tilde)
@@ -323,45 +397,20 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
             (None, 0.0, a)
         };
         flags.set_if(Flags::SHIELD_ACTIVE, arm.is_some());
+        let effort = if arm.is_some() { a_shield.distance(&a) } else { 0.0 };
+        // The decision goes into a full ring at commit: the oldest one will be dropped.
+        flags.set_if(Flags::FEEDBACK_OVERFLOW, arm.is_some() && st.pending.is_full());
 
         // Blend. alpha = 0 returns `a` itself: bit-for-bit minimal interference.
         let base = if a_finite { a } else { a_shield };
-        let mut u = if alpha == 0.0 {
+        let blended = if alpha == 0.0 {
             base
         } else {
             Action::new(blend(base.steer, a_shield.steer, alpha), blend(base.accel, a_shield.accel, alpha))
         };
 
-        // Human override.
-        let mut takeover = false;
-        if let Some(h) = input.human {
-            takeover = true;
-            flags.insert(Flags::HUMAN_OVERRIDE);
-            flags.set_if(Flags::HUMAN_NON_FINITE, !h.is_finite());
-            flags.set_if(Flags::HUMAN_OUT_OF_RANGE, h.is_finite() && !h.is_valid());
-            let pick = |x: f32, fallback: f32| if x.is_finite() { sat1(x) } else { fallback };
-            u = Action::new(pick(h.steer, u.steer), pick(h.accel, u.accel));
-        }
-        let executed = u.saturate();
-
-        // Delayed feedback bookkeeping: a takeover fails every pending decision.
-        let st = &mut self.state;
-        if takeover {
-            st.takeover = true;
-        }
-        if let Some(k) = arm {
-            let p = Pending { tick: st.tick, arm: k, context: c, effort: a_shield.distance(&a) };
-            if let Err(p) = st.pending.push_back(p) {
-                // Full: the oldest decision can no longer be scored honestly; drop it
-                // and say so rather than inventing an outcome.
-                let _ = st.pending.pop_front();
-                let _ = st.pending.push_back(p);
-                flags.insert(Flags::FEEDBACK_OVERFLOW);
-            }
-        }
-
         let audit = AuditRecord {
-            tick: st.tick,
+            tick,
             cues: c,
             irs: irs.value,
             irs_ema: ema,
@@ -372,10 +421,64 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
             scores,
             action: a_in,
             shield_action: a_shield,
-            executed,
+            executed: blended.saturate(),
             flags,
         };
-        StepOutput { executed, audit }
+        Proposal { generation: self.generation, ema: ema_next, rng, effort, blended, audit }
+    }
+
+    /// The second half of a tick: apply `human`'s decision to `proposal` (fault rule 3:
+    /// a human action always wins, channel by channel) and write the tick into the
+    /// state. [`Rail::propose`] then `commit` gives exactly what [`Rail::step`] gives.
+    ///
+    /// A proposal is valid for the state it was made from only. If the state changed
+    /// since (another commit, [`Rail::feedback`], [`Rail::reset`],
+    /// [`Rail::begin_episode`], a reconfiguration or a restored state), the proposal is
+    /// refused with [`StaleProposal`] and the controller is left unchanged: propose
+    /// again. So is a proposal whose tick does not follow the controller's, such as
+    /// one made by another controller; one made by an identical copy of this
+    /// controller (a clone in the same state) is accepted, as it is the same tick.
+    pub fn commit(&mut self, proposal: Proposal<K>, human: Option<Action>) -> Result<StepOutput<K>, StaleProposal> {
+        let next = self.state.tick.wrapping_add(1);
+        if proposal.generation != self.generation || proposal.audit.tick != next {
+            return Err(StaleProposal { proposed_tick: proposal.audit.tick, state_tick: self.state.tick });
+        }
+        Ok(self.apply(proposal, human))
+    }
+
+    /// [`Rail::commit`] of a proposal known to be fresh.
+    #[inline(always)]
+    fn apply(&mut self, proposal: Proposal<K>, human: Option<Action>) -> StepOutput<K> {
+        let Proposal { ema, rng, effort, blended, mut audit, .. } = proposal;
+        let st = &mut self.state;
+
+        // Human override.
+        if let Some(h) = human {
+            let flags = &mut audit.flags;
+            flags.insert(Flags::HUMAN_OVERRIDE);
+            flags.set_if(Flags::HUMAN_NON_FINITE, !h.is_finite());
+            flags.set_if(Flags::HUMAN_OUT_OF_RANGE, h.is_finite() && !h.is_valid());
+            let pick = |x: f32, fallback: f32| if x.is_finite() { sat1(x) } else { fallback };
+            audit.executed = Action::new(pick(h.steer, blended.steer), pick(h.accel, blended.accel)).saturate();
+            // Delayed feedback: a takeover fails every pending decision.
+            st.takeover = true;
+        }
+
+        st.tick = audit.tick;
+        st.ema = ema;
+        st.alpha = audit.alpha;
+        st.bandit.set_rng(rng);
+        if let Some(k) = audit.arm {
+            let p = Pending { tick: audit.tick, arm: k, context: audit.cues, effort };
+            if let Err(p) = st.pending.push_back(p) {
+                // Full: the oldest decision can no longer be scored honestly; drop it
+                // (the proposal flagged `FEEDBACK_OVERFLOW`) rather than invent an outcome.
+                let _ = st.pending.pop_front();
+                let _ = st.pending.push_back(p);
+            }
+        }
+        self.generation = self.generation.wrapping_add(1);
+        StepOutput { executed: audit.executed, audit }
     }
 
     /// Close the tick for the bandit: call once after every [`Rail::step`], with
@@ -389,6 +492,7 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
     pub fn feedback(&mut self, takeover: bool) -> FeedbackReport {
         let cfg = &self.config.bandit;
         let st = &mut self.state;
+        self.generation = self.generation.wrapping_add(1);
         let failed = takeover || st.takeover;
         st.takeover = false;
         let mut report = FeedbackReport::default();
