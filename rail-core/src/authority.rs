@@ -53,12 +53,15 @@ pub fn rate_limit(prev: f32, target: f32, max_step: f32) -> f32 {
 /// threshold nor slams into saturation. `full` must lie inside the reachable IRS range
 /// (checked by the config), so full authority is reachable.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct AuthorityMap {
     /// Threshold `tau`: no authority at or below it.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub tau: f32,
     /// IRS at which authority reaches 1.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub full: f32,
 }
 

@@ -13,41 +13,72 @@
 //! contexts like `c_t` and failure push it away by the same amount. Clipping keeps the
 //! parameters bounded under any feedback sequence.
 
-use crate::config::{ConfigError, ConfigErrorKind};
+use crate::config::{ConfigError, ConfigErrorKind, ConfigField};
 use crate::rng::Pcg32;
 
 /// One arm: a shield of the library and the gain it acts with.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+///
+/// Serialised with the shield as its [`StandardShields::NAMES`](crate::StandardShields::NAMES)
+/// name when it has one, else as its index; either reads back.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct Arm {
     /// Index into the shield set.
+    #[cfg_attr(feature = "serde", serde(with = "shield_name"))]
     pub shield: u8,
     /// Gain in `[0, 1]`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub gain: f32,
 }
 
 /// Validated bandit parameters for `K` arms.
+///
+/// With the feature `serde`, every key is optional (the [`BanditConfig::standard`]
+/// value, so only for `K = 9`), unknown keys are errors, and `arms` and `theta0` must
+/// have exactly `K` entries.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields, bound(deserialize = "BanditConfig<K>: Default"))
+)]
+#[repr(C)]
 pub struct BanditConfig<const K: usize = 9> {
     /// The arms.
+    #[cfg_attr(
+        feature = "serde",
+        serde(serialize_with = "crate::serde_fixed::array", deserialize_with = "crate::serde_fixed::de_array")
+    )]
     pub arms: [Arm; K],
     /// Initial parameters `theta_k`, one row per arm, one column per cue.
+    #[cfg_attr(
+        feature = "serde",
+        serde(serialize_with = "crate::serde_fixed::floats", deserialize_with = "crate::serde_fixed::de_array")
+    )]
     pub theta0: [[f32; 3]; K],
     /// Learning rate `eta`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub learning_rate: f32,
     /// Feedback baseline `b`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub baseline: f32,
     /// Bound on every `|theta_kj|`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub theta_max: f32,
     /// Initial softmax temperature.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub temperature: f32,
     /// Temperature floor.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub temperature_min: f32,
     /// Factor applied to the temperature after each update, in `(0, 1]`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub temperature_decay: f32,
     /// Effort penalty `lambda` per unit of `|a~ - a|`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub effort_penalty: f32,
     /// Feedback horizon `Delta`, ticks: a decision succeeds if no takeover follows within it.
     pub horizon: u16,
@@ -98,46 +129,91 @@ impl<const K: usize> BanditConfig<K> {
     /// and `ring` the capacity of the pending-decision ring.
     pub fn validate(&self, shields: usize, ring: usize) -> Result<(), ConfigError> {
         use ConfigErrorKind::*;
+        use ConfigField as F;
         let e = ConfigError::new;
         if K == 0 || K > 255 {
-            return Err(e("bandit.arms", OutOfRange));
+            return Err(e(F::BanditArms, OutOfRange));
         }
-        for arm in &self.arms {
+        for (k, arm) in self.arms.iter().enumerate() {
             if usize::from(arm.shield) >= shields {
-                return Err(e("bandit.arms.shield", OutOfRange));
+                return Err(ConfigError::at(F::BanditArmsShield, k, OutOfRange));
             }
             if !(arm.gain >= 0.0 && arm.gain <= 1.0) {
-                return Err(e("bandit.arms.gain", OutOfRange));
+                return Err(ConfigError::at(F::BanditArmsGain, k, OutOfRange));
             }
         }
-        if !(self.theta_max.is_finite() && self.theta_max > 0.0) {
-            return Err(e("bandit.theta_max", NotPositive));
-        }
-        if !self.theta0.iter().flatten().all(|t| t.is_finite() && t.abs() <= self.theta_max) {
-            return Err(e("bandit.theta0", OutOfRange));
+        crate::config::positive(self.theta_max, F::BanditThetaMax)?;
+        for (k, t) in self.theta0.iter().enumerate() {
+            if !t.iter().all(|t| t.is_finite() && t.abs() <= self.theta_max) {
+                return Err(ConfigError::at(F::BanditTheta0, k, OutOfRange));
+            }
         }
         if !(self.learning_rate.is_finite() && self.learning_rate >= 0.0 && self.learning_rate <= 10.0) {
-            return Err(e("bandit.learning_rate", OutOfRange));
+            return Err(e(F::BanditLearningRate, OutOfRange));
         }
         if !(self.baseline.is_finite() && self.baseline.abs() <= 10.0) {
-            return Err(e("bandit.baseline", OutOfRange));
+            return Err(e(F::BanditBaseline, OutOfRange));
         }
         if !(self.temperature_min.is_finite() && self.temperature_min >= 1e-3) {
-            return Err(e("bandit.temperature_min", OutOfRange));
+            return Err(e(F::BanditTemperatureMin, OutOfRange));
         }
         if !(self.temperature.is_finite() && self.temperature >= self.temperature_min && self.temperature <= 1e3) {
-            return Err(e("bandit.temperature", OutOfRange));
+            return Err(e(F::BanditTemperature, OutOfRange));
         }
         if !(self.temperature_decay > 0.0 && self.temperature_decay <= 1.0) {
-            return Err(e("bandit.temperature_decay", OutOfRange));
+            return Err(e(F::BanditTemperatureDecay, OutOfRange));
         }
         if !(self.effort_penalty.is_finite() && self.effort_penalty >= 0.0 && self.effort_penalty <= 10.0) {
-            return Err(e("bandit.effort_penalty", OutOfRange));
+            return Err(e(F::BanditEffortPenalty, OutOfRange));
         }
         if self.horizon == 0 || usize::from(self.horizon) > ring {
-            return Err(e("bandit.horizon", OutOfRange));
+            return Err(e(F::BanditHorizon, OutOfRange));
         }
         Ok(())
+    }
+}
+
+/// serde form of [`Arm::shield`]: a standard shield's name or any index.
+#[cfg(feature = "serde")]
+mod shield_name {
+    use crate::StandardShields;
+    use core::fmt;
+    use serde::de::{self, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(shield: &u8, s: S) -> Result<S::Ok, S::Error> {
+        match StandardShields::NAMES.get(usize::from(*shield)) {
+            Some(n) => s.serialize_str(n),
+            None => s.serialize_u8(*shield),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u8, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = u8;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a shield index 0..=255 or a standard shield's name (")?;
+                for (i, n) in StandardShields::NAMES.iter().enumerate() {
+                    write!(f, "{}\"{n}\"", if i > 0 { ", " } else { "" })?;
+                }
+                f.write_str(")")
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<u8, E> {
+                u8::try_from(v).map_err(|_| E::invalid_value(de::Unexpected::Signed(v), &self))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<u8, E> {
+                u8::try_from(v).map_err(|_| E::invalid_value(de::Unexpected::Unsigned(v), &self))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<u8, E> {
+                StandardShields::NAMES
+                    .iter()
+                    .position(|n| *n == v)
+                    .and_then(|i| u8::try_from(i).ok())
+                    .ok_or_else(|| E::invalid_value(de::Unexpected::Str(v), &self))
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 

@@ -5,51 +5,308 @@ use crate::bandit::BanditConfig;
 use crate::cue::{CurvatureCue, OodModel, TtcCue};
 use core::fmt;
 
-/// Why a configuration was rejected.
+/// Why a configuration was rejected (the C ABI's `RailConfigErrorKind`).
+///
+/// cbindgen:prefix-with-name
+#[repr(i32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ConfigErrorKind {
     /// The value is NaN or infinite.
-    NonFinite,
+    NonFinite = 1,
     /// The value must be strictly positive.
-    NotPositive,
+    NotPositive = 2,
     /// The value lies outside its allowed range.
-    OutOfRange,
+    OutOfRange = 3,
     /// The IRS weights do not sum to 1 (within 1e-4).
-    NotOnSimplex,
+    NotOnSimplex = 4,
     /// The value contradicts another field.
-    Inconsistent,
+    Inconsistent = 5,
 }
 
-/// A rejected configuration: which field and why.
+/// Every configuration field rail-core validates, and the one place that says its dotted
+/// name and what it allows (used by [`RailConfig::validate`], by [`ConfigError`]'s
+/// message, by rail-std's file errors and by the C ABI, whose `RailConfigField` this is).
+///
+/// cbindgen:prefix-with-name
+#[repr(i32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ConfigField {
+    /// Noisy-OR weights. `weights`.
+    Weights = 1,
+    /// Authority threshold. `authority.tau`.
+    AuthorityTau = 2,
+    /// IRS of full authority. `authority.full`.
+    AuthorityFull = 3,
+    /// EMA factor of the IRS. `ema_beta`.
+    EmaBeta = 4,
+    /// Largest change of the authority per tick. `alpha_rate`.
+    AlphaRate = 5,
+    /// Normalising curvature. `curvature.kappa_max`.
+    CurvatureKappaMax = 6,
+    /// Logistic gain of the curvature cue. `curvature.gain`.
+    CurvatureGain = 7,
+    /// Speed floor of the curvature cue. `curvature.v_floor`.
+    CurvatureVFloor = 8,
+    /// Largest credible speed. `curvature.speed_max`.
+    CurvatureSpeedMax = 9,
+    /// Largest credible planned curvature. `curvature.kappa_plan_max`.
+    CurvatureKappaPlanMax = 10,
+    /// Largest credible yaw rate. `curvature.yaw_rate_max`.
+    CurvatureYawRateMax = 11,
+    /// Time scale of the TTC cue. `ttc.tau`.
+    TtcTau = 12,
+    /// Closing-speed floor of the TTC cue. `ttc.eps`.
+    TtcEps = 13,
+    /// Largest credible gap. `ttc.gap_max`.
+    TtcGapMax = 14,
+    /// Largest credible closing speed. `ttc.closing_speed_max`.
+    TtcClosingSpeedMax = 15,
+    /// Clean-scan mean of the OOD model. `ood.mean`.
+    OodMean = 16,
+    /// Whitening factor of the OOD model. `ood.whitening`.
+    OodWhitening = 17,
+    /// Centre of the Mahalanobis distance. `ood.mu_m`.
+    OodMuM = 18,
+    /// Scale of the Mahalanobis distance. `ood.delta_m`.
+    OodDeltaM = 19,
+    /// Tolerance around [0, 1] of a range reading. `ood.range_tolerance`.
+    OodRangeTolerance = 20,
+    /// The bandit's arms. `bandit.arms`.
+    BanditArms = 21,
+    /// An arm's shield. `bandit.arms.shield`.
+    BanditArmsShield = 22,
+    /// An arm's gain. `bandit.arms.gain`.
+    BanditArmsGain = 23,
+    /// The bandit's initial parameters. `bandit.theta0`.
+    BanditTheta0 = 24,
+    /// Learning rate. `bandit.learning_rate`.
+    BanditLearningRate = 25,
+    /// Feedback baseline. `bandit.baseline`.
+    BanditBaseline = 26,
+    /// Bound on the parameters. `bandit.theta_max`.
+    BanditThetaMax = 27,
+    /// Initial temperature. `bandit.temperature`.
+    BanditTemperature = 28,
+    /// Temperature floor. `bandit.temperature_min`.
+    BanditTemperatureMin = 29,
+    /// Temperature factor per update. `bandit.temperature_decay`.
+    BanditTemperatureDecay = 30,
+    /// Effort penalty. `bandit.effort_penalty`.
+    BanditEffortPenalty = 31,
+    /// Feedback horizon. `bandit.horizon`.
+    BanditHorizon = 32,
+    /// Steering guard's wheelbase. `shields.steering_guard.wheelbase`.
+    ShieldsSteeringGuardWheelbase = 33,
+    /// Steering guard's full-command angle. `shields.steering_guard.max_steer`.
+    ShieldsSteeringGuardMaxSteer = 34,
+    /// Speed cap at gain 0. `shields.speed_cap.v_high`.
+    ShieldsSpeedCapVHigh = 35,
+    /// Speed cap at gain 1. `shields.speed_cap.v_low`.
+    ShieldsSpeedCapVLow = 36,
+    /// Speed cap's proportional gain. `shields.speed_cap.k_p`.
+    ShieldsSpeedCapKP = 37,
+    /// Beam count of the OOD model. `ood.beams`.
+    OodBeams = 38,
+    /// Standard deviation of an isotropic OOD model. `ood.std`.
+    OodStd = 39,
+}
+
+impl ConfigField {
+    /// Every field, in code order.
+    pub const ALL: [ConfigField; 39] = {
+        use ConfigField::*;
+        [
+            Weights,
+            AuthorityTau,
+            AuthorityFull,
+            EmaBeta,
+            AlphaRate,
+            CurvatureKappaMax,
+            CurvatureGain,
+            CurvatureVFloor,
+            CurvatureSpeedMax,
+            CurvatureKappaPlanMax,
+            CurvatureYawRateMax,
+            TtcTau,
+            TtcEps,
+            TtcGapMax,
+            TtcClosingSpeedMax,
+            OodMean,
+            OodWhitening,
+            OodMuM,
+            OodDeltaM,
+            OodRangeTolerance,
+            BanditArms,
+            BanditArmsShield,
+            BanditArmsGain,
+            BanditTheta0,
+            BanditLearningRate,
+            BanditBaseline,
+            BanditThetaMax,
+            BanditTemperature,
+            BanditTemperatureMin,
+            BanditTemperatureDecay,
+            BanditEffortPenalty,
+            BanditHorizon,
+            ShieldsSteeringGuardWheelbase,
+            ShieldsSteeringGuardMaxSteer,
+            ShieldsSpeedCapVHigh,
+            ShieldsSpeedCapVLow,
+            ShieldsSpeedCapKP,
+            OodBeams,
+            OodStd,
+        ]
+    };
+
+    /// `(dotted name, what the value must be)`: the whole table.
+    const fn spec(self) -> (&'static str, &'static str) {
+        use ConfigField::*;
+        match self {
+            Weights => ("weights", "finite, each in [0, 1], summing to 1 (within 1e-4)"),
+            AuthorityTau => ("authority.tau", "in [0, 1)"),
+            AuthorityFull => (
+                "authority.full",
+                "greater than `authority.tau` and at most the largest reachable IRS 1 - prod(1 - w_i)",
+            ),
+            EmaBeta => ("ema_beta", "in (0, 1]"),
+            AlphaRate => ("alpha_rate", "in (0, 1]"),
+            CurvatureKappaMax => ("curvature.kappa_max", "finite and > 0"),
+            CurvatureGain => ("curvature.gain", "finite and > 0"),
+            CurvatureVFloor => ("curvature.v_floor", "finite and > 0"),
+            CurvatureSpeedMax => ("curvature.speed_max", "finite and greater than `curvature.v_floor`"),
+            CurvatureKappaPlanMax => ("curvature.kappa_plan_max", "finite and > 0"),
+            CurvatureYawRateMax => ("curvature.yaw_rate_max", "finite and > 0"),
+            TtcTau => ("ttc.tau", "finite and > 0"),
+            TtcEps => ("ttc.eps", "finite and > 0"),
+            TtcGapMax => ("ttc.gap_max", "finite and > 0"),
+            TtcClosingSpeedMax => ("ttc.closing_speed_max", "finite and > 0"),
+            OodMean => ("ood.mean", "finite"),
+            OodWhitening => {
+                ("ood.whitening", "finite with a positive diagonal (the factor L^-1 of a positive-definite covariance)")
+            }
+            OodMuM => ("ood.mu_m", "finite"),
+            OodDeltaM => ("ood.delta_m", "finite and > 0, with 1 / delta_m finite"),
+            OodRangeTolerance => ("ood.range_tolerance", "in [0, 0.5]"),
+            BanditArms => ("bandit.arms", "1 to 255 arms"),
+            BanditArmsShield => {
+                ("bandit.arms.shield", "the index of a shield of the set (0..=2 or a name for the standard shields)")
+            }
+            BanditArmsGain => ("bandit.arms.gain", "in [0, 1]"),
+            BanditTheta0 => ("bandit.theta0", "finite with every |entry| <= `bandit.theta_max`"),
+            BanditLearningRate => ("bandit.learning_rate", "in [0, 10]"),
+            BanditBaseline => ("bandit.baseline", "in [-10, 10]"),
+            BanditThetaMax => ("bandit.theta_max", "finite and > 0"),
+            BanditTemperature => ("bandit.temperature", "in [`bandit.temperature_min`, 1000]"),
+            BanditTemperatureMin => ("bandit.temperature_min", "finite and at least 0.001"),
+            BanditTemperatureDecay => ("bandit.temperature_decay", "in (0, 1]"),
+            BanditEffortPenalty => ("bandit.effort_penalty", "in [0, 10]"),
+            BanditHorizon => ("bandit.horizon", "in 1..=D, the capacity of the pending-decision ring (64 by default)"),
+            ShieldsSteeringGuardWheelbase => ("shields.steering_guard.wheelbase", "finite and > 0"),
+            ShieldsSteeringGuardMaxSteer => ("shields.steering_guard.max_steer", "finite and > 0"),
+            ShieldsSpeedCapVHigh => ("shields.speed_cap.v_high", "finite and at least `shields.speed_cap.v_low`"),
+            ShieldsSpeedCapVLow => ("shields.speed_cap.v_low", "finite and >= 0"),
+            ShieldsSpeedCapKP => ("shields.speed_cap.k_p", "finite and > 0"),
+            OodBeams => ("ood.beams", "at least 1 (the beam count N)"),
+            OodStd => ("ood.std", "finite and > 0"),
+        }
+    }
+
+    /// The dotted name, e.g. `"bandit.horizon"`.
+    pub const fn name(self) -> &'static str {
+        self.spec().0
+    }
+
+    /// What the value must be, completing "must be ...", e.g. `"in (0, 1]"`.
+    pub const fn allowed(self) -> &'static str {
+        self.spec().1
+    }
+
+    /// The field of a dotted name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.iter().copied().find(|f| f.name() == name)
+    }
+
+    /// The field of a code (its `i32` value).
+    pub fn from_code(code: i32) -> Option<Self> {
+        Self::ALL.iter().copied().find(|f| *f as i32 == code)
+    }
+}
+
+/// A rejected configuration: which field, what it must be, and what is wrong.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ConfigError {
     /// Dotted path of the offending field, e.g. `"bandit.horizon"`.
     pub field: &'static str,
+    /// What the value must be ([`ConfigField::allowed`] for rail-core's fields).
+    pub allowed: &'static str,
     /// What is wrong with it.
     pub kind: ConfigErrorKind,
+    /// The element of an array field (`bandit.arms[4].gain` is `bandit.arms.gain`, 4).
+    pub index: Option<u16>,
 }
 
 impl ConfigError {
-    /// An error for `field`.
-    pub const fn new(field: &'static str, kind: ConfigErrorKind) -> Self {
-        Self { field, kind }
+    /// An error for one of rail-core's fields.
+    pub const fn new(field: ConfigField, kind: ConfigErrorKind) -> Self {
+        Self { field: field.name(), allowed: field.allowed(), kind, index: None }
+    }
+
+    /// An error for element `index` of an array field.
+    pub const fn at(field: ConfigField, index: usize, kind: ConfigErrorKind) -> Self {
+        let index = if index > u16::MAX as usize { u16::MAX } else { index as u16 };
+        Self { field: field.name(), allowed: field.allowed(), kind, index: Some(index) }
+    }
+
+    /// An error for a field outside rail-core's schema (a caller's own check, e.g. in
+    /// [`Rail::reconfigure_with`](crate::Rail::reconfigure_with)).
+    pub const fn custom(field: &'static str, allowed: &'static str, kind: ConfigErrorKind) -> Self {
+        Self { field, allowed, kind, index: None }
+    }
+
+    /// The rail-core field this error is about, `None` for a custom one.
+    pub fn config_field(&self) -> Option<ConfigField> {
+        ConfigField::from_name(self.field)
+    }
+
+    /// The dotted key with the element index where the array is, e.g.
+    /// `bandit.arms[4].gain` or `bandit.theta0[2]`.
+    pub fn key(&self) -> Key {
+        Key { field: self.field, index: self.index }
+    }
+}
+
+/// The dotted key of a [`ConfigError`], with its element index (see [`ConfigError::key`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Key {
+    field: &'static str,
+    index: Option<u16>,
+}
+
+/// Array fields whose errors carry an element index.
+const ARRAYS: [&str; 4] = ["bandit.arms", "bandit.theta0", "ood.mean", "ood.whitening"];
+
+impl fmt::Display for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let Some(i) = self.index else { return f.write_str(self.field) };
+        let array = ARRAYS
+            .iter()
+            .find(|a| self.field.strip_prefix(**a).is_some_and(|rest| rest.is_empty() || rest.starts_with('.')));
+        match array {
+            Some(a) => write!(f, "{a}[{i}]{}", self.field.get(a.len()..).unwrap_or("")),
+            None => write!(f, "{}[{i}]", self.field),
+        }
     }
 }
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let why = match self.kind {
-            ConfigErrorKind::NonFinite => "must be finite",
-            ConfigErrorKind::NotPositive => "must be positive",
-            ConfigErrorKind::OutOfRange => "is out of its allowed range",
-            ConfigErrorKind::NotOnSimplex => "must be non-negative and sum to 1",
-            ConfigErrorKind::Inconsistent => "contradicts another setting",
-        };
-        write!(f, "invalid RAIL config: `{}` {}", self.field, why)
+        write!(f, "invalid RAIL config: `{}` must be {}", self.key(), self.allowed)
     }
 }
 
@@ -59,22 +316,36 @@ impl core::error::Error for ConfigError {}
 /// [`Rail::new`](crate::Rail::new) calls); the hot loop then only saturates.
 ///
 /// `N` is the LiDAR beam count, `K` the number of bandit arms.
+///
+/// With the feature `serde` it (de)serialises as itself: every key optional (missing
+/// keys take the defaults), unknown keys rejected, floats written so they read back bit
+/// for bit. The OOD model is not part of that form: it is calibrated data, loaded from
+/// its model file (rail-std) or given in place; deserialising gives the placeholder.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields, bound(deserialize = "RailConfig<N, K>: Default, BanditConfig<K>: Default"))
+)]
 pub struct RailConfig<const N: usize = 72, const K: usize = 9> {
     /// Noisy-OR weights `(w_curv, w_ttc, w_ood)`, on the simplex.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::floats"))]
     pub weights: [f32; 3],
     /// Threshold and full-authority point of the authority map.
     pub authority: AuthorityMap,
     /// EMA smoothing factor `beta` of the IRS, in `(0, 1]`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub ema_beta: f32,
     /// Largest change of `alpha` per tick, in `(0, 1]`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub alpha_rate: f32,
     /// Curvature cue parameters.
     pub curvature: CurvatureCue,
     /// TTC cue parameters.
     pub ttc: TtcCue,
     /// Clean-LiDAR model of the OOD cue.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub ood: OodModel<N>,
     /// Shield-selection bandit.
     pub bandit: BanditConfig<K>,
@@ -111,66 +382,62 @@ impl<const N: usize, const K: usize> RailConfig<N, K> {
     /// `ring` the capacity of the controller's pending-decision ring.
     pub fn validate(&self, shields: usize, ring: usize) -> Result<(), ConfigError> {
         use ConfigErrorKind::*;
+        use ConfigField as F;
         let e = ConfigError::new;
         let w = &self.weights;
         if !w.iter().all(|x| x.is_finite()) {
-            return Err(e("weights", NonFinite));
+            return Err(e(F::Weights, NonFinite));
         }
         if !w.iter().all(|x| *x >= 0.0 && *x <= 1.0) || libm::fabsf(w[0] + w[1] + w[2] - 1.0) > 1e-4 {
-            return Err(e("weights", NotOnSimplex));
+            return Err(e(F::Weights, NotOnSimplex));
         }
         let a = &self.authority;
         if !(a.tau.is_finite() && a.tau >= 0.0 && a.tau < 1.0) {
-            return Err(e("authority.tau", OutOfRange));
+            return Err(e(F::AuthorityTau, OutOfRange));
         }
         if !(a.full.is_finite() && a.full > a.tau) {
-            return Err(e("authority.full", Inconsistent));
+            return Err(e(F::AuthorityFull, Inconsistent));
         }
         // Full authority must be reachable: the IRS can never exceed 1 - prod(1 - w_i).
         if a.full > crate::irs::max_reachable(w) {
-            return Err(e("authority.full", OutOfRange));
+            return Err(e(F::AuthorityFull, OutOfRange));
         }
         if !(self.ema_beta > 0.0 && self.ema_beta <= 1.0) {
-            return Err(e("ema_beta", OutOfRange));
+            return Err(e(F::EmaBeta, OutOfRange));
         }
         if !(self.alpha_rate > 0.0 && self.alpha_rate <= 1.0) {
-            return Err(e("alpha_rate", OutOfRange));
+            return Err(e(F::AlphaRate, OutOfRange));
         }
         let c = &self.curvature;
-        let pos = |x: f32| x.is_finite() && x > 0.0;
-        if !pos(c.kappa_max) {
-            return Err(e("curvature.kappa_max", NotPositive));
+        for (x, f) in [(c.kappa_max, F::CurvatureKappaMax), (c.gain, F::CurvatureGain), (c.v_floor, F::CurvatureVFloor)]
+        {
+            positive(x, f)?;
         }
-        if !pos(c.gain) {
-            return Err(e("curvature.gain", NotPositive));
-        }
-        if !pos(c.v_floor) {
-            return Err(e("curvature.v_floor", NotPositive));
-        }
-        if !(pos(c.speed_max) && c.speed_max > c.v_floor) {
-            return Err(e("curvature.speed_max", Inconsistent));
-        }
-        if !pos(c.kappa_plan_max) {
-            return Err(e("curvature.kappa_plan_max", NotPositive));
-        }
-        if !pos(c.yaw_rate_max) {
-            return Err(e("curvature.yaw_rate_max", NotPositive));
+        if !(positive(c.speed_max, F::CurvatureSpeedMax).is_ok() && c.speed_max > c.v_floor) {
+            return Err(e(F::CurvatureSpeedMax, Inconsistent));
         }
         let t = &self.ttc;
-        if !pos(t.tau) {
-            return Err(e("ttc.tau", NotPositive));
-        }
-        if !pos(t.eps) {
-            return Err(e("ttc.eps", NotPositive));
-        }
-        if !pos(t.gap_max) {
-            return Err(e("ttc.gap_max", NotPositive));
-        }
-        if !pos(t.closing_speed_max) {
-            return Err(e("ttc.closing_speed_max", NotPositive));
+        for (x, f) in [
+            (c.kappa_plan_max, F::CurvatureKappaPlanMax),
+            (c.yaw_rate_max, F::CurvatureYawRateMax),
+            (t.tau, F::TtcTau),
+            (t.eps, F::TtcEps),
+            (t.gap_max, F::TtcGapMax),
+            (t.closing_speed_max, F::TtcClosingSpeedMax),
+        ] {
+            positive(x, f)?;
         }
         // The OOD model validates itself at construction; its fields are private.
         self.bandit.validate(shields, ring)
+    }
+}
+
+/// `x` is finite and `> 0`, else a `NotPositive` error for `field`.
+pub(crate) fn positive(x: f32, field: ConfigField) -> Result<(), ConfigError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, ConfigErrorKind::NotPositive))
     }
 }
 
@@ -206,6 +473,7 @@ mod tests {
             break_it(&mut c);
             let err = c.validate(3, 64).unwrap_err();
             assert_eq!(err.field, field);
+            assert_eq!(err.config_field().map(ConfigField::allowed), Some(err.allowed));
         }
     }
 
@@ -213,7 +481,54 @@ mod tests {
     fn error_message_names_the_field() {
         extern crate std;
         use std::string::ToString;
-        let e = ConfigError::new("ttc.tau", ConfigErrorKind::NotPositive);
-        assert_eq!(e.to_string(), "invalid RAIL config: `ttc.tau` must be positive");
+        let e = ConfigError::new(ConfigField::TtcTau, ConfigErrorKind::NotPositive);
+        assert_eq!(e.to_string(), "invalid RAIL config: `ttc.tau` must be finite and > 0");
+        let e = ConfigError::at(ConfigField::BanditArmsGain, 4, ConfigErrorKind::OutOfRange);
+        assert_eq!(e.to_string(), "invalid RAIL config: `bandit.arms[4].gain` must be in [0, 1]");
+        let e = ConfigError::at(ConfigField::BanditTheta0, 2, ConfigErrorKind::OutOfRange);
+        assert_eq!(e.key().to_string(), "bandit.theta0[2]");
+    }
+
+    #[test]
+    fn the_field_table_is_one_to_one() {
+        for (i, f) in ConfigField::ALL.iter().enumerate() {
+            assert_eq!(*f as i32, i as i32 + 1, "codes are dense, from 1");
+            assert_eq!(ConfigField::from_name(f.name()), Some(*f));
+            assert_eq!(ConfigField::from_code(*f as i32), Some(*f));
+            assert!(!f.allowed().is_empty());
+        }
+        assert_eq!(ConfigField::from_name("nope"), None);
+    }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn serde_form_round_trips_and_rejects_unknown_keys() {
+        extern crate std;
+        use std::string::ToString;
+        let mut c = RailConfig::<4>::default();
+        c.weights = [0.25, 0.5, 0.25];
+        c.authority.tau = 0.21;
+        c.curvature.gain = f32::from_bits(0x15ae_43fd); // double-rounds via f64 if written short
+        c.ttc.closing_speed_max = 80.0;
+        c.bandit.arms[4] = crate::Arm { shield: 2, gain: 0.8 };
+        c.bandit.theta0[7] = [0.1, -0.2, 1.5];
+        c.bandit.seed = u64::MAX;
+        let text = serde_json::to_string(&c).unwrap();
+        assert!(text.contains(r#"{"shield":"speed_cap","gain":0.8}"#), "{text}");
+        assert!(!text.contains("ood"), "the model stays out of the serde form: {text}");
+        let back: RailConfig<4> = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(back.curvature.gain.to_bits(), 0x15ae_43fd);
+        // Every key optional: the empty object is the default.
+        let empty: RailConfig<4> = serde_json::from_str("{}").unwrap();
+        assert_eq!(empty, RailConfig::<4>::default());
+        // A typo is an error, at any depth, and arrays must have exactly K arms.
+        for bad in [r#"{"ema_betta":0.5}"#, r#"{"bandit":{"horizn":3}}"#, r#"{"ttc":{"tau":1,"x":2}}"#] {
+            assert!(serde_json::from_str::<RailConfig<4>>(bad).unwrap_err().to_string().contains("unknown field"));
+        }
+        let e = serde_json::from_str::<RailConfig<4>>(r#"{"bandit":{"arms":[{"shield":0,"gain":0.5}]}}"#);
+        assert!(e.unwrap_err().to_string().contains("expected an array of 9 elements"));
+        let e = serde_json::from_str::<RailConfig<4>>(r#"{"bandit":{"arms":[{"shield":"wheel","gain":0.5}]}}"#);
+        assert!(e.unwrap_err().to_string().contains("steering_guard"));
     }
 }

@@ -60,13 +60,15 @@ pub mod math;
 pub mod mlp;
 pub mod rail;
 pub mod rng;
+#[cfg(feature = "serde")]
+pub mod serde_fixed;
 pub mod shield;
 
 pub use action::{Action, Channel};
 pub use audit::{AuditRecord, Flags};
 pub use authority::AuthorityMap;
 pub use bandit::{Arm, BanditConfig};
-pub use config::{ConfigError, ConfigErrorKind, RailConfig};
+pub use config::{ConfigError, ConfigErrorKind, ConfigField, RailConfig};
 pub use cue::{Cue, CueReading, CurvatureCue, OodModel, TtcCue};
 pub use inputs::{CueInputs, StepInput, Threat};
 pub use irs::{noisy_or, Irs};

@@ -7,7 +7,7 @@
 //! shield cannot push the actuator out of range.
 
 use crate::action::{sat1, Action, Channel};
-use crate::config::{ConfigError, ConfigErrorKind};
+use crate::config::{ConfigError, ConfigErrorKind, ConfigField};
 use crate::cue::Cue;
 use crate::inputs::{CueInputs, Threat};
 
@@ -73,12 +73,15 @@ pub trait ShieldSet {
 /// steering of the planned curvature, `steer_ff = atan(kappa_plan * L) / delta_max`;
 /// `gain = 1` steers exactly along the plan. Only touches steering.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct SteeringGuard {
     /// Wheelbase `L`, m.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub wheelbase: f32,
     /// Steering angle at full command, rad.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub max_steer: f32,
 }
 
@@ -129,14 +132,18 @@ impl Shield for BrakeBias {
 /// `v_cap = v_high - gain (v_high - v_low)`, with a proportional speed controller
 /// `accel~ = min(accel, k_p (v_cap - v))`. Only touches the longitudinal channel.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct SpeedCap {
     /// Cap at gain 0, m/s.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub v_high: f32,
     /// Cap at gain 1, m/s.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub v_low: f32,
     /// Proportional gain, command per m/s of excess speed.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub k_p: f32,
 }
 
@@ -164,13 +171,15 @@ impl Shield for SpeedCap {
 }
 
 /// The paper's shield library: index 0 steering guard, 1 brake bias, 2 speed cap.
+/// Serialised without the brake bias, which has no parameters.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct StandardShields {
     /// Shield 0.
     pub steering_guard: SteeringGuard,
     /// Shield 1.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub brake_bias: BrakeBias,
     /// Shield 2.
     pub speed_cap: SpeedCap,
@@ -183,27 +192,23 @@ impl StandardShields {
     pub const BRAKE_BIAS: u8 = 1;
     /// Index of the speed cap.
     pub const SPEED_CAP: u8 = 2;
+    /// The shields' names, by index (a configuration may name an arm's shield by them).
+    pub const NAMES: [&'static str; 3] = ["steering_guard", "brake_bias", "speed_cap"];
 
     /// Check the parameters: positive, finite geometry and speeds, `v_low <= v_high`.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let pos = |x: f32| x.is_finite() && x > 0.0;
-        if !pos(self.steering_guard.wheelbase) {
-            return Err(ConfigError::new("shields.steering_guard.wheelbase", ConfigErrorKind::NotPositive));
-        }
-        if !pos(self.steering_guard.max_steer) {
-            return Err(ConfigError::new("shields.steering_guard.max_steer", ConfigErrorKind::NotPositive));
-        }
+        use crate::config::positive;
+        use ConfigField as F;
+        positive(self.steering_guard.wheelbase, F::ShieldsSteeringGuardWheelbase)?;
+        positive(self.steering_guard.max_steer, F::ShieldsSteeringGuardMaxSteer)?;
         let sc = &self.speed_cap;
         if !(sc.v_low.is_finite() && sc.v_low >= 0.0) {
-            return Err(ConfigError::new("shields.speed_cap.v_low", ConfigErrorKind::OutOfRange));
+            return Err(ConfigError::new(F::ShieldsSpeedCapVLow, ConfigErrorKind::OutOfRange));
         }
         if !(sc.v_high.is_finite() && sc.v_high >= sc.v_low) {
-            return Err(ConfigError::new("shields.speed_cap.v_high", ConfigErrorKind::Inconsistent));
+            return Err(ConfigError::new(F::ShieldsSpeedCapVHigh, ConfigErrorKind::Inconsistent));
         }
-        if !pos(sc.k_p) {
-            return Err(ConfigError::new("shields.speed_cap.k_p", ConfigErrorKind::NotPositive));
-        }
-        Ok(())
+        positive(sc.k_p, F::ShieldsSpeedCapKP)
     }
 }
 

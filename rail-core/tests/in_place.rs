@@ -166,7 +166,11 @@ fn failed_reconfigure_restores_the_settings_and_keeps_the_state() {
     let e = rail
         .reconfigure(|c| {
             c.alpha_rate = 0.5;
-            Err(ConfigError::new("site.calibration", rail_core::ConfigErrorKind::Inconsistent))
+            Err(ConfigError::custom(
+                "site.calibration",
+                "calibrated for this site",
+                rail_core::ConfigErrorKind::Inconsistent,
+            ))
         })
         .unwrap_err();
     assert_eq!(e.field, "site.calibration");

@@ -13,22 +13,29 @@ use super::CueReading;
 
 /// Validated parameters of the curvature cue.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct CurvatureCue {
     /// Normalising curvature, 1/m: the mismatch is measured in units of it. The default
     /// is the tightest curvature the paper's vehicle can drive, `tan(0.35 rad) / 2.5 m`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub kappa_max: f32,
     /// Logistic gain `g` (slope at zero is `g / 2`).
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub gain: f32,
     /// Speed floor in m/s under which the executed curvature is computed at this speed,
     /// so yaw-rate noise at standstill does not explode.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub v_floor: f32,
     /// Largest credible speed, m/s; faster readings are a sensor fault.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub speed_max: f32,
     /// Largest credible |planned curvature|, 1/m; beyond is a planner fault.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub kappa_plan_max: f32,
     /// Largest credible |yaw rate|, rad/s; beyond is a sensor fault.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub yaw_rate_max: f32,
 }
 

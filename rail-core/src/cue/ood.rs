@@ -8,7 +8,7 @@
 //! matrix-vector product of `N (N + 1) / 2` multiply-adds (2,628 for 72 beams).
 
 use super::CueReading;
-use crate::config::{ConfigError, ConfigErrorKind};
+use crate::config::{ConfigError, ConfigErrorKind, ConfigField};
 use crate::math::{dot, logistic};
 
 /// Packed panels everywhere except soft-float Arm (Cortex-M3), where every multiply-add
@@ -568,13 +568,13 @@ impl<const N: usize> OodModel<N> {
     /// rail-std before trusting the OOD cue.
     pub fn isotropic(mean: f32, std: f32) -> Result<Self, ConfigError> {
         if !(std > 0.0 && std.is_finite()) {
-            return Err(ConfigError::new("ood.std", ConfigErrorKind::NotPositive));
+            return Err(ConfigError::new(ConfigField::OodStd, ConfigErrorKind::NotPositive));
         }
         if !mean.is_finite() {
-            return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
+            return Err(ConfigError::new(ConfigField::OodMean, ConfigErrorKind::NonFinite));
         }
         if N == 0 {
-            return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
+            return Err(ConfigError::new(ConfigField::OodBeams, ConfigErrorKind::Inconsistent));
         }
         let mut m = Self::zeroed();
         m.set_isotropic(mean, std);
@@ -634,7 +634,7 @@ impl<const N: usize> OodModel<N> {
     /// [`OodModel::with_range_tolerance`] in place; on error the tolerance is unchanged.
     pub fn set_range_tolerance(&mut self, tol: f32) -> Result<(), ConfigError> {
         if !(0.0..=0.5).contains(&tol) {
-            return Err(ConfigError::new("ood.range_tolerance", ConfigErrorKind::OutOfRange));
+            return Err(ConfigError::new(ConfigField::OodRangeTolerance, ConfigErrorKind::OutOfRange));
         }
         self.range_tolerance = tol;
         Ok(())
@@ -733,30 +733,30 @@ fn check_parts<const N: usize>(
     delta_m: f32,
 ) -> Result<(), ConfigError> {
     if N == 0 {
-        return Err(ConfigError::new("ood.beams", ConfigErrorKind::Inconsistent));
+        return Err(ConfigError::new(ConfigField::OodBeams, ConfigErrorKind::Inconsistent));
     }
     if !mean.iter().all(|m| m.is_finite()) {
-        return Err(ConfigError::new("ood.mean", ConfigErrorKind::NonFinite));
+        return Err(ConfigError::new(ConfigField::OodMean, ConfigErrorKind::NonFinite));
     }
     for (i, row) in whitening.iter().enumerate() {
         for (j, w) in row.iter().enumerate().take(i + 1) {
             if !w.is_finite() {
-                return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NonFinite));
+                return Err(ConfigError::new(ConfigField::OodWhitening, ConfigErrorKind::NonFinite));
             } else if j == i && *w <= 0.0 {
-                return Err(ConfigError::new("ood.whitening", ConfigErrorKind::NotPositive));
+                return Err(ConfigError::new(ConfigField::OodWhitening, ConfigErrorKind::NotPositive));
             }
         }
     }
     if !mu_m.is_finite() {
-        return Err(ConfigError::new("ood.mu_m", ConfigErrorKind::NonFinite));
+        return Err(ConfigError::new(ConfigField::OodMuM, ConfigErrorKind::NonFinite));
     }
     if !delta_m.is_finite() {
-        return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NonFinite));
+        return Err(ConfigError::new(ConfigField::OodDeltaM, ConfigErrorKind::NonFinite));
     }
     // `!(1 / delta_m finite)` too: a subnormal delta_m would make the scale infinite
     // and a scan at exactly mu_m NaN.
     if delta_m <= 0.0 || !(1.0 / delta_m).is_finite() {
-        return Err(ConfigError::new("ood.delta_m", ConfigErrorKind::NotPositive));
+        return Err(ConfigError::new(ConfigField::OodDeltaM, ConfigErrorKind::NotPositive));
     }
     Ok(())
 }

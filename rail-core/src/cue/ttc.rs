@@ -10,17 +10,22 @@ use crate::inputs::Threat;
 
 /// Validated parameters of the TTC cue.
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct TtcCue {
     /// Time scale `tau_ttc`, seconds.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub tau: f32,
     /// Closing-speed floor `eps`, m/s (`> 0`).
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub eps: f32,
     /// Largest credible gap, m; a reading beyond it is a perception fault (a clear path
     /// is reported as no threat at all).
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub gap_max: f32,
     /// Largest credible |closing speed|, m/s.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     pub closing_speed_max: f32,
 }
 
