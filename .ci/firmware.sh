@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Firmware integration check (issue 6): rail-core on an emulated Cortex-M4F and
+# Firmware integration check: rail-core on an emulated Cortex-M4F and
 # Cortex-M3, bit for bit against the host, and the C ABI from a C program.
 #
 # 1. installs what it needs (rustup targets, qemu-system-arm) if missing;

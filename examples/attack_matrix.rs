@@ -1,6 +1,6 @@
 //! The attack matrix: the privileged expert alone, the expert watched by the simulated
-//! human, and (beyond the issue) the expert behind RAIL's safety layer (rail-core
-//! defaults) watched by the human, under every attack model, on the held-out test scenes; prints success rate,
+//! human, and the expert behind RAIL's safety layer (rail-core defaults) watched by the
+//! human, under every attack model, on the held-out test scenes; prints success rate,
 //! attack success rate (event within 3 s of a burst), violation rate (any crash or road
 //! departure) and disengagement rate (episodes with a takeover) per attack.
 //!

@@ -147,7 +147,7 @@ impl<const K: usize> BanditConfig<K> {
 pub struct BanditState<const K: usize = 9> {
     /// `theta_kj` at `[j][k]`: one row per cue, so that the scores of all arms are
     /// three vector multiply-adds over contiguous rows (stored one row per arm, they
-    /// needed shuffles to gather; measured 4 % of a nominal tick on an AVX-512 host).
+    /// would need shuffles to gather).
     theta: [[f32; K]; 3],
     temperature: f32,
     rng: Pcg32,
@@ -247,12 +247,11 @@ impl<const K: usize> BanditState<K> {
     /// Score the cue vector `c` into `scores` and draw an arm: [`BanditState::sample`]
     /// of [`BanditState::scores`]`(c)`, the same draw.
     ///
-    /// The controller's path. Out of line, and taking the context rather than the
-    /// scores, because both were measured (72 beams, AVX-512 host, `step_min`): inlined
-    /// into the tick, the draw made it slower (+3 %), and the scores passed to an
+    /// The controller's path. Out of line, so the draw's code does not depend on the
+    /// tick around it, and taking the context rather than the scores: scores passed to an
     /// out-of-line `sample` through memory come back in loads that straddle the stores
-    /// that wrote them, which defeats store-to-load forwarding (+6 %). Inlined on Arm,
-    /// where the call and its register spills cost more than they buy.
+    /// that wrote them, which defeats store-to-load forwarding. Inlined on Arm, where the
+    /// call and its register spills cost more than they buy.
     #[cfg_attr(target_arch = "arm", inline)]
     #[cfg_attr(not(target_arch = "arm"), inline(never))]
     pub fn select(&mut self, c: &[f32; 3], scores: &mut [f32; K]) -> Selection {

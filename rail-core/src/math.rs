@@ -6,7 +6,7 @@ pub const EXP_MIN: f32 = -87.33654;
 /// Above this `exp` returns `+inf`: `e^x` would overflow `f32::MAX`.
 pub const EXP_MAX: f32 = 88.72283;
 
-/// `e^x` within 3 ulp of libm's `expf` (measured over the whole range), in plain `f32`
+/// `e^x` within 3 ulp of libm's `expf` (a test checks the whole range), in plain `f32`
 /// arithmetic.
 ///
 /// Why not `libm::expf`: that routine works in `f64`, which a Cortex-M4F has no

@@ -11,7 +11,7 @@
 //!
 //! A non-finite observation gives a non-finite action (the ReLU is written so NaN passes
 //! through instead of being hidden as 0); the controller flags such an action and uses
-//! the shield's instead, as DESIGN.md invariant 5 requires.
+//! the shield's instead (the controller's invariant 5 in ARCHITECTURE.md).
 //!
 //! Size: `4 (IN H + H + H H + H + OUT H + OUT)` bytes; for `IN = 3`, `H = 256`, `OUT = 1`
 //! that is ~266 KiB, so on a host build it in place (`Box::new(Actor::ZERO)` then

@@ -132,8 +132,9 @@ impl<const N: usize, const D: usize> Rail<N, 9, StandardShields, D> {
     /// stack several times. Then [`Rail::reconfigure`] sets the real configuration in
     /// place, with [`OodModel::load`](crate::OodModel::load) or
     /// [`OodModel::load_with`](crate::OodModel::load_with) for the calibrated model.
-    /// Measured on a Cortex-M4F (`.ci/firmware.sh`), building the 72-beam controller this
-    /// way peaks at 3.5 KB of stack, against 171 KB through `Rail::new`.
+    /// Built this way, the 72-beam controller needs a few KB of stack, where `Rail::new`
+    /// moves the 21 KB configuration by value several times (`.ci/firmware.sh` measures
+    /// both on a Cortex-M4F).
     ///
     /// Fails only if the ring capacity `D` is shorter than the default feedback horizon.
     ///

@@ -1,5 +1,5 @@
-//! Property tests of the invariants of DESIGN.md section 3, over finite inputs and over
-//! NaN/inf.
+//! Property tests of the controller's invariants 1-7 (ARCHITECTURE.md), over finite
+//! inputs and over NaN/inf.
 
 mod common;
 

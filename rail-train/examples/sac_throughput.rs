@@ -1,6 +1,7 @@
-//! SAC throughput measured the way `shared/peers/sac_updates_per_s.py` measures
-//! Stable-Baselines3, so the two can run back to back: Pendulum-v1, 256x256 networks,
-//! warm-up `learn(1000)` (100 random steps, then one update per step), then
+//! SAC throughput measured the way the Stable-Baselines3 peer script
+//! (`sac_updates_per_s.py`) measures SB3, so the two can run back to back: Pendulum-v1,
+//! 256x256 networks, warm-up `learn(1000)` (100 random steps, then one update per step),
+//! then
 //! (i) pure gradient updates/s: 3 repeats x 1000 updates on the filled buffer and
 //! (ii) the learn loop (env step + 1 update): 3 repeats x 1000 steps; medians, as JSON.
 //!

@@ -2,7 +2,7 @@
 //!
 //! A fixed-capacity ring (struct of arrays, allocated once) holds, per transition,
 //! `(s, u, r, c, s', terminated)` where `u` is the action the environment executed, plus
-//! the annotations of the RAIL loop (DESIGN.md section 5): the policy's proposal `a`, the
+//! the annotations of the RAIL loop: the policy's proposal `a`, the
 //! shield's action `a~`, the IRS, the cue vector `c`, the dominant cue `i*`, the bandit
 //! arm `k`, the authority `alpha`, and flags (takeover, first step of a takeover, shield
 //! active, safety event, attack active, input flagged by the core, time-limit cut).

@@ -85,7 +85,7 @@ fn full_size_actor_exports_and_loads_from_a_checkpoint() {
     assert!(load_actor_checkpoint::<3, 128, 1>(&path).is_err());
 }
 
-/// The acceptance check of the issue: 20,000 steps, seeds 0-2, SB3's settings, mean
+/// SAC's acceptance check: 20,000 steps, seeds 0-2, SB3's settings, mean
 /// evaluation return over 10 episodes better than -200. Takes several minutes; run with
 /// `cargo test --release -p rail-train --test pendulum -- --ignored` (or `rail pendulum`).
 #[test]

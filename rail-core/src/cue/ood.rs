@@ -123,9 +123,9 @@ const SPLAT: usize =
 /// Rows per step of the skip over the zeros of each tile's diagonal block (0: no skip):
 /// column `i0 + d` of the tile at row `i0` is zero in the rows above `d`, so from the
 /// `q`-th step of columns on, the first `q` steps of rows are left out. One register of
-/// rows per step: SSE2's 4 (measured 7 % off the product with its 8-row tiles) and
-/// AVX-512's 16 (its 64-row tile then loads 160 of its 256 diagonal-block vectors).
-/// Off with AVX's 16-row tiles.
+/// rows per step: SSE2's 4 (half of its 8-row tiles) and AVX-512's 16 (its 64-row tile
+/// then loads 160 of its 256 diagonal-block vectors). Off with AVX's 16-row tiles, where
+/// the skip's extra loop structure outweighs the loads it saves.
 const SKIP_STEP: usize = if SPLAT > 1 {
     4
 } else if cfg!(target_feature = "avx512f") {
@@ -205,7 +205,7 @@ fn pair_step<'a, const T: usize, const U: usize, const L: usize, const Q: usize>
 
 /// Sweep the last wide tile and the first narrow one together ([`panel_pair`])? Not with
 /// AVX-512's 64-row tiles: there the compiler merges the narrow tile's accumulators
-/// across the chains, with shuffles, and the product was measured 35 % slower; the wide
+/// across the chains, with shuffles, which costs more than the pairing saves; the wide
 /// tile's stream is then long enough that the narrow tile's chain is a small tail.
 const PAIR: bool = TILE < 64;
 
@@ -361,10 +361,10 @@ fn axpy_rows<const L: usize>(acc: &mut [f32], col: &[f32], ej: &[f32; L]) {
 /// `y = W e` from the panels: the widest tiles first, then narrower ones.
 ///
 /// Never inlined on vector hosts: the product is vectorised by the compiler from the
-/// tiles' fixed-size accumulators, and inside a large caller it has been seen to give
-/// up on that (a five-fold slower product); out of line, every caller runs the same
+/// tiles' fixed-size accumulators, and inside a large caller it can give up on that
+/// (scalar multiply-adds instead of vectors); out of line, every caller runs the same
 /// code. Inlined on Arm, where it is scalar anyway and the call costs more than it
-/// buys (measured on the M4F: 330 more instructions per tick).
+/// buys.
 #[cfg_attr(target_arch = "arm", inline)]
 #[cfg_attr(not(target_arch = "arm"), inline(never))]
 fn panel_product<const N: usize>(factor: &Factor<N>, ev: &Splat<N, SPLAT>, y: &mut [f32; N]) {
@@ -440,7 +440,7 @@ struct Factor<const N: usize>([[f32; N]; N]);
 ///   (AVX-512 hosts), 16 (AVX), 8 (SSE2) or 4 (Cortex-M4F) rows, and the product runs
 ///   tile by tile: the tile's outputs, four partial sums each, stay in registers while
 ///   the panel's columns stream past, and the zeros above the diagonal are skipped a
-///   register of rows at a time where that was measured to pay (AVX-512, SSE2);
+///   register of rows at a time where that pays (AVX-512, SSE2);
 /// - on soft-float Arm (Cortex-M3) it is stored by rows and each `y_i` is one dot
 ///   product over its `i + 1` non-zero entries, the fewest library calls.
 #[derive(Clone, Debug, PartialEq)]
@@ -709,9 +709,9 @@ impl<const N: usize> OodModel<N> {
     }
 
     /// The OOD cue of a scan.
-    // Out of line on vector hosts for the product's reason: its code then does not
-    // depend on the caller (inlined into a `step`-only binary it once made the nominal
-    // tick 184 instead of 151 ns; see BENCHMARKS.md).
+    // Out of line on vector hosts for the product's reason: its code, and so its speed,
+    // then does not depend on the caller's (inlined, the compiler's choices for it
+    // change with the code around the call).
     #[cfg_attr(target_arch = "arm", inline)]
     #[cfg_attr(not(target_arch = "arm"), inline(never))]
     pub fn evaluate(&self, ranges: &[f32; N]) -> CueReading {

@@ -1,4 +1,4 @@
-"""Steps per second of highway-env on the configuration of ../shared/PEERS.md, to quote
+"""Steps per second of highway-env on the configuration set below, to quote
 beside rail-sim's own figure measured in the same run.
 
     python3 -m venv venv && venv/bin/pip install highway-env

@@ -132,7 +132,7 @@ pub enum Driver {
 }
 
 impl Driver {
-    /// The two drivers of the issue: the expert alone and with the simulated human.
+    /// The two drivers without RAIL: the expert alone and with the simulated human.
     pub const BASIC: [Driver; 2] = [Driver::Expert, Driver::ExpertWithHuman];
     /// Every driver, in table order.
     pub const ALL: [Driver; 3] = [Driver::Expert, Driver::ExpertWithHuman, Driver::ExpertRailHuman];

@@ -3,11 +3,11 @@
 //!
 //! Why not a general autograd crate: SAC's networks are three tiny MLPs whose every
 //! product is a dense GEMM, and a general tensor library spends more time allocating
-//! graph nodes and intermediate tensors than multiplying at batch 256 (candle: ~3.4 ms per
-//! Adam step of one 256x256 critic, measured here). Here all buffers live in a reusable
-//! [`Tape`], the bias add and ReLU are fused into one pass after each product, and the
-//! backward pass computes exactly the products that are needed (no weight gradient
-//! where only an input gradient is asked for, only the requested input columns).
+//! graph nodes and intermediate tensors than multiplying at batch 256. Here all buffers
+//! live in a reusable [`Tape`], the bias add and ReLU are fused into one pass after each
+//! product, and the backward pass computes exactly the products that are needed (no
+//! weight gradient where only an input gradient is asked for, only the requested input
+//! columns).
 //! The tests check outputs and gradients against candle's autograd.
 //!
 //! Layout: activations are row-major `[rows x features]`; a layer's weight matrix is

@@ -29,7 +29,8 @@
 //! Every input the controller saw is appended to a [`RailLog`], so a checkpoint can
 //! rebuild the controller's exact state (bandit parameters, temperature, generator,
 //! EMA, pending ring) by replaying it: rail-core's state is deliberately not
-//! serialisable, and replaying ~300 bytes per tick through a 200 ns `step` is cheap.
+//! serialisable, and replaying ~300 bytes per tick through `step` is cheap next to the
+//! training it resumes.
 
 use crate::metrics::MetricsConfig;
 use crate::replay::{PriorityConfig, ReplayConfig};
