@@ -196,7 +196,7 @@ impl<const D: usize> Reference<D> {
 /// Bit patterns of everything in an output, so `-0.0 != 0.0` and NaN payloads count.
 fn bits(out: &StepOutput<9>) -> Vec<u32> {
     let a = &out.audit;
-    let mut v = vec![a.tick, a.flags.0, a.dominant as u32, a.arm.map_or(u32::MAX, u32::from)];
+    let mut v = vec![a.tick, a.flags.bits(), a.dominant as u32, a.arm.map_or(u32::MAX, u32::from)];
     let fs = [a.irs, a.irs_ema, a.alpha, a.arm_probability];
     let acts = [out.executed, a.action, a.shield_action, a.executed];
     v.extend(a.cues.iter().chain(&fs).chain(&a.scores).map(|x| x.to_bits()));

@@ -405,7 +405,7 @@ impl RailAudit {
     fn from_core(a: &rail_core::AuditRecord<RAIL_ARMS>) -> Self {
         Self {
             tick: a.tick,
-            flags: a.flags.0,
+            flags: a.flags.bits(),
             cues: a.cues,
             irs: a.irs,
             irs_ema: a.irs_ema,

@@ -37,7 +37,7 @@ fn line_from_mirror(a: &RailAudit, fb: &RailFeedback) -> String {
             action: a.action.into(),
             shield_action: a.shield_action.into(),
             executed: a.executed.into(),
-            flags: Flags(a.flags),
+            flags: Flags::from_bits_retain(a.flags),
         },
     };
     let fb = FeedbackReport { successes: fb.successes, failures: fb.failures };

@@ -214,7 +214,7 @@ impl<const K: usize> From<&AuditRecord<K>> for JsonRecord {
             action: r.action.into(),
             shield_action: r.shield_action.into(),
             executed: r.executed.into(),
-            flags: r.flags.0,
+            flags: r.flags.bits(),
             flag_names: r.flags.names().map(str::to_string).collect(),
         }
     }
@@ -238,7 +238,7 @@ impl JsonRecord {
             action: self.action.into(),
             shield_action: self.shield_action.into(),
             executed: self.executed.into(),
-            flags: Flags(self.flags),
+            flags: Flags::from_bits_retain(self.flags),
         })
     }
 }
@@ -298,7 +298,7 @@ fn csv_row<const K: usize>(r: &AuditRecord<K>) -> Vec<String> {
         v.push(format_f32(a.steer));
         v.push(format_f32(a.accel));
     }
-    v.push(r.flags.0.to_string());
+    v.push(r.flags.bits().to_string());
     v.push(r.flags.names().collect::<Vec<_>>().join("|"));
     v
 }
@@ -321,11 +321,17 @@ fn csv_parse<const K: usize>(f: &csv::StringRecord) -> Result<AuditRecord<K>, St
     }
     let a = 10 + K;
     let flags_i = a + 6;
-    let flags = Flags(f[flags_i].trim().parse::<u32>().map_err(|e| format!("column `flags`: `{}`: {e}", &f[flags_i]))?);
+    let flags = Flags::from_bits_retain(
+        f[flags_i].trim().parse::<u32>().map_err(|e| format!("column `flags`: `{}`: {e}", &f[flags_i]))?,
+    );
     // The names are redundant with the bits, so a row torn inside them is caught.
     let names = flags.names().collect::<Vec<_>>().join("|");
     if f[flags_i + 1] != names {
-        return Err(format!("column `flag_names`: `{}` does not match flags {} (`{names}`)", &f[flags_i + 1], flags.0));
+        return Err(format!(
+            "column `flag_names`: `{}` does not match flags {} (`{names}`)",
+            &f[flags_i + 1],
+            flags.bits()
+        ));
     }
     Ok(AuditRecord {
         tick,

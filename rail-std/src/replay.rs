@@ -145,7 +145,7 @@ pub fn first_difference<const K: usize>(
         }
     }
     if recorded.flags != replayed.flags {
-        return Some(("flags".into(), recorded.flags.0.to_string(), replayed.flags.0.to_string()));
+        return Some(("flags".into(), recorded.flags.bits().to_string(), replayed.flags.bits().to_string()));
     }
     None
 }

@@ -31,7 +31,7 @@ prop_compose! {
         AuditRecord {
             tick, cues, irs, irs_ema, alpha, arm, arm_probability, scores, action, shield_action, executed,
             dominant: Cue::from_index(dominant).unwrap(),
-            flags: Flags(flags),
+            flags: Flags::from_bits_retain(flags),
         }
     }
 }

@@ -447,7 +447,7 @@ pub fn write_line<W: Write, const K2: usize>(w: &mut W, out: &StepOutput<K2>, fb
     for z in a.scores {
         write!(w, " {:08x}", bits(z))?;
     }
-    write!(w, " f {:08x} fb {} {}", a.flags.0, fb.successes, fb.failures)
+    write!(w, " f {:08x} fb {} {}", a.flags.bits(), fb.successes, fb.failures)
 }
 
 /// [`write_line`] into a fixed-size [`Line`]; `Err` only if `K2` is so large that the

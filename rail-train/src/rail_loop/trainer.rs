@@ -237,11 +237,11 @@ impl RailTrainer {
             shield_active: au.alpha > 0.0,
             safety_event: tick.safety_event(),
             attack_active: tick.burst,
-            input_flagged: au.flags.0
-                & (rail_core::Flags::CURV_INPUT_FAULT.0
-                    | rail_core::Flags::TTC_INPUT_FAULT.0
-                    | rail_core::Flags::OOD_INPUT_FAULT.0
-                    | rail_core::Flags::ACTION_NON_FINITE.0)
+            input_flagged: au.flags.bits()
+                & (rail_core::Flags::CURV_INPUT_FAULT.bits()
+                    | rail_core::Flags::TTC_INPUT_FAULT.bits()
+                    | rail_core::Flags::OOD_INPUT_FAULT.bits()
+                    | rail_core::Flags::ACTION_NON_FINITE.bits())
                 != 0,
             truncated: tick.outcome.truncated,
         };
