@@ -17,7 +17,10 @@ pub struct ConfigError {
 /// Everything that shapes a driving scene and its reward. Validated once by
 /// [`SimConfig::validate`] (called by [`crate::DrivingEnv::new`]); the hot loop trusts it.
 #[derive(Clone, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default))]
+///
+/// With the feature `serde` it (de)serialises as itself; missing keys take the
+/// [`Default`] (MetaDrive) values, not [`SimConfig::haco`]'s, and unknown keys are errors.
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct SimConfig {
     /// Sampled blocks after the first straight (MetaDrive `map = 3`).
     pub map_blocks: usize,

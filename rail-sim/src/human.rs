@@ -59,6 +59,7 @@ use rail_core::Action;
 
 /// How the danger predictor continues the agent's behaviour over the horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "snake_case"))]
 pub enum DangerModel {
     /// The executed action is held constant ([`DrivingEnv::predict_danger`]). Simple, but
     /// at a bend's entry even the expert's held (straight) action leaves the road, so it
@@ -73,6 +74,7 @@ pub enum DangerModel {
 
 /// When a takeover ends once its minimum length is reached.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "snake_case"))]
 pub enum Handback {
     /// Exactly after [`HumanConfig::min_takeover_steps`] ticks.
     AfterMinimum,
@@ -82,7 +84,11 @@ pub enum Handback {
 }
 
 /// Parameters of the simulated human. Validated by [`HumanConfig::validate`].
+///
+/// With the feature `serde` it (de)serialises as itself; missing keys take the
+/// [`Default`] values and unknown keys are errors.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct HumanConfig {
     /// Look-ahead of the danger predictor, ticks (15 = 1.5 s at 10 Hz). `0` disables it.
     pub danger_horizon_steps: u32,

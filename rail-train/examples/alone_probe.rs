@@ -37,7 +37,7 @@ fn main() {
         e_h[1] / n_h as f64,
         e_a[0] / (b.size - n_h).max(1) as f64
     );
-    let mut env = DrivingEnv::new(LoopConfig::default().sim.sim_config()).unwrap();
+    let mut env = DrivingEnv::new(LoopConfig::default().sim).unwrap();
     let mut obs = vec![0.0f32; OBS_DIM];
     let (mut succ, mut crash, mut oor) = (0, 0, 0);
     let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);

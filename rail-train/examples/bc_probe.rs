@@ -25,7 +25,7 @@ fn main() {
     let lr: f32 = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(1e-3);
     let norm = args.get(6).is_some_and(|s| s == "1");
     let cfg = LoopConfig::default();
-    let mut env = DrivingEnv::new(cfg.sim.sim_config()).unwrap();
+    let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; OBS_DIM];
     let mut rng = rng_for(1, 0);
     let (mut xs, mut ys) = (Vec::new(), Vec::new());

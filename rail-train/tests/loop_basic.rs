@@ -1,7 +1,8 @@
 //! The RAIL loop end to end on tiny networks: annotations, counters, determinism and
 //! resume from a checkpoint.
 
-use rail_train::rail_loop::{LoopConfig, RailTrainer, SimSettings};
+use rail_sim::SimConfig;
+use rail_train::rail_loop::{LoopConfig, RailTrainer};
 use rail_train::run_dir::RunDir;
 
 fn tiny(steps: u64) -> LoopConfig {
@@ -16,7 +17,7 @@ fn tiny(steps: u64) -> LoopConfig {
         checkpoint_every: 0,
         ood_calibration_scenes: 2,
         // Short episodes, so a few hundred steps cross several episode boundaries.
-        sim: SimSettings { horizon: 60, ..SimSettings::default() },
+        sim: SimConfig { horizon: 60, ..SimConfig::haco() },
         ..LoopConfig::default()
     }
 }

@@ -1,10 +1,11 @@
 //! Train into a run directory, evaluate its checkpoint nominal and under attack.
 
+use rail_sim::SimConfig;
 use rail_train::cli::eval::eval_in;
 use rail_train::cli::train::train_in;
 use rail_train::eval::EvalConfig;
 use rail_train::metrics::EvalReport;
-use rail_train::rail_loop::{LoopConfig, RailTrainer, SimSettings};
+use rail_train::rail_loop::{LoopConfig, RailTrainer};
 use rail_train::run_dir::RunDir;
 
 #[test]
@@ -18,7 +19,7 @@ fn train_checkpoint_and_evaluate_every_setting() {
         replay_capacity: 500,
         checkpoint_every: 60,
         ood_calibration_scenes: 2,
-        sim: SimSettings { horizon: 80, ..SimSettings::default() },
+        sim: SimConfig { horizon: 80, ..SimConfig::haco() },
         ..LoopConfig::default()
     };
     let root = std::env::temp_dir().join(format!("rail-loop-eval-{}", std::process::id()));

@@ -69,7 +69,7 @@ pub struct DemoArgs {
 impl DemoArgs {
     /// The training config of the demo.
     pub fn loop_config(&self) -> LoopConfig {
-        let mut human = crate::rail_loop::HumanSettings::default();
+        let mut human = rail_sim::human::HumanConfig::default();
         human.min_takeover_steps = self.human_min_takeover;
         if let Some(v) = self.human_deviation {
             human.deviation_threshold = v;

@@ -66,7 +66,7 @@ pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalRepor
     let state = RunDir::load_state(&ck)?;
     let mut log = RunDir::load_rail_log(&ck)?;
     log.truncate(state.rail_ticks as usize);
-    let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
+    let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
     log.replay_into(&mut rail);
     let n = ecfg.scenes * (ecfg.attacks.len() as u64 + u64::from(ecfg.agent_alone && ecfg.human));

@@ -131,7 +131,7 @@ impl TrainArgs {
             c.priority = None;
         }
         if self.no_human {
-            c.human.in_training = false;
+            c.human_in_training = false;
         }
         if let Some(v) = self.w_takeover {
             c.reward.takeover = v;

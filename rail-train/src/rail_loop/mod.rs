@@ -88,89 +88,6 @@ pub enum LoopError {
     Metrics(#[from] crate::metrics::MetricsConfigError),
 }
 
-/// The simulator settings a run can change (the rest is [`SimConfig::haco`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SimSettings {
-    /// Traffic vehicles per 10 m of lane (HACO 0.06).
-    pub traffic_density: f64,
-    /// Probability of an accident scene per block.
-    pub accident_prob: f64,
-    /// Sampled blocks after the first straight.
-    pub map_blocks: usize,
-    /// Ego top speed, km/h (HACO 40).
-    pub ego_max_speed_kmh: f64,
-    /// Episode length limit, ticks.
-    pub horizon: u32,
-}
-
-impl Default for SimSettings {
-    fn default() -> Self {
-        let h = SimConfig::haco();
-        Self {
-            traffic_density: h.traffic_density,
-            accident_prob: h.accident_prob,
-            map_blocks: h.map_blocks,
-            ego_max_speed_kmh: h.ego_max_speed_kmh,
-            horizon: h.horizon,
-        }
-    }
-}
-
-impl SimSettings {
-    /// The full simulator config.
-    pub fn sim_config(&self) -> SimConfig {
-        SimConfig {
-            traffic_density: self.traffic_density,
-            accident_prob: self.accident_prob,
-            map_blocks: self.map_blocks,
-            ego_max_speed_kmh: self.ego_max_speed_kmh,
-            horizon: self.horizon,
-            ..SimConfig::haco()
-        }
-    }
-}
-
-/// The simulated human's settings a run can change (the rest is [`HumanConfig`]'s
-/// default).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct HumanSettings {
-    /// A simulated human supervises training (evaluation decides for itself, see
-    /// [`crate::eval::EvalConfig::human`]).
-    pub in_training: bool,
-    /// Look-ahead of its danger check, ticks.
-    pub danger_horizon_steps: u32,
-    /// Deviation from the expert that counts as dangerous driving.
-    pub deviation_threshold: f32,
-    /// Minimum length of a takeover, ticks.
-    pub min_takeover_steps: u32,
-}
-
-impl Default for HumanSettings {
-    fn default() -> Self {
-        let h = HumanConfig::default();
-        Self {
-            in_training: true,
-            danger_horizon_steps: h.danger_horizon_steps,
-            deviation_threshold: h.deviation_threshold,
-            min_takeover_steps: h.min_takeover_steps,
-        }
-    }
-}
-
-impl HumanSettings {
-    /// The full human config.
-    pub fn human_config(&self) -> HumanConfig {
-        HumanConfig {
-            danger_horizon_steps: self.danger_horizon_steps,
-            deviation_threshold: self.deviation_threshold,
-            min_takeover_steps: self.min_takeover_steps,
-            ..HumanConfig::default()
-        }
-    }
-}
-
 /// Everything that defines a RAIL training run; saved as the run's `config.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -204,10 +121,14 @@ pub struct LoopConfig {
     pub attack: String,
     /// Put CAN injection at the actuator instead of before the safety layer.
     pub can_at_actuator: bool,
-    /// Simulator settings.
-    pub sim: SimSettings,
-    /// Simulated-human settings.
-    pub human: HumanSettings,
+    /// The simulator (default [`SimConfig::haco`]; a partial object fills its missing
+    /// keys from [`SimConfig::default`], so write it in full).
+    pub sim: SimConfig,
+    /// The simulated human's parameters.
+    pub human: HumanConfig,
+    /// A simulated human supervises training (evaluation decides for itself, see
+    /// [`crate::eval::EvalConfig::human`]).
+    pub human_in_training: bool,
     /// Metrics settings (DR comfort bound, ASR window).
     pub metrics: MetricsConfig,
     /// Save a checkpoint at the first episode end after every this many steps (0: only
@@ -245,8 +166,9 @@ impl Default for LoopConfig {
             reward: DualRewardConfig::default(),
             attack: "none".to_string(),
             can_at_actuator: false,
-            sim: SimSettings::default(),
-            human: HumanSettings::default(),
+            sim: SimConfig::haco(),
+            human: HumanConfig::default(),
+            human_in_training: true,
             metrics: MetricsConfig::default(),
             checkpoint_every: 5_000,
             ood_calibration_scenes: 6,

@@ -79,14 +79,14 @@ impl RailTrainer {
     /// A fresh trainer: validates `cfg`, calibrates the OOD cue, builds everything.
     pub fn new(cfg: LoopConfig) -> Result<Self, LoopError> {
         cfg.validate()?;
-        let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
+        let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let mut world =
-            build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
+            build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
         world.log = Some(RailLog::default());
         let mut sac_cfg = cfg.sac_config();
         if cfg.obs_norm {
-            sac_cfg.obs_norm = Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?);
+            sac_cfg.obs_norm = Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?);
         }
         let sac = Sac::new(sac_cfg)?;
         let replay = Replay::new(cfg.replay_config())?;

@@ -214,9 +214,9 @@ pub fn build_world(
     attack_seed: u64,
 ) -> Result<World, LoopError> {
     let attack = make_attack(attack, cfg.can_at_actuator, attack_seed)?;
-    let env = DrivingEnv::new(cfg.sim.sim_config())?;
+    let env = DrivingEnv::new(cfg.sim.clone())?;
     let human = if human {
-        Some(Operator::new(SimulatedHuman::new(cfg.human.human_config()).map_err(|e| LoopError::Human(e.to_string()))?))
+        Some(Operator::new(SimulatedHuman::new(cfg.human).map_err(|e| LoopError::Human(e.to_string()))?))
     } else {
         None
     };

@@ -1,0 +1,45 @@
+//! The run config (`config.json`) holds the simulator's and the human's configs as
+//! themselves: the defaults round-trip, every field of each appears, and the run's sim
+//! defaults to HACO's setting.
+
+use rail_sim::human::HumanConfig;
+use rail_sim::SimConfig;
+use rail_train::rail_loop::LoopConfig;
+
+#[test]
+fn default_run_config_round_trips_with_sim_and_human_as_themselves() {
+    let c = LoopConfig::default();
+    assert_eq!(c.sim, SimConfig::haco());
+    assert_eq!(c.human, HumanConfig::default());
+    assert!(c.human_in_training);
+    let text = serde_json::to_string_pretty(&c).unwrap();
+    let back: LoopConfig = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, c);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let as_text = |x: String| serde_json::from_str::<serde_json::Value>(&x).unwrap();
+    assert_eq!(v["sim"], as_text(serde_json::to_string(&SimConfig::haco()).unwrap()));
+    assert_eq!(v["human"], as_text(serde_json::to_string(&HumanConfig::default()).unwrap()));
+    assert_eq!(v["human"]["danger_model"], "expert_offset");
+    // A changed field survives, and an empty file is the default run.
+    let mut c = LoopConfig::default();
+    c.sim.lane_width = 3.25;
+    c.human.trust_radius = 0.125;
+    c.human_in_training = false;
+    let back: LoopConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    assert_eq!(back, c);
+    assert_eq!(serde_json::from_str::<LoopConfig>("{}").unwrap(), LoopConfig::default());
+}
+
+#[test]
+fn an_older_sim_block_reads_the_same_and_typos_are_rejected() {
+    // The five keys older run configs wrote for the simulator.
+    let old = r#"{"sim": {"traffic_density": 0.06, "accident_prob": 0.8, "map_blocks": 3,
+                          "ego_max_speed_kmh": 40.0, "horizon": 1000}}"#;
+    let c: LoopConfig = serde_json::from_str(old).unwrap();
+    assert_eq!(c.sim, SimConfig::haco());
+    let e = serde_json::from_str::<LoopConfig>(r#"{"sim": {"trafic_density": 0.1}}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `trafic_density`"), "{e}");
+    // `in_training` is a run setting now (`human_in_training`), not a human parameter.
+    let e = serde_json::from_str::<LoopConfig>(r#"{"human": {"in_training": false}}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `in_training`"), "{e}");
+}
