@@ -312,6 +312,9 @@ impl fmt::Display for ConfigError {
 
 impl core::error::Error for ConfigError {}
 
+/// The paper's Noisy-OR weights `(w_curv, w_ttc, w_ood)`.
+pub const DEFAULT_WEIGHTS: [f32; 3] = [0.3, 0.4, 0.3];
+
 /// Everything the controller needs, validated once by [`RailConfig::validate`] (which
 /// [`Rail::new`](crate::Rail::new) calls); the hot loop then only saturates.
 ///
@@ -330,7 +333,7 @@ impl core::error::Error for ConfigError {}
 )]
 pub struct RailConfig<const N: usize = 72, const K: usize = 9> {
     /// Noisy-OR weights `(w_curv, w_ttc, w_ood)`, on the simplex.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::floats"))]
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_fixed::cue_weights"))]
     pub weights: [f32; 3],
     /// Threshold and full-authority point of the authority map.
     pub authority: AuthorityMap,
@@ -365,7 +368,7 @@ impl<const N: usize> RailConfig<N, 9> {
     #[inline(always)]
     pub(crate) fn default_with_ood(ood: OodModel<N>) -> Self {
         Self {
-            weights: [0.3, 0.4, 0.3],
+            weights: DEFAULT_WEIGHTS,
             authority: AuthorityMap::default(),
             ema_beta: 0.5,
             alpha_rate: 0.25,
@@ -515,7 +518,10 @@ mod tests {
         c.bandit.seed = u64::MAX;
         let text = serde_json::to_string(&c).unwrap();
         assert!(text.contains(r#"{"shield":"speed_cap","gain":0.8}"#), "{text}");
-        assert!(!text.contains("ood"), "the model stays out of the serde form: {text}");
+        assert!(text.contains(r#""weights":{"curvature":0.25,"ttc":0.5,"ood":0.25}"#), "{text}");
+        let w: RailConfig<4> = serde_json::from_str(r#"{"weights":{"ood":0.2,"ttc":0.5}}"#).unwrap();
+        assert_eq!(w.weights, [0.3, 0.5, 0.2]);
+        assert!(!text.contains(r#""ood":{"#), "the model stays out of the serde form: {text}");
         let back: RailConfig<4> = serde_json::from_str(&text).unwrap();
         assert_eq!(back, c);
         assert_eq!(back.curvature.gain.to_bits(), 0x15ae_43fd);
@@ -523,7 +529,12 @@ mod tests {
         let empty: RailConfig<4> = serde_json::from_str("{}").unwrap();
         assert_eq!(empty, RailConfig::<4>::default());
         // A typo is an error, at any depth, and arrays must have exactly K arms.
-        for bad in [r#"{"ema_betta":0.5}"#, r#"{"bandit":{"horizn":3}}"#, r#"{"ttc":{"tau":1,"x":2}}"#] {
+        for bad in [
+            r#"{"ema_betta":0.5}"#,
+            r#"{"weights":{"lidar":0.5}}"#,
+            r#"{"bandit":{"horizn":3}}"#,
+            r#"{"ttc":{"tau":1,"x":2}}"#,
+        ] {
             assert!(serde_json::from_str::<RailConfig<4>>(bad).unwrap_err().to_string().contains("unknown field"));
         }
         let e = serde_json::from_str::<RailConfig<4>>(r#"{"bandit":{"arms":[{"shield":0,"gain":0.5}]}}"#);

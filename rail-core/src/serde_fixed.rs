@@ -152,6 +152,68 @@ impl<'de, T: Deserialize<'de> + Copy + Default, const K: usize> Visitor<'de> for
     }
 }
 
+/// serde form of the Noisy-OR weights: a table keyed by [`Cue::name`](crate::Cue::name)
+/// (`{ curvature = 0.3, ttc = 0.4, ood = 0.3 }`), so a file says which weight is which;
+/// a missing cue keeps its default weight.
+pub mod cue_weights {
+    use crate::cue::Cue;
+    use core::fmt;
+    use serde::de::{self, MapAccess, Visitor};
+    use serde::ser::SerializeStruct;
+    use serde::{Deserializer, Serializer};
+
+    const NAMES: [&str; 3] = [Cue::Curvature.name(), Cue::Ttc.name(), Cue::Ood.name()];
+
+    /// Write the weights as a table.
+    pub fn serialize<S: Serializer>(w: &[f32; 3], s: S) -> Result<S::Ok, S::Error> {
+        let mut t = s.serialize_struct("Weights", 3)?;
+        for (name, x) in NAMES.iter().zip(w) {
+            t.serialize_field(name, &super::AsFloats(x))?;
+        }
+        t.end()
+    }
+
+    /// Read the table; missing cues take `crate::RailConfig`'s default weights.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = [f32; 3];
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a table of weights `curvature`, `ttc`, `ood`")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<[f32; 3], A::Error> {
+                let mut w = crate::config::DEFAULT_WEIGHTS;
+                while let Some(key) = map.next_key::<Key>()? {
+                    if let Some(slot) = w.get_mut(key.0) {
+                        *slot = map.next_value()?;
+                    }
+                }
+                Ok(w)
+            }
+        }
+        d.deserialize_struct("Weights", &NAMES, V)
+    }
+
+    /// A cue's index, from its name.
+    struct Key(usize);
+
+    impl<'de> serde::Deserialize<'de> for Key {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct K;
+            impl Visitor<'_> for K {
+                type Value = Key;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a cue name")
+                }
+                fn visit_str<E: de::Error>(self, v: &str) -> Result<Key, E> {
+                    NAMES.iter().position(|n| *n == v).map(Key).ok_or_else(|| E::unknown_field(v, &NAMES))
+                }
+            }
+            d.deserialize_identifier(K)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
