@@ -10,22 +10,24 @@
 //! It prints, per scene, how the episode ended, how often the shield acted and with
 //! which cue dominating, and how many takeovers the human made.
 
-use rail_core::{Action, Cue, Rail, RailConfig, StepInput};
-use rail_sim::attack::{AttackConfig, AttackKind, AttackModel, InjectionPoint};
+use rail_core::{Action, Cue, Rail, RailConfig};
+use rail_sim::attack::{AttackConfig, AttackKind, AttackModel};
+use rail_sim::closed_loop::ClosedLoop;
 use rail_sim::human::{HumanConfig, Operator, SimulatedHuman};
-use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
+use rail_sim::{DrivingEnv, Scenes, SimConfig};
 use rail_train::rail_loop::calibrated_rail_config;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scenes: u64 = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(5);
-    let mut env = DrivingEnv::new(SimConfig::haco())?;
+    let env = DrivingEnv::new(SimConfig::haco())?;
     // The paper's defaults, with the OOD cue fitted on clean scans of the expert driving
     // four training scenes (the test scenes below are never seen).
     let cfg: RailConfig = calibrated_rail_config(&SimConfig::haco(), 4, 0)?;
-    let mut rail: Rail = Rail::new(cfg).map_err(|e| format!("{e:?}"))?;
-    let mut human = Operator::new(SimulatedHuman::new(HumanConfig::default())?);
-    let mut attack = AttackModel::new(AttackConfig::of(AttackKind::CanInjection))?;
-    let mut obs = vec![0.0f32; OBS_DIM];
+    let rail: Rail = Rail::new(cfg).map_err(|e| format!("{e:?}"))?;
+    let human = Operator::new(SimulatedHuman::new(HumanConfig::default())?);
+    let attack = AttackModel::new(AttackConfig::of(AttackKind::CanInjection))?;
+    // One controller for every scene: its bandit keeps learning across episodes.
+    let mut lp = ClosedLoop::new(env, rail, Some(human), Some(attack));
 
     println!(
         "{:>6} {:>6} {:>8} {:>7} {:>6} {:>6} {:>6} {:>9}",
@@ -33,64 +35,42 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     for i in 0..scenes {
         let seed = Scenes::test().seed(i);
-        env.reset(seed, &mut obs);
-        human.reset();
-        attack.reset(seed);
-        let before = human.stats().takeovers;
+        let takeovers = |lp: &ClosedLoop<Rail, SimulatedHuman>| lp.human.as_ref().map_or(0, |h| h.stats().takeovers);
+        let before = takeovers(&lp);
         let (mut shield, mut dominant) = (0u32, [0u32; 3]);
-        let end = loop {
-            let t = env.steps();
-            // A sloppy driver: drifts right and presses the throttle a little too hard.
+        // A sloppy driver: drifts right and presses the throttle a little too hard.
+        let sloppy = |env: &DrivingEnv, _: &[f32]| {
             let e = env.expert_action();
-            let policy = Action::new(e.steer - 0.15, e.accel + 0.2).saturate();
-            let a = attack.tamper_action(policy, InjectionPoint::BeforeSafetyLayer, t);
-            let cues = env.cue_inputs();
-            // The human sees what RAIL would execute and decides; then the controller
-            // runs the tick with the human's action, if any (a dry run on a copy first).
-            let mut probe = rail.clone();
-            let proposal = probe.step(&StepInput { cues, action: a, human: None });
-            let d = human.observe(&env, proposal.executed);
-            let out = match d.action {
-                Some(h) => rail.step(&StepInput { cues, action: a, human: Some(h) }),
-                None => {
-                    rail = probe;
-                    proposal
-                }
-            };
-            if out.audit.alpha > 0.0 {
+            Action::new(e.steer - 0.15, e.accel + 0.2).saturate()
+        };
+        let last = lp.run_episode(seed, sloppy, |tick| {
+            if tick.audit.alpha > 0.0 {
                 shield += 1;
-                dominant[out.audit.dominant as usize] += 1;
+                dominant[tick.audit.dominant as usize] += 1;
             }
-            let u = attack.tamper_action(out.executed, InjectionPoint::AtActuator, t);
-            let step = env.step_action(u, Some(&mut obs));
-            attack.apply_sensors(&mut env);
-            rail.feedback(d.takeover);
-            if step.done() {
-                let i = step.info;
-                break if i.success {
-                    "success"
-                } else if i.crash() {
-                    "crash"
-                } else if i.out_of_road {
-                    "offroad"
-                } else {
-                    "timeout"
-                };
-            }
+        });
+        let end = if last.info.success {
+            "success"
+        } else if last.info.crash() {
+            "crash"
+        } else if last.info.out_of_road {
+            "offroad"
+        } else {
+            "timeout"
         };
         println!(
             "{:>6} {:>6} {:>8} {:>7} {:>6} {:>6} {:>6} {:>9}",
             seed,
-            env.steps(),
+            lp.env.steps(),
             end,
             shield,
             dominant[Cue::Curvature as usize],
             dominant[Cue::Ttc as usize],
             dominant[Cue::Ood as usize],
-            human.stats().takeovers - before
+            takeovers(&lp) - before
         );
     }
-    let b = rail.state().bandit();
+    let b = lp.layer.state().bandit();
     println!("bandit after {} updates, temperature {:.3}", b.updates(), b.temperature());
     Ok(())
 }

@@ -123,6 +123,7 @@
 #![warn(missing_docs)]
 
 pub mod attack;
+pub mod closed_loop;
 pub mod collision;
 pub mod config;
 pub mod driving;
@@ -142,6 +143,7 @@ pub mod scenes;
 pub mod traffic;
 pub mod vehicle;
 
+pub use closed_loop::{ClosedLoop, NoLayer, SafetyLayer, Tick};
 pub use config::{ConfigError, SimConfig};
 pub use driving::{Danger, DrivingEnv, Scene, StepInfo};
 pub use env::{Env, StepOutcome};

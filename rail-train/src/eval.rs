@@ -10,7 +10,7 @@
 //! as `agent-alone`. Settings are independent, so they run in parallel (one thread each, up to the rayon
 //! pool's size).
 
-use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TrainingCounters};
+use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
 use crate::nn::gemm::Par;
 use crate::nn::{Mlp, Tape};
 use crate::rail_loop::{build_world, parse_attack, LoopConfig, LoopError};
@@ -117,7 +117,7 @@ pub fn evaluate(
                 loop {
                     let a = pi.act(&obs);
                     let tick = world.tick(a, &mut next);
-                    acc.push(&tick.record());
+                    acc.push(&TickRecord::from(&tick));
                     core::mem::swap(&mut obs, &mut next);
                     if tick.outcome.done() {
                         break;

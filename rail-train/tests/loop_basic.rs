@@ -116,20 +116,20 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     let ck = dir.save_checkpoint(&first).unwrap();
     assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
     let saved_actor = first.sac.actor().clone();
-    let saved_theta = first.world.rail.state().bandit().theta();
+    let saved_theta = first.world.rail().state().bandit().theta();
     drop(first);
 
     let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
     assert_eq!(resumed.sac.actor(), &saved_actor, "weights come back");
-    assert_eq!(resumed.world.rail.state().bandit().theta(), saved_theta, "bandit comes back");
-    assert_eq!(resumed.world.rail.state().tick() as u64, boundary);
+    assert_eq!(resumed.world.rail().state().bandit().theta(), saved_theta, "bandit comes back");
+    assert_eq!(resumed.world.rail().state().tick() as u64, boundary);
     resumed.run_until(total, |_| true, |_, _| {}).unwrap();
 
     assert_eq!(resumed.counters(), full.counters());
     assert_eq!(resumed.sac.actor(), full.sac.actor(), "resumed learning equals uninterrupted learning");
     assert_eq!(resumed.sac.config(), full.sac.config());
-    assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
+    assert_eq!(resumed.world.rail().state().bandit().theta(), full.world.rail().state().bandit().theta());
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());
 }

@@ -1,106 +1,42 @@
-//! One attacked episode in the RAIL tick order, and the attack matrix built from it.
-//!
-//! [`run_episode`] is the reference loop of the module docs with pluggable parts: the
-//! policy, an optional safety layer (RAIL's `Rail::step`, or anything mapping the
-//! proposed action to the executed one) and an [`Operator`] (use [`NoHuman`] for none):
-//!
-//! ```text
-//! a = policy(env) -> a' = CAN@BeforeSafetyLayer(a) -> u = safety(env, a') ->
-//! u = human(env, u) or u -> u' = CAN@AtActuator(u) -> env.step(u') -> sensors tampered
-//! ```
-//!
-//! [`NoHuman`]: crate::human::NoHuman
+//! The attack matrix: drivers under every attack model, one [`EpisodeRecord`] per
+//! episode, each episode run by the [`ClosedLoop`].
 
 use super::metrics::{AttackReport, EpisodeRecord, Event};
-use super::{AttackConfig, AttackConfigError, AttackKind, AttackModel, InjectionPoint};
+use super::{AttackConfig, AttackConfigError, AttackKind, AttackModel};
+use crate::closed_loop::{ClosedLoop, NoLayer, SafetyLayer};
 use crate::driving::DrivingEnv;
-use crate::env::Env;
-use crate::human::{HumanInput, NoHuman, Operator, SimulatedHuman};
-use crate::observation::OBS_DIM;
+use crate::human::{HumanInput, Operator, SimulatedHuman};
 use rail_core::Action;
 
-/// A safety layer between the (possibly attacked) proposal and the human: RAIL's
-/// controller ([`rail_core::Rail`] implements it) or any filter.
-pub trait SafetyLayer {
-    /// The action to execute for the proposal `action` in the state of `env` (whose
-    /// sensors and cue inputs carry this tick's tampering).
-    fn filter(&mut self, env: &DrivingEnv, action: Action) -> Action;
-    /// After the human's decision of the same tick.
-    fn feedback(&mut self, _takeover: bool) {}
-    /// A new episode starts.
-    fn reset(&mut self) {}
-}
-
-impl<F: FnMut(&DrivingEnv, Action) -> Action> SafetyLayer for F {
-    fn filter(&mut self, env: &DrivingEnv, action: Action) -> Action {
-        self(env, action)
-    }
-}
-
-impl<const K: usize, S: rail_core::ShieldSet, const D: usize> SafetyLayer for rail_core::Rail<72, K, S, D> {
-    fn filter(&mut self, env: &DrivingEnv, action: Action) -> Action {
-        let input = rail_core::StepInput { cues: env.cue_inputs(), action, human: None };
-        self.step(&input).executed
-    }
-    fn feedback(&mut self, takeover: bool) {
-        rail_core::Rail::feedback(self, takeover);
-    }
-    fn reset(&mut self) {
-        rail_core::Rail::reset(self);
-    }
-}
-
-/// Run one episode of scene `seed` under `attack` (reset here with the same seed) and
-/// record it. The operator's counters are read before and after, so they keep running.
-pub fn run_episode<H: HumanInput>(
-    env: &mut DrivingEnv,
+/// Run episode `seed` of `lp` (its attack is reset with the same seed) with `policy`
+/// and record it for the attack metrics. The operator's counters are read before and
+/// after, so they keep running.
+pub fn run_episode<L: SafetyLayer, H: HumanInput>(
+    lp: &mut ClosedLoop<L, H>,
     seed: u64,
-    attack: &mut AttackModel,
     policy: &mut dyn FnMut(&DrivingEnv) -> Action,
-    mut safety: Option<&mut dyn SafetyLayer>,
-    human: &mut Operator<H>,
 ) -> EpisodeRecord {
-    let mut obs = [0.0f32; OBS_DIM];
-    Env::reset(env, seed, &mut obs);
-    attack.reset(seed);
-    human.reset();
-    if let Some(layer) = safety.as_mut() {
-        layer.reset();
-    }
-    let before = human.stats();
-    attack.apply_sensors(env);
+    let stats = |lp: &ClosedLoop<L, H>| lp.human.as_ref().map(Operator::stats).unwrap_or_default();
+    let before = stats(lp);
     let mut event = None;
-    let success = loop {
-        let t = env.steps();
-        let a = policy(env);
-        let a = attack.tamper_action(a, InjectionPoint::BeforeSafetyLayer, t);
-        let u = match safety.as_mut() {
-            Some(layer) => layer.filter(env, a),
-            None => a,
-        };
-        let d = human.observe(env, u);
-        if let Some(layer) = safety.as_mut() {
-            layer.feedback(d.takeover);
-        }
-        let u = d.action.unwrap_or(u);
-        let u = attack.tamper_action(u, InjectionPoint::AtActuator, t);
-        let out = env.step_action(u, None);
-        attack.apply_sensors(env);
-        if event.is_none() {
-            event = Event::of(&out.info).map(|e| (t, e));
-        }
-        if out.done() {
-            break out.info.success;
-        }
-    };
-    let after = human.stats();
-    EpisodeRecord {
-        kind: attack.kind(),
+    let end = lp.run_episode(
         seed,
-        windows: attack.windows().to_vec(),
+        |env, _| policy(env),
+        |tick| {
+            if event.is_none() {
+                event = Event::of(&tick.outcome.info).map(|e| (tick.t, e));
+            }
+        },
+    );
+    let after = stats(lp);
+    let attack = lp.attack.as_ref();
+    EpisodeRecord {
+        kind: attack.map_or(AttackKind::None, AttackModel::kind),
+        seed,
+        windows: attack.map(|a| a.windows().to_vec()).unwrap_or_default(),
         event,
-        success,
-        steps: env.steps(),
+        success: end.info.success,
+        steps: lp.env.steps(),
         takeovers: after.takeovers - before.takeovers,
         takeover_steps: after.takeover_steps - before.takeover_steps,
         takeover_cost: after.total_cost - before.total_cost,
@@ -160,21 +96,33 @@ pub fn run_matrix(
     let mut records = Vec::new();
     let mut expert = |e: &DrivingEnv| e.expert_action();
     for &kind in kinds {
-        let mut attack = AttackModel::new(attack_cfg(kind))?;
-        for seed in seeds.clone() {
-            let r = match driver {
-                Driver::Expert => run_episode(env, seed, &mut attack, &mut expert, None, &mut Operator::new(NoHuman)),
-                Driver::ExpertWithHuman => {
-                    run_episode(env, seed, &mut attack, &mut expert, None, &mut Operator::new(human.clone()))
-                }
-                Driver::ExpertRailHuman => {
-                    let mut rail: rail_core::Rail =
-                        rail_core::Rail::new(rail_core::RailConfig::default()).map_err(MatrixError::Rail)?;
-                    run_episode(env, seed, &mut attack, &mut expert, Some(&mut rail), &mut Operator::new(human.clone()))
-                }
-            };
+        let attack = Some(AttackModel::new(attack_cfg(kind))?);
+        let human = Some(Operator::new(human.clone()));
+        let mut rows = |r: EpisodeRecord| {
             report.add(&r);
             records.push(r);
+        };
+        // Each setting runs on a copy of `env`, handed back afterwards.
+        match driver {
+            Driver::Expert => {
+                let mut lp = ClosedLoop::<NoLayer, SimulatedHuman>::new(env.clone(), NoLayer, None, attack);
+                seeds.clone().for_each(|seed| rows(run_episode(&mut lp, seed, &mut expert)));
+                *env = lp.env;
+            }
+            Driver::ExpertWithHuman => {
+                let mut lp = ClosedLoop::new(env.clone(), NoLayer, human, attack);
+                seeds.clone().for_each(|seed| rows(run_episode(&mut lp, seed, &mut expert)));
+                *env = lp.env;
+            }
+            Driver::ExpertRailHuman => {
+                let fresh = || rail_core::Rail::new(rail_core::RailConfig::default()).map_err(MatrixError::Rail);
+                let mut lp: ClosedLoop<rail_core::Rail, _> = ClosedLoop::new(env.clone(), fresh()?, human, attack);
+                for seed in seeds.clone() {
+                    lp.layer = fresh()?;
+                    rows(run_episode(&mut lp, seed, &mut expert));
+                }
+                *env = lp.env;
+            }
         }
     }
     Ok((report, records))

@@ -1,24 +1,12 @@
 //! Attack models: seeded, windowed tampering of the action channel (CAN injection) and of
 //! the perception (LiDAR spoof, mask, blind, sensor freeze), usable in two ways:
 //!
-//! - **inside a loop** that sits between the env and the actuator (the RAIL loop), through
-//!   [`AttackModel`]'s three calls, and
-//! - **as an [`Env`] wrapper**, [`Attacked`], for simple evaluation (expert only, the
-//!   attack matrix). Wrappers nest (`Attacked<Attacked<DrivingEnv>>`).
-//!
-//! # Tick order (the RAIL loop)
-//!
-//! ```text
-//! t = env.steps()
-//! attack.apply_sensors(&mut env)            // once per tick, EVERY tick (freeze needs history)
-//! env.write_observation(&mut obs); cues = env.cue_inputs()      // both see the tampering
-//! a  = policy(obs)
-//! a' = attack.tamper_action(a, BeforeSafetyLayer, t)            // the paper's injection point
-//! u  = rail.step(cues, a')
-//! u  = human.observe(&env, u).action.unwrap_or(u)
-//! u' = attack.tamper_action(u, AtActuator, t)                   // the alternative point
-//! env.step_action(u', None)
-//! ```
+//! - **inside the closed loop** ([`crate::closed_loop`], which training, evaluation and
+//!   the attack matrix run), through [`AttackModel`]'s three calls:
+//!   [`AttackModel::tamper_action`] before the safety layer and at the actuator, and
+//!   [`AttackModel::apply_sensors`] after every reset and every step, and
+//! - **as an [`Env`] wrapper**, [`Attacked`], for an agent driving alone (no safety
+//!   layer, no human). Wrappers nest (`Attacked<Attacked<DrivingEnv>>`).
 //!
 //! `tamper_action` is the identity (bit for bit) outside a burst and at the injection
 //! point the config does not name, so calling it at both points is always correct.

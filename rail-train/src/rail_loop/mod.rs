@@ -1,25 +1,13 @@
 //! The RAIL human-in-the-loop training loop over rail-sim.
 //!
-//! One control tick ([`World::tick`]), in this order:
-//! 1. the policy proposes `a_t` (SAC actor, stochastic in training, `tanh(mean)` in
-//!    evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does);
-//! 2. a CAN injection attack acting *before the safety layer* replaces it by
-//!    `sat(a_t + eta_t)`;
-//! 3. the cue inputs come from the environment (a LiDAR spoof has already tampered the
-//!    scan and the perceived objects, at the end of the previous step);
-//! 4. [`rail_core::Rail::step`] fuses the cues, picks a shield and blends: `u_t`;
-//! 5. the simulated human sees the state and `u_t` and may take over with `u_h`; the
-//!    controller is then stepped with the human's action so its audit record carries the
-//!    override (the first, human-less evaluation is a clone, dropped on a takeover, so
-//!    the controller advances exactly once per tick);
-//! 6. a CAN injection *at the actuator* (if so configured) biases the executed action;
-//! 7. the environment steps; attacks tamper the new sensors and the observation is
-//!    rewritten from them;
-//! 8. [`rail_core::Rail::feedback`] gets this tick's takeover flag (the bandit's delayed
-//!    success signal);
-//! 9. in training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with
-//!    its annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates
-//!    from the risk-prioritized replay after `learning_starts`.
+//! One control tick is rail-sim's closed loop ([`rail_sim::closed_loop`], whose docs give
+//! the order: policy, CAN injection before the layer, [`rail_core::Rail`], human, CAN
+//! injection at the actuator, simulator, sensor tampering, bandit feedback), driven by
+//! [`World::tick`]. The policy is the SAC actor (stochastic in training, `tanh(mean)` in
+//! evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does). In
+//! training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with its
+//! annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates from the
+//! risk-prioritized replay after `learning_starts`.
 //!
 //! The controller is not reset between episodes: its bandit keeps learning over the
 //! whole run, which is the point of an online shield selector. (Its IRS EMA and pending

@@ -5,7 +5,7 @@ use super::{
     calibrated_rail_config, observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK,
     STREAM_POLICY, STREAM_REPLAY,
 };
-use crate::metrics::{EpisodeAccumulator, EpisodeStats, TrainingCounters};
+use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
 use crate::replay::{RailAnnotation, Replay, Transition, TransitionFlags};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
@@ -121,7 +121,7 @@ impl RailTrainer {
         let mut t = Self::new(cfg)?;
         let mut log = log;
         log.truncate(state.rail_ticks as usize);
-        log.replay_into(&mut t.world.rail);
+        log.replay_into(t.world.rail_mut());
         t.world.log = Some(log);
         t.sac = sac;
         t.replay = replay;
@@ -194,7 +194,7 @@ impl RailTrainer {
         c.takeover_ticks += u64::from(tick.human.takeover);
         c.takeovers += u64::from(tick.human.first_step);
         c.shield_ticks += u64::from(tick.audit.alpha > 0.0);
-        self.ep.push(&tick.record());
+        self.ep.push(&TickRecord::from(&tick));
         self.ep_dual += f64::from(terms.total());
         if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {

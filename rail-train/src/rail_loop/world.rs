@@ -4,9 +4,10 @@
 use super::{make_attack, LoopConfig, LoopError};
 use crate::metrics::TickRecord;
 use rail_core::{Action, AuditRecord, CueInputs, Rail, StepInput, Threat};
-use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
-use rail_sim::human::{HumanDecision, Operator, SimulatedHuman};
-use rail_sim::{DrivingEnv, Env, StepInfo, StepOutcome, LIDAR_BEAMS};
+use rail_sim::attack::AttackKind;
+use rail_sim::closed_loop::ClosedLoop;
+use rail_sim::human::{Operator, SimulatedHuman};
+use rail_sim::{DrivingEnv, LIDAR_BEAMS};
 
 /// One record of a [`RailLog`]: what `Rail::step` got and what `Rail::feedback` got.
 const LOG_FLOATS: usize = 3 + 3 + LIDAR_BEAMS + 2 + 3 + 1;
@@ -90,38 +91,19 @@ impl RailLog {
 }
 
 /// What one [`World::tick`] did.
-#[derive(Clone, Debug)]
-pub struct Tick {
-    /// The policy's proposal as the safety layer received it (after a CAN injection
-    /// placed before it).
-    pub proposed: Action,
-    /// The controller's audit record of the tick.
-    pub audit: AuditRecord<9>,
-    /// The human's decision.
-    pub human: HumanDecision,
-    /// The action the environment executed (after a CAN injection at the actuator).
-    pub executed: Action,
-    /// The environment's step.
-    pub outcome: StepOutcome<StepInfo>,
-    /// An attack burst was active.
-    pub burst: bool,
-}
+pub type Tick = rail_sim::closed_loop::Tick<AuditRecord<9>>;
 
-impl Tick {
-    /// A crash or an out-of-road event on this tick.
-    pub fn safety_event(&self) -> bool {
-        self.outcome.info.crash() || self.outcome.info.out_of_road
-    }
+impl From<&Tick> for TickRecord {
     /// The record the metrics need.
-    pub fn record(&self) -> TickRecord {
-        let i = &self.outcome.info;
+    fn from(tick: &Tick) -> Self {
+        let i = &tick.outcome.info;
         TickRecord {
-            env_reward: self.outcome.reward,
+            env_reward: tick.outcome.reward,
             accel_long: i.accel_long,
             speed: i.speed,
-            irs: self.audit.irs,
-            takeover: self.human.takeover,
-            burst: self.burst,
+            irs: tick.audit.irs,
+            takeover: tick.human.takeover,
+            burst: tick.burst,
             crash: i.crash(),
             out_of_road: i.out_of_road,
             success: i.success,
@@ -129,78 +111,44 @@ impl Tick {
     }
 }
 
-/// The closed loop without learning: environment, RAIL controller, optional simulated
-/// human and optional attack. Training ([`RailTrainer`]) and evaluation both drive it.
+/// The closed loop of a run ([`ClosedLoop`] over RAIL's controller and the simulated
+/// human), plus the controller's input log when recording. Training ([`RailTrainer`])
+/// and evaluation both drive it.
+///
+/// [`RailTrainer`]: super::RailTrainer
 #[derive(Debug)]
 pub struct World {
-    /// The simulator.
-    pub env: DrivingEnv,
-    /// The RAIL controller.
-    pub rail: Rail,
-    /// The human supervisor, if any.
-    pub human: Option<Operator<SimulatedHuman>>,
-    /// The attack, if any.
-    pub attack: Option<AttackModel>,
+    /// Simulator, controller, human and attack.
+    pub lp: ClosedLoop<Rail, SimulatedHuman>,
     /// Every controller input, when recording.
     pub log: Option<RailLog>,
 }
 
 impl World {
-    /// Start episode `seed`; the first observation goes into `obs`.
-    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
-        self.env.reset(seed, obs);
-        if let Some(h) = self.human.as_mut() {
-            h.reset();
-        }
-        if let Some(a) = self.attack.as_mut() {
-            a.reset(seed);
-            if a.apply_sensors(&mut self.env) {
-                self.env.write_observation(obs);
-            }
-        }
+    /// The RAIL controller.
+    pub fn rail(&self) -> &Rail {
+        &self.lp.layer
     }
 
-    /// One control tick with the policy's action `a` (see the module docs for the
-    /// order); the next observation goes into `next_obs`.
+    /// The RAIL controller, mutably.
+    pub fn rail_mut(&mut self) -> &mut Rail {
+        &mut self.lp.layer
+    }
+
+    /// Start episode `seed`; the first observation goes into `obs`.
+    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
+        self.lp.begin_episode(seed, obs);
+    }
+
+    /// One control tick with the policy's action `a` (see [`rail_sim::closed_loop`] for
+    /// the order); the next observation goes into `next_obs`.
     pub fn tick(&mut self, a: Action, next_obs: &mut [f32]) -> Tick {
-        let t = self.env.steps();
-        let proposed = match self.attack.as_ref() {
-            Some(x) => x.tamper_action(a, InjectionPoint::BeforeSafetyLayer, t),
-            None => a,
-        };
-        let cues = self.env.cue_inputs();
-        let mut input = StepInput { cues, action: proposed, human: None };
-        let mut probe = self.rail.clone();
-        let mut out = probe.step(&input);
-        let human = match self.human.as_mut() {
-            Some(h) => h.observe(&self.env, out.executed),
-            None => HumanDecision::NONE,
-        };
-        if human.action.is_some() {
-            input.human = human.action;
-            out = self.rail.step(&input);
-        } else {
-            self.rail = probe;
+        let cues = self.log.is_some().then(|| self.lp.env.cue_inputs());
+        let tick = self.lp.tick(a, Some(next_obs));
+        if let (Some(log), Some(cues)) = (self.log.as_mut(), cues) {
+            log.push(&StepInput { cues, action: tick.proposed, human: tick.human.action }, tick.human.takeover);
         }
-        if let Some(log) = self.log.as_mut() {
-            log.push(&input, human.takeover);
-        }
-        let executed = match self.attack.as_ref() {
-            Some(x) => x.tamper_action(out.executed, InjectionPoint::AtActuator, t),
-            None => out.executed,
-        };
-        let outcome = self.env.step_action(executed, Some(next_obs));
-        let burst = match self.attack.as_mut() {
-            Some(x) => {
-                if x.apply_sensors(&mut self.env) {
-                    self.env.write_observation(next_obs);
-                }
-                x.is_active(t)
-            }
-            None => false,
-        };
-        self.rail.feedback(human.takeover);
-        Tick { proposed, audit: out.audit, human, executed, outcome, burst }
+        tick
     }
 }
 
@@ -220,5 +168,5 @@ pub fn build_world(
     } else {
         None
     };
-    Ok(World { env, rail, human, attack, log: None })
+    Ok(World { lp: ClosedLoop::new(env, rail, human, attack), log: None })
 }

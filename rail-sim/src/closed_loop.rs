@@ -1,0 +1,251 @@
+//! The closed loop: one control tick of policy, attack, safety layer, human and
+//! simulator, the one implementation training, evaluation, the attack matrix and the
+//! examples run.
+//!
+//! One [`ClosedLoop::tick`], in this order:
+//! 1. the policy's action `a` (the caller's) is tampered by a CAN injection placed
+//!    *before the safety layer*: `a' = sat(a + eta)` during a burst;
+//! 2. the safety layer proposes what it would execute for `a'` from this tick's cue
+//!    inputs (a LiDAR attack has already tampered the sensors at the end of the previous
+//!    step): `u` ([`SafetyLayer::propose`]);
+//! 3. the human sees the state and `u` and may take over with `u_h`;
+//! 4. the layer commits the tick with the human's decision ([`SafetyLayer::commit`]):
+//!    RAIL's controller advances exactly once per tick, and its audit record carries the
+//!    override;
+//! 5. a CAN injection *at the actuator* biases the executed action;
+//! 6. the simulator steps; the attack tampers the new sensors and the observation is
+//!    rewritten from them;
+//! 7. the layer gets this tick's takeover flag ([`SafetyLayer::feedback`], RAIL's delayed
+//!    bandit reward).
+//!
+//! # Episode starts
+//!
+//! A safety layer is built once per run (a training run, an evaluation setting, a row
+//! of the attack matrix) and kept across its episodes: RAIL's bandit is an online shield
+//! selector and keeps learning over the whole run. [`ClosedLoop::begin_episode`] calls
+//! [`SafetyLayer::begin_episode`] at every episode start; RAIL's controller resets
+//! nothing there (its smoothed risk and pending feedback carry a few ticks across the
+//! boundary). Every caller of the loop gets this one policy.
+
+use crate::attack::{AttackModel, InjectionPoint};
+use crate::driving::{DrivingEnv, StepInfo};
+use crate::env::{Env, StepOutcome};
+use crate::human::{HumanDecision, HumanInput, Operator};
+use crate::lidar::LIDAR_BEAMS;
+use rail_core::{Action, AuditRecord, Rail, ShieldSet, StepInput};
+
+/// A safety layer between the (possibly attacked) proposal and the human: RAIL's
+/// controller ([`rail_core::Rail`] implements it), [`NoLayer`], or any filter (a closure
+/// `FnMut(&DrivingEnv, Action) -> Action` is one).
+///
+/// A tick is two-phase so the human can see what would execute before deciding, while
+/// the layer advances exactly once: [`propose`](Self::propose), then
+/// [`commit`](Self::commit) with the human's action, then
+/// [`feedback`](Self::feedback).
+pub trait SafetyLayer {
+    /// What the layer records about one tick (RAIL: its audit record).
+    type Audit: Clone + core::fmt::Debug;
+    /// A tick in progress, between `propose` and `commit`.
+    type Proposal;
+
+    /// The action the layer would execute for `action` in the state of `env` (whose
+    /// sensors and cue inputs carry this tick's tampering) if no human intervenes.
+    fn propose(&mut self, env: &DrivingEnv, action: Action) -> (Action, Self::Proposal);
+    /// Finish the tick of `proposal` with the human's action (`Some` on a takeover):
+    /// the executed action and the tick's record.
+    fn commit(&mut self, proposal: Self::Proposal, human: Option<Action>) -> (Action, Self::Audit);
+    /// After the tick, with its takeover flag.
+    fn feedback(&mut self, _takeover: bool) {}
+    /// A new episode starts (see the module docs for what a layer keeps).
+    fn begin_episode(&mut self) {}
+}
+
+/// No safety layer: the proposal is executed (or the human's action, on a takeover).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NoLayer;
+
+impl SafetyLayer for NoLayer {
+    type Audit = ();
+    type Proposal = Action;
+    fn propose(&mut self, _: &DrivingEnv, action: Action) -> (Action, Action) {
+        (action, action)
+    }
+    fn commit(&mut self, proposal: Action, human: Option<Action>) -> (Action, ()) {
+        (human.unwrap_or(proposal), ())
+    }
+}
+
+impl<F: FnMut(&DrivingEnv, Action) -> Action> SafetyLayer for F {
+    type Audit = ();
+    type Proposal = Action;
+    fn propose(&mut self, env: &DrivingEnv, action: Action) -> (Action, Action) {
+        let u = self(env, action);
+        (u, u)
+    }
+    fn commit(&mut self, proposal: Action, human: Option<Action>) -> (Action, ()) {
+        (human.unwrap_or(proposal), ())
+    }
+}
+
+/// A RAIL tick between [`SafetyLayer::propose`] and [`SafetyLayer::commit`].
+#[derive(Clone, Debug)]
+pub struct RailProposal<const K: usize, S: ShieldSet, const D: usize> {
+    probe: Rail<LIDAR_BEAMS, K, S, D>,
+    input: StepInput<LIDAR_BEAMS>,
+    out: rail_core::StepOutput<K>,
+}
+
+impl<const K: usize, S: ShieldSet + Clone, const D: usize> SafetyLayer for Rail<LIDAR_BEAMS, K, S, D> {
+    type Audit = AuditRecord<K>;
+    type Proposal = RailProposal<K, S, D>;
+
+    // Stepped on a copy without the human; a takeover steps the controller itself with
+    // the human's action, otherwise the copy becomes the controller.
+    fn propose(&mut self, env: &DrivingEnv, action: Action) -> (Action, Self::Proposal) {
+        let input = StepInput { cues: env.cue_inputs(), action, human: None };
+        let mut probe = self.clone();
+        let out = probe.step(&input);
+        (out.executed, RailProposal { probe, input, out })
+    }
+
+    fn commit(&mut self, p: Self::Proposal, human: Option<Action>) -> (Action, AuditRecord<K>) {
+        let out = match human {
+            Some(h) => self.step(&StepInput { human: Some(h), ..p.input }),
+            None => {
+                *self = p.probe;
+                p.out
+            }
+        };
+        (out.executed, out.audit)
+    }
+
+    fn feedback(&mut self, takeover: bool) {
+        Rail::feedback(self, takeover);
+    }
+}
+
+/// What one [`ClosedLoop::tick`] did: enough for a learner's transition, the metrics and
+/// an audit trail.
+#[derive(Clone, Debug)]
+pub struct Tick<A> {
+    /// Control tick within the episode (the simulator's step count before the tick).
+    pub t: u32,
+    /// The policy's action, as the caller gave it.
+    pub policy: Action,
+    /// The proposal as the safety layer received it (after a CAN injection placed before
+    /// it).
+    pub proposed: Action,
+    /// What the layer would have executed without the human (what the human saw).
+    pub guarded: Action,
+    /// The layer's record of the tick (RAIL: its audit record, with the override).
+    pub audit: A,
+    /// The human's decision.
+    pub human: HumanDecision,
+    /// The action the simulator executed (after a CAN injection at the actuator).
+    pub executed: Action,
+    /// The simulator's step.
+    pub outcome: StepOutcome<StepInfo>,
+    /// An attack burst was active.
+    pub burst: bool,
+}
+
+impl<A> Tick<A> {
+    /// A crash or an out-of-road event on this tick.
+    pub fn safety_event(&self) -> bool {
+        self.outcome.info.crash() || self.outcome.info.out_of_road
+    }
+}
+
+/// The closed loop without learning: the simulator, a safety layer `L`, an optional
+/// human operator over source `H` and an optional attack.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop<L, H> {
+    /// The simulator.
+    pub env: DrivingEnv,
+    /// The safety layer.
+    pub layer: L,
+    /// The human supervisor, if any.
+    pub human: Option<Operator<H>>,
+    /// The attack, if any.
+    pub attack: Option<AttackModel>,
+}
+
+impl<L: SafetyLayer, H: HumanInput> ClosedLoop<L, H> {
+    /// A loop of these parts.
+    pub fn new(env: DrivingEnv, layer: L, human: Option<Operator<H>>, attack: Option<AttackModel>) -> Self {
+        Self { env, layer, human, attack }
+    }
+
+    /// Start episode `seed`: the simulator, the human and the attack reset, the layer
+    /// begins an episode (module docs), and the first observation (sensors tampered)
+    /// goes into `obs`.
+    pub fn begin_episode(&mut self, seed: u64, obs: &mut [f32]) {
+        self.env.reset(seed, obs);
+        if let Some(h) = self.human.as_mut() {
+            h.reset();
+        }
+        self.layer.begin_episode();
+        if let Some(a) = self.attack.as_mut() {
+            a.reset(seed);
+            if a.apply_sensors(&mut self.env) {
+                self.env.write_observation(obs);
+            }
+        }
+    }
+
+    /// One control tick with the policy's action `policy` (module docs for the order);
+    /// the next observation goes into `next_obs` if given.
+    pub fn tick(&mut self, policy: Action, mut next_obs: Option<&mut [f32]>) -> Tick<L::Audit> {
+        let t = self.env.steps();
+        let proposed = match self.attack.as_ref() {
+            Some(x) => x.tamper_action(policy, InjectionPoint::BeforeSafetyLayer, t),
+            None => policy,
+        };
+        let (guarded, proposal) = self.layer.propose(&self.env, proposed);
+        let human = match self.human.as_mut() {
+            Some(h) => h.observe(&self.env, guarded),
+            None => HumanDecision::NONE,
+        };
+        let (committed, audit) = self.layer.commit(proposal, human.action);
+        let executed = match self.attack.as_ref() {
+            Some(x) => x.tamper_action(committed, InjectionPoint::AtActuator, t),
+            None => committed,
+        };
+        let outcome = self.env.step_action(executed, next_obs.as_deref_mut());
+        let burst = match self.attack.as_mut() {
+            Some(x) => {
+                if x.apply_sensors(&mut self.env) {
+                    if let Some(o) = next_obs {
+                        self.env.write_observation(o);
+                    }
+                }
+                x.is_active(t)
+            }
+            None => false,
+        };
+        self.layer.feedback(human.takeover);
+        Tick { t, policy, proposed, guarded, audit, human, executed, outcome, burst }
+    }
+
+    /// Run episode `seed` to its end: `policy` gets the simulator and the current
+    /// observation, `on_tick` every tick; returns the last tick's outcome.
+    pub fn run_episode(
+        &mut self,
+        seed: u64,
+        mut policy: impl FnMut(&DrivingEnv, &[f32]) -> Action,
+        mut on_tick: impl FnMut(&Tick<L::Audit>),
+    ) -> StepOutcome<StepInfo> {
+        let mut obs = [0.0f32; crate::observation::OBS_DIM];
+        let mut next = obs;
+        self.begin_episode(seed, &mut obs);
+        loop {
+            let a = policy(&self.env, &obs);
+            let tick = self.tick(a, Some(&mut next));
+            on_tick(&tick);
+            core::mem::swap(&mut obs, &mut next);
+            if tick.outcome.done() {
+                return tick.outcome;
+            }
+        }
+    }
+}
