@@ -7,6 +7,7 @@
 
 use rail_sim::render::{render_episode, render_frame};
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
+use rail_std::fsutil::write_atomic;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -30,10 +31,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let episode = dir.join(format!("episode-{seed}.svg"));
-    std::fs::write(&episode, render_episode(&env, &path))?;
+    write_atomic(&episode, render_episode(&env, &path).as_bytes())?;
     let frame = dir.join(format!("frame-{seed}.svg"));
     let mid = frames.get(frames.len() / 2).cloned().unwrap_or_else(|| render_frame(&env));
-    std::fs::write(&frame, mid)?;
+    write_atomic(&frame, mid.as_bytes())?;
     println!(
         "scene {seed}: {} after {} steps (route completion {:.0} %); wrote {} and {}",
         if info.success {

@@ -959,5 +959,5 @@ pub fn load(path: impl AsRef<Path>) -> Result<LoadedConfig<72>, ConfigFileError>
 pub fn save(path: impl AsRef<Path>, file: &ConfigFile) -> Result<(), ConfigFileError> {
     let path = path.as_ref();
     let text = file.to_toml().map_err(|reason| ConfigFileError::Serialize { path: path.to_owned(), reason })?;
-    write_atomic(path, text.as_bytes()).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })
+    write_atomic(path, text.as_bytes()).map_err(|e| ConfigFileError::Io { path: path.to_owned(), source: e.into_io() })
 }

@@ -13,10 +13,12 @@
 //!   for bit, with torn final lines reported rather than fatal;
 //! - [`replay`]: recorded input streams and bit-exact replay through rail-core;
 //! - [`summary`]: a readable summary of an audit log;
-//! - [`synth`]: seeded synthetic scans and drives for tests and examples.
+//! - [`synth`]: seeded synthetic scans and drives for tests and examples;
+//! - [`fsutil`]: crash-safe file replacement, used by every writer in the workspace.
 //!
-//! Every writer that replaces a file does it atomically (temporary file, fsync,
-//! rename); log writers only ever append whole lines. Every error says what, where
+//! Every writer that replaces a file does it atomically ([`fsutil::write_atomic`]:
+//! temporary file, fsync, rename, directory fsync); log writers only ever append whole
+//! lines. Every error says what, where
 //! (file, line, key, byte) and why.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
@@ -24,7 +26,7 @@
 pub mod audit;
 pub mod config;
 pub mod float;
-mod fsutil;
+pub mod fsutil;
 pub mod model_file;
 pub mod ood;
 pub mod replay;

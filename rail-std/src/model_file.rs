@@ -203,7 +203,7 @@ pub fn decode<const N: usize>(b: &[u8]) -> Result<OodModel<N>, ModelFormatError>
 /// Save a model to `path`, atomically.
 pub fn save<const N: usize>(path: impl AsRef<Path>, model: &OodModel<N>) -> Result<(), ModelFileError> {
     let path = path.as_ref();
-    write_atomic(path, &encode(model)).map_err(|source| ModelFileError::Io { path: path.to_owned(), source })
+    write_atomic(path, &encode(model)).map_err(|e| ModelFileError::Io { path: path.to_owned(), source: e.into_io() })
 }
 
 /// Load an `N`-beam model from `path`.

@@ -12,9 +12,9 @@
 //! Tensor names: `{net}.{layer}.w` (row-major `[in, out]`, see [`crate::nn`]) and
 //! `{net}.{layer}.b`, with `net` one of `actor`, `critic0`, `critic1`, `target0`,
 //! `target1`, and `{net}.adam_m` / `{net}.adam_v` prefixes for optimiser moments. Scalars
-//! and configs go in the safetensors metadata (JSON strings). Files are written to a
-//! temporary name and renamed, so a run killed while saving keeps its previous
-//! checkpoint intact.
+//! and configs go in the safetensors metadata (JSON strings). Files are replaced
+//! atomically ([`rail_std::fsutil::write_atomic`]), so a run killed while saving keeps
+//! its previous checkpoint intact.
 
 use crate::nn::{Adam, Mlp, ScalarAdam};
 use crate::replay::{Replay, ReplayConfig, ReplayError, NUM_CUES};
@@ -68,7 +68,8 @@ impl TensorFile {
         self.tensors.insert(name.to_string(), (dtype, shape.to_vec(), bytes));
     }
 
-    /// Write to `path` (via a temporary file and a rename).
+    /// Write to `path` atomically ([`rail_std::fsutil::write_atomic`]), creating its
+    /// directory if needed.
     pub fn write(&self, path: &Path) -> Result<(), FileError> {
         let err = |why: String| FileError { path: path.display().to_string(), why };
         let views = self
@@ -83,9 +84,7 @@ impl TensorFile {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| err(format!("create directory: {e}")))?;
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        std::fs::write(&tmp, bytes).map_err(|e| err(format!("write {}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(format!("rename from {}: {e}", tmp.display())))
+        rail_std::fsutil::write_atomic(path, &bytes).map_err(|e| err(format!("{}: {}", e.step, e.source)))
     }
 
     /// Read `path`.
@@ -375,6 +374,9 @@ mod tests {
         }
         let p = tmp("sac");
         a.save(&p).unwrap();
+        a.save(&p).unwrap();
+        let dir: Vec<_> = std::fs::read_dir(p.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(dir, ["sac.safetensors"], "saved atomically: no temporary file left");
         let mut b = Sac::load(&p).unwrap();
         for s in 3..6 {
             assert_eq!(a.update(&batch(s)), b.update(&batch(s)));

@@ -10,8 +10,9 @@
 //!     step-00005012/     sac.safetensors  replay.safetensors  rail_log.bin  loop.json
 //! ```
 //!
-//! A checkpoint is written into `step-N.tmp/` and renamed to `step-N/` only when every
-//! file is on disk; `latest` is then replaced through a temporary file and a rename. A
+//! A checkpoint is written into `step-N.tmp/` (every file through
+//! [`rail_std::fsutil::write_atomic`]) and renamed to `step-N/` only when every file is
+//! on disk; `latest` is then replaced the same way. A
 //! run killed at any moment therefore leaves `latest` naming a complete checkpoint (or no
 //! `latest` at all before the first one). The two newest checkpoints are kept.
 //!
@@ -47,13 +48,14 @@ fn ferr(path: &Path, why: impl std::fmt::Display) -> RunDirError {
     RunDirError::File { path: path.to_path_buf(), why: why.to_string() }
 }
 
-/// Write `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
-    f.write_all(bytes).map_err(|e| ferr(&tmp, format!("write: {e}")))?;
-    f.sync_all().map_err(|e| ferr(&tmp, format!("sync: {e}")))?;
-    std::fs::rename(&tmp, path).map_err(|e| ferr(path, format!("rename from {}: {e}", tmp.display())))
+fn werr(e: rail_std::fsutil::AtomicWriteError) -> RunDirError {
+    let why = format!("{}: {}", e.step, e.source);
+    RunDirError::File { path: e.path, why }
+}
+
+/// Replace `path` with `bytes` atomically ([`rail_std::fsutil::write_atomic`]).
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
+    rail_std::fsutil::write_atomic(path, bytes).map_err(werr)
 }
 
 /// A run directory.
@@ -176,7 +178,7 @@ impl RunDir {
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| ferr(&dir, format!("remove old: {e}")))?;
         }
-        std::fs::rename(&tmp, &dir).map_err(|e| ferr(&dir, format!("rename from {}: {e}", tmp.display())))?;
+        rail_std::fsutil::rename_durable(&tmp, &dir).map_err(werr)?;
         write_atomic(&ck.join("latest"), name.as_bytes())?;
         self.prune(&name)?;
         Ok(dir)

@@ -75,9 +75,9 @@ pub fn fresh_run_dir(base: &std::path::Path) -> Result<std::path::PathBuf, CliEr
     Ok(dir)
 }
 
-/// Write `value` as pretty JSON to `path`.
+/// Write `value` as pretty JSON to `path`, atomically.
 pub fn write_json<T: serde::Serialize>(path: &std::path::Path, value: &T) -> Result<(), CliError> {
     let s = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, s + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    rail_std::fsutil::write_atomic(path, (s + "\n").as_bytes()).map_err(|e| format!("cannot write {e}"))?;
     Ok(())
 }
