@@ -13,7 +13,7 @@ fn main() {
     let ck = std::path::PathBuf::from(std::env::args().nth(1).expect("checkpoint dir"));
     let sac = RunDir::load_sac(&ck).unwrap();
     let mut pi = GreedyActor::new(sac.policy_net());
-    let rp = rail_train::replay::Replay::load(&ck.join("replay.safetensors")).unwrap();
+    let rp = rail_train::buffer::Replay::load(&ck.join("replay.safetensors")).unwrap();
     let mut b = rail_train::Batch::default();
     let mut r = rail_train::rng::rng_for(0, 0);
     rp.clone().sample(4096, &mut b, &mut r).unwrap();
@@ -21,7 +21,7 @@ fn main() {
     for k in 0..b.size {
         let a = pi.act(&b.obs[k * OBS_DIM..(k + 1) * OBS_DIM]);
         let d = [(a.steer - b.actions[2 * k]) as f64, (a.accel - b.actions[2 * k + 1]) as f64];
-        if b.demo[k] > 0.0 {
+        if b.takeover[k] > 0.0 {
             n_h += 1;
             e_h[0] += d[0].abs();
             e_h[1] += d[1].abs();

@@ -88,13 +88,13 @@ fn main() {
         act_dim: 2,
         hidden: vec![width, width],
         actor_lr: lr,
-        bc_weight: 1000.0,
         ..SacConfig::default()
     })
     .unwrap();
+    sac.add_actor_loss(Box::new(rail_train::algo::BehaviourCloning::new(1000.0).unwrap()));
     let bs = 128;
     let mut b = Batch::with_capacity(bs, OBS_DIM, 2);
-    b.demo.fill(1.0);
+    b.takeover.fill(1.0);
     for u in 0..updates {
         for k in 0..bs {
             let i = rng.random_range(0..n);
@@ -104,7 +104,7 @@ fn main() {
         }
         let s = sac.update(&b);
         if u % 5000 == 0 {
-            eprintln!("update {u}: bc {:.5}", s.bc_loss / 1000.0);
+            eprintln!("update {u}: bc {:.5}", s.aux[0].1 / 1000.0);
         }
     }
     let (mut succ, mut crash, mut oor, mut ticks) = (0, 0, 0, 0u64);

@@ -5,10 +5,10 @@
 //! (ii) the learn loop (env step + 1 update): 3 repeats x 1000 steps; medians, as JSON.
 //!
 //! `cargo run --release -p rail-train --example sac_throughput -- THREADS BATCH`
+use rail_train::buffer::{Replay, ReplayConfig};
 use rail_train::envs::Pendulum;
-use rail_train::replay::{Replay, ReplayConfig};
 use rail_train::rng::rng_for;
-use rail_train::sac_runner::{self, RunnerConfig};
+use rail_train::runner::off_policy::{self, RunnerConfig};
 use rail_train::{Batch, Sac, SacConfig};
 use std::time::Instant;
 
@@ -41,7 +41,7 @@ fn main() {
     let mut env = Pendulum::new();
     let t0 = Instant::now();
     let warm = RunnerConfig { total_steps: 1000, batch_size: bs, ..RunnerConfig::default() };
-    sac_runner::train(&mut env, &mut sac, &mut replay, &warm, |_| {});
+    off_policy::train(&mut env, &mut sac, &mut replay, &warm, |_| {});
     let warm_s = t0.elapsed().as_secs_f64();
     let mut rng = rng_for(1, 0);
     let mut batch = Batch::default();
@@ -72,7 +72,7 @@ fn main() {
                 ..RunnerConfig::default()
             };
             let t = Instant::now();
-            sac_runner::train(&mut env, &mut sac, &mut replay, &rc, |_| {});
+            off_policy::train(&mut env, &mut sac, &mut replay, &rc, |_| {});
             1000.0 / t.elapsed().as_secs_f64()
         })
         .collect();

@@ -1,4 +1,5 @@
-//! Checkpoints as safetensors files: [`Sac::save`]/[`Sac::load`] and
+//! Checkpoints as safetensors files: [`Sac::save`]/[`Sac::load`] (what
+//! [`crate::algo::Algorithm`]'s save/load call for SAC) and
 //! [`Replay::save`]/[`Replay::load`].
 //!
 //! A SAC checkpoint holds everything its next update depends on: actor, both critics and
@@ -16,11 +17,11 @@
 //! temporary name and renamed, so a run killed while saving keeps its previous
 //! checkpoint intact.
 
+use crate::algo::{Sac, SacConfig, SacError};
+use crate::buffer::sumtree::SumTree;
+use crate::buffer::{Replay, ReplayConfig, ReplayError, NUM_CUES};
 use crate::nn::{Adam, Mlp, ScalarAdam};
-use crate::replay::{Replay, ReplayConfig, ReplayError, NUM_CUES};
 use crate::rng::RngState;
-use crate::sac::{Sac, SacConfig, SacError};
-use crate::sumtree::SumTree;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -288,6 +289,7 @@ impl Replay {
         f.put_u8("arm", &[n], &self.arm[..n]);
         f.put_f32("alpha", &[n], &self.alpha[..n]);
         f.put_u8("flags", &[n], &self.flags[..n]);
+        f.put_f32("takeover_cost", &[n], &self.takeover_cost[..n]);
         if let Some(t) = &self.tree {
             f.put_f64("priority", &[n], &t.leaves()[..n]);
         }
@@ -327,6 +329,10 @@ impl Replay {
             r.arm[..n].copy_from_slice(&f.u8("arm", n)?);
             r.alpha[..n].copy_from_slice(&f.f32("alpha", n)?);
             r.flags[..n].copy_from_slice(&f.u8("flags", n)?);
+            // Files written before the column existed hold no takeover costs (zeros).
+            if f.tensors.contains_key("takeover_cost") {
+                r.takeover_cost[..n].copy_from_slice(&f.f32("takeover_cost", n)?);
+            }
             if let Some(t) = r.tree.as_mut() {
                 let mut fresh = SumTree::new(t.capacity());
                 for (i, p) in f.f64("priority", n)?.into_iter().enumerate() {
@@ -346,9 +352,9 @@ impl Replay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::replay::{PriorityConfig, RailAnnotation, Transition, TransitionFlags};
+    use crate::buffer::Batch;
+    use crate::buffer::{PriorityConfig, RailAnnotation, Transition, TransitionFlags};
     use crate::rng::rng_for;
-    use crate::sac::Batch;
     use rand::Rng;
 
     fn tmp(name: &str) -> std::path::PathBuf {
@@ -415,7 +421,8 @@ mod tests {
                 dominant_cue: (i % 3) as u8,
                 arm: if i % 2 == 0 { Some(i as u8) } else { None },
                 alpha: 0.05 * v,
-                flags: TransitionFlags { takeover: i == 4, ..Default::default() },
+                flags: TransitionFlags { takeover: i == 4, takeover_start: i == 4, ..Default::default() },
+                takeover_cost: if i == 4 { 0.75 } else { 0.0 },
             };
             r.push(&Transition {
                 obs: &[v, v, v],

@@ -1,4 +1,5 @@
-//! Export of a trained SAC actor to rail-core's allocation-free [`Actor`], for the ECU.
+//! Export of a trained actor to rail-core's allocation-free [`Actor`], for the ECU (any
+//! [`Policy`] with a deterministic MLP path: [`Policy::export_actor`]).
 //!
 //! The exported network is the actor's deterministic path: both hidden layers and the
 //! mean half of the output layer (the log-std half only matters for exploration). The
@@ -9,7 +10,7 @@
 
 use crate::checkpoint::TensorFile;
 use crate::nn::Mlp;
-use crate::sac::Sac;
+use crate::policy::Policy;
 use rail_core::mlp::{Actor, MlpError};
 use std::path::Path;
 
@@ -34,6 +35,9 @@ pub enum ExportError {
     /// The checkpoint could not be read.
     #[error("{0}")]
     File(String),
+    /// The policy has no deterministic MLP path to export.
+    #[error("this policy is not an MLP actor and cannot be exported to rail-core")]
+    NotAnMlp,
 }
 
 /// `[in x out]` row-major to `[out][in]` rows, keeping only output columns `cols`.
@@ -67,19 +71,15 @@ pub fn export_mlp<const IN: usize, const H: usize, const OUT: usize>(
         .map_err(ExportError::Core)
 }
 
-/// The trained actor of `sac` as a heap-allocated rail-core [`Actor`].
+/// The deterministic path of `policy` as a heap-allocated rail-core [`Actor`]
+/// ([`Policy::export_actor`]).
 pub fn export_actor<const IN: usize, const H: usize, const OUT: usize>(
-    sac: &Sac,
+    policy: &impl Policy,
 ) -> Result<Box<Actor<IN, H, OUT>>, ExportError> {
-    // Built from a constant straight into the box; with H = 256 the value is ~266 KiB,
-    // which optimised builds never place on the stack (and debug builds fit a test
-    // thread's 2 MiB).
-    let mut a = Box::new(Actor::<IN, H, OUT>::ZERO);
-    export_mlp(&sac.policy_net(), &mut a)?;
-    Ok(a)
+    policy.export_actor()
 }
 
-/// Load the actor of a SAC checkpoint written by [`Sac::save`] into a rail-core
+/// Load the actor of a SAC checkpoint written by [`crate::algo::Sac::save`] into a rail-core
 /// [`Actor`], without building the whole agent.
 pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
     path: &Path,
@@ -94,7 +94,7 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
     f.get_mlp("actor", &mut mlp).map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
     // An agent trained on standardised observations: fold the map in, as
     // `Sac::policy_net` does, so the exported actor takes raw observations.
-    let cfg: crate::sac::SacConfig =
+    let cfg: crate::algo::sac::SacConfig =
         f.meta_json("config").map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
     if let Some(n) = &cfg.obs_norm {
         mlp = mlp.fold_input_affine(&n.shift, &n.scale);
@@ -107,8 +107,8 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algo::sac::{Sac, SacConfig};
     use crate::rng::rng_for;
-    use crate::sac::SacConfig;
 
     #[test]
     fn wrong_shape_is_refused_with_both_shapes() {

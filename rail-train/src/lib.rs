@@ -1,40 +1,51 @@
-//! rail-train: the learning leg of RAIL.
+//! rail-train: the learning leg of RAIL, laid out so that many learners share one set of
+//! parts.
 //!
-//! - [`sac`]: Soft Actor-Critic on CPU over a fused MLP ([`nn`]), matching
-//!   Stable-Baselines3's update so its hyperparameters and results carry over, plus two
-//!   opt-in additions for learning from a human: a behaviour-cloning term on takeover
-//!   transitions in the actor loss and fixed observation standardisation.
-//! - [`replay`]: a fixed-capacity replay buffer whose transitions carry RAIL's
-//!   annotations (policy action, shield action, IRS, cues, dominant cue, arm, authority,
-//!   takeover and other flags), with risk-prioritized sampling over a [`sumtree`].
-//! - [`envs`]: a Pendulum-v1 environment (gymnasium's dynamics) to check the SAC on a
-//!   standard task; [`sac_runner`] trains and evaluates plain SAC on any
-//!   [`rail_sim::Env`].
+//! - [`policy`]: the [`Policy`] trait (act stochastically or deterministically, the
+//!   log-probability of an action, export to rail-core's [`rail_core::mlp::Actor`]), SAC's
+//!   tanh-squashed Gaussian, and fixed observation standardisation ([`ObsNorm`]).
+//! - [`buffer`]: the one [`Batch`] type and its sources: the off-policy [`Replay`] (rows
+//!   keep the agent's and the executed action, reward, environment cost, takeover flags
+//!   and takeover cost, RAIL's annotations; uniform or risk-prioritized sampling over a
+//!   sum tree), the on-policy [`buffer::RolloutBuffer`] with GAE and cost-GAE, and the
+//!   offline [`buffer::Dataset`] (a versioned JSON-lines file).
+//! - [`algo`]: one module per algorithm behind [`Algorithm`] (serde config, build,
+//!   save/load, [`UpdateStats`]), [`OffPolicy`] and [`OnPolicy`]; [`algo::sac`] is Soft
+//!   Actor-Critic over the fused hand-written MLP ([`nn`]), matching Stable-Baselines3's
+//!   update; [`algo::aux`] holds auxiliary actor losses any actor-critic can take
+//!   (behaviour cloning on human rows); [`algo::settings`] lays TOML and `key=value`
+//!   overrides over an algorithm's config through serde.
+//! - [`runner`]: loops generic over the algorithm: off-policy on any [`rail_sim::Env`],
+//!   on-policy, offline, and the human-in-the-loop RAIL trainer ([`rail_loop`]).
+//! - [`envs`]: a Pendulum-v1 environment (gymnasium's dynamics) to check a learner on a
+//!   standard task.
 //! - [`checkpoint`]: safetensors checkpoints of the agent and the replay buffer, enough
 //!   for a killed run to resume where it stopped.
-//! - [`export`]: the trained actor as rail-core's allocation-free
-//!   [`rail_core::mlp::Actor`], for the ECU.
-//! - [`cli`]: the `rail` command line.
+//! - [`export`]: a trained actor as rail-core's allocation-free actor, for the ECU.
+//! - [`rewards`], [`metrics`], [`eval`], [`run_dir`]: the dual reward, the paper's
+//!   metrics, evaluation on held-out scenes, run directories.
+//! - [`cli`]: the `rail` command line (`rail train --algo NAME`).
 //!
 //! Everything random takes a seed ([`rng`]); the same seed gives the same run.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod algo;
+pub mod buffer;
 pub mod checkpoint;
+pub mod cli;
 pub mod envs;
 pub mod eval;
+pub mod export;
 pub mod metrics;
 pub mod nn;
+pub mod policy;
 pub mod rail_loop;
-pub mod replay;
 pub mod rewards;
 pub mod rng;
 pub mod run_dir;
-pub mod sac;
-pub mod sac_runner;
-pub mod sumtree;
+pub mod runner;
 
-pub use replay::{PriorityConfig, RailAnnotation, Replay, ReplayConfig, Transition, TransitionFlags};
-pub use sac::{Batch, Sac, SacConfig, UpdateStats};
-pub mod cli;
-pub mod export;
+pub use algo::{Algorithm, OffPolicy, OnPolicy, Sac, SacConfig, SacStats, UpdateStats};
+pub use buffer::{Batch, PriorityConfig, RailAnnotation, Replay, ReplayConfig, Transition, TransitionFlags};
+pub use policy::{ObsNorm, Policy};

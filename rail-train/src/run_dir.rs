@@ -21,9 +21,9 @@
 //! rebuilt bit for bit by replaying its input log. Progress lines written after the
 //! checkpoint are dropped on resume, since the resumed run writes them again.
 
+use crate::algo::Sac;
+use crate::buffer::Replay;
 use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailLog, RailTrainer};
-use crate::replay::Replay;
-use crate::sac::Sac;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -167,7 +167,7 @@ impl RunDir {
             std::fs::remove_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("remove stale: {e}")))?;
         }
         std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
-        t.sac.save(&tmp.join("sac.safetensors")).map_err(|e| ferr(&tmp, e))?;
+        t.agent.save(&tmp.join("sac.safetensors")).map_err(|e| ferr(&tmp, e))?;
         t.replay.save(&tmp.join("replay.safetensors")).map_err(|e| ferr(&tmp, e))?;
         let log = t.rail_log().map(RailLog::as_bytes).unwrap_or(&[]);
         write_atomic(&tmp.join("rail_log.bin"), log)?;

@@ -3,10 +3,11 @@
 //! ~1e-4 relative.
 
 use candle_core::{Device, Tensor, Var};
+use rail_train::algo::BehaviourCloning;
 use rail_train::nn::gemm::Par;
 use rail_train::nn::{Mlp, Tape};
 use rail_train::rng::rng_for;
-use rail_train::sac::ObsNorm;
+use rail_train::ObsNorm;
 use rail_train::{Batch, Sac, SacConfig};
 use rand::Rng;
 
@@ -141,11 +142,13 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
         hidden: vec![32, 32],
         seed: 4,
         init_alpha: 0.3,
-        bc_weight,
         obs_norm: obs_norm.clone(),
         ..SacConfig::default()
     };
     let mut sac = Sac::new(cfg.clone()).expect("valid config");
+    if bc_weight > 0.0 {
+        sac.add_actor_loss(Box::new(BehaviourCloning::new(bc_weight).expect("valid weight")));
+    }
     // Targets differ from the critics, as they do after some training.
     let mut r = rng_for(8, 0);
     let t0 = Mlp::new(&[od + ad, 32, 32, 1], &mut r);
@@ -161,7 +164,7 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
         *v = r.random_range(-3.0..1.0);
         batch.terminated[i] = (i % 5 == 0) as u8 as f32;
         batch.weights[i] = r.random_range(0.2..1.0);
-        batch.demo[i] = (i % 3 != 1) as u8 as f32;
+        batch.takeover[i] = (i % 3 != 1) as u8 as f32;
     }
     let noise: Vec<f32> = (0..2 * b * ad).map(|_| r.random_range(-2.0..2.0)).collect();
     let stats = sac.update_with_noise(&batch, &noise);
@@ -206,12 +209,14 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
     let qmin = uc0.forward(&pin)?.minimum(&uc1.forward(&pin)?)?;
     let mut actor_loss = ((logp.clone() * alpha)? - qmin)?.mean_all()?;
     if bc_weight > 0.0 {
-        let n_demo = batch.demo.iter().sum::<f32>() as f64;
-        let demo = t(&batch.demo, 1)?;
+        let n_demo = batch.takeover.iter().sum::<f32>() as f64;
+        let demo = t(&batch.takeover, 1)?;
         let mean_a = actor.forward(&obs)?.narrow(1, 0, ad)?.tanh()?;
         let sq = (mean_a - &acts)?.sqr()?.broadcast_mul(&demo)?.sum_all()?;
         actor_loss = (actor_loss + (sq * (bc_weight as f64 / n_demo))?)?;
-        assert!(stats.bc_loss > 0.0 && stats.demo_rows == 16, "{} {}", stats.bc_loss, stats.demo_rows);
+        assert_eq!(batch.human_rows(), 16);
+        assert_eq!(stats.aux.len(), 1);
+        assert!(stats.aux[0].0 == "bc_loss" && stats.aux[0].1 > 0.0, "{:?}", stats.aux);
     }
     assert!((actor_loss.to_scalar::<f32>()? - stats.actor_loss).abs() < 1e-4 * stats.actor_loss.abs().max(1.0));
     let grads = actor_loss.backward()?;

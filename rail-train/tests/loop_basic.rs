@@ -37,7 +37,7 @@ fn loop_runs_and_counts_what_it_stores() {
     assert_eq!(c.episodes, episodes);
     assert_eq!(t.replay.pushed(), 300, "every step is stored");
     assert_eq!(c.updates, 300 - 50, "one update per step after learning_starts");
-    assert_eq!(t.sac.updates(), c.updates);
+    assert_eq!(t.agent.updates(), c.updates);
     assert_eq!(t.rail_log().unwrap().len(), 300, "every controller input is logged");
     // Annotations agree with the counters.
     let (mut takeover, mut starts, mut shield, mut events) = (0, 0, 0, 0);
@@ -66,7 +66,7 @@ fn same_seed_same_run() {
     a.run_until(120, |_| true, |_, _| {}).unwrap();
     b.run_until(120, |_| true, |_, _| {}).unwrap();
     assert_eq!(a.counters(), b.counters());
-    assert_eq!(a.sac.actor(), b.sac.actor());
+    assert_eq!(a.agent.actor(), b.agent.actor());
     assert_eq!(a.rail_log(), b.rail_log());
 }
 
@@ -81,10 +81,13 @@ fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
 fn resume_with_bc_and_obs_norm_continues_exactly() {
     let cfg = LoopConfig { bc_weight: 10.0, obs_norm: true, ..tiny(260) };
     let t = RailTrainer::new(cfg.clone()).unwrap();
-    let n = t.sac.config().obs_norm.as_ref().expect("obs_norm on: the agent standardises");
+    let n = t.agent.config().obs_norm.as_ref().expect("obs_norm on: the agent standardises");
     assert!(n.scale.iter().all(|&s| s >= rail_train::rail_loop::OBS_NORM_MIN_SCALE));
     assert!(n.shift.iter().all(|&m| (0.0..=1.0).contains(&m)), "rail-sim's observations lie in [0, 1]");
-    assert_eq!(t.sac.config().bc_weight, 10.0);
+    // Behaviour cloning is the run's auxiliary actor loss, not a SAC setting.
+    let losses = t.agent.actor_losses();
+    assert_eq!(losses.len(), 1);
+    assert_eq!(losses[0].name(), "bc_loss");
     drop(t);
     resume_case("resume-bc", cfg);
 }
@@ -115,20 +118,20 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     assert_eq!(first.counters().env_steps, boundary);
     let ck = dir.save_checkpoint(&first).unwrap();
     assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
-    let saved_actor = first.sac.actor().clone();
+    let saved_actor = first.agent.actor().clone();
     let saved_theta = first.world.rail.state().bandit().theta();
     drop(first);
 
     let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
-    assert_eq!(resumed.sac.actor(), &saved_actor, "weights come back");
+    assert_eq!(resumed.agent.actor(), &saved_actor, "weights come back");
     assert_eq!(resumed.world.rail.state().bandit().theta(), saved_theta, "bandit comes back");
     assert_eq!(resumed.world.rail.state().tick() as u64, boundary);
     resumed.run_until(total, |_| true, |_, _| {}).unwrap();
 
     assert_eq!(resumed.counters(), full.counters());
-    assert_eq!(resumed.sac.actor(), full.sac.actor(), "resumed learning equals uninterrupted learning");
-    assert_eq!(resumed.sac.config(), full.sac.config());
+    assert_eq!(resumed.agent.actor(), full.agent.actor(), "resumed learning equals uninterrupted learning");
+    assert_eq!(resumed.agent.config(), full.agent.config());
     assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());

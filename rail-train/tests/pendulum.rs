@@ -2,11 +2,12 @@
 //! actor exported to rail-core must act like the trained one.
 
 use rail_sim::Env;
+use rail_train::buffer::{Replay, ReplayConfig};
 use rail_train::envs::Pendulum;
 use rail_train::export::{export_actor, load_actor_checkpoint};
-use rail_train::replay::{Replay, ReplayConfig};
 use rail_train::rng::rng_for;
-use rail_train::sac_runner::{self, mean, RunnerConfig};
+use rail_train::runner::off_policy::{self, RunnerConfig};
+use rail_train::runner::{evaluate, evaluate_with, mean};
 use rail_train::{Sac, SacConfig};
 use rand::Rng;
 
@@ -15,14 +16,14 @@ fn train(hidden: usize, steps: u64, batch: usize, seed: u64) -> Sac {
     let mut replay =
         Replay::new(ReplayConfig { capacity: steps as usize, obs_dim: 3, act_dim: 1, priority: None }).unwrap();
     let rc = RunnerConfig { total_steps: steps, batch_size: batch, seed, ..RunnerConfig::default() };
-    let report = sac_runner::train(&mut Pendulum::new(), &mut sac, &mut replay, &rc, |_| {});
+    let report = off_policy::train(&mut Pendulum::new(), &mut sac, &mut replay, &rc, |_| {});
     assert_eq!(report.updates, steps - rc.learning_starts);
     sac
 }
 
 fn random_return(episodes: u64) -> f32 {
     let mut rng = rng_for(99, 0);
-    mean(&sac_runner::evaluate_with(&mut Pendulum::new(), episodes, 7, |_, a| a[0] = rng.random_range(-1.0..=1.0)))
+    mean(&evaluate_with(&mut Pendulum::new(), episodes, 7, |_, a| a[0] = rng.random_range(-1.0..=1.0)))
 }
 
 /// Observations of one deterministic episode of `sac`.
@@ -48,7 +49,7 @@ fn record(sac: &mut Sac, seed: u64) -> Vec<[f32; 3]> {
 #[test]
 fn short_sac_run_clearly_beats_a_random_policy() {
     let mut sac = train(64, 4_000, 128, 0);
-    let trained = mean(&sac_runner::evaluate(&mut Pendulum::new(), &mut sac, 5, 0));
+    let trained = mean(&evaluate(&mut Pendulum::new(), &mut sac, 5, 0));
     let random = random_return(5);
     assert!(random < -900.0, "random policy return {random}");
     assert!(trained > -700.0 && trained > random + 400.0, "trained {trained} vs random {random}");
@@ -94,7 +95,7 @@ fn full_pendulum_check_beats_minus_200() {
     let returns: Vec<f32> = (0..3)
         .map(|seed| {
             let mut sac = train(256, 20_000, 256, seed);
-            let r = mean(&sac_runner::evaluate(&mut Pendulum::new(), &mut sac, 10, seed));
+            let r = mean(&evaluate(&mut Pendulum::new(), &mut sac, 10, seed));
             eprintln!("seed {seed}: {r:.1}");
             r
         })

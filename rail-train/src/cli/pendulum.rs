@@ -7,10 +7,11 @@
 //! `seed-N/checkpoint.safetensors` (the complete agent, see [`crate::checkpoint`]).
 
 use super::{fresh_run_dir, write_json, CliError};
+use crate::algo::{Sac, SacConfig};
+use crate::buffer::{PriorityConfig, Replay, ReplayConfig};
 use crate::envs::Pendulum;
-use crate::replay::{PriorityConfig, Replay, ReplayConfig};
-use crate::sac::{Sac, SacConfig};
-use crate::sac_runner::{self, mean, RunnerConfig};
+use crate::runner::off_policy::{self, RunnerConfig};
+use crate::runner::{evaluate, mean};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -98,7 +99,7 @@ pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(Se
         ..RunnerConfig::default()
     };
     let mut env = Pendulum::new();
-    let report = sac_runner::train(&mut env, &mut sac, &mut replay, &rc, |p| {
+    let report = off_policy::train(&mut env, &mut sac, &mut replay, &rc, |p| {
         if p.step % 100 == 0 || p.step == rc.total_steps {
             bar.set_position(p.step);
             if let Some(r) = p.last_return {
@@ -106,7 +107,7 @@ pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(Se
             }
         }
     });
-    let returns = sac_runner::evaluate(&mut env, &mut sac, args.eval_episodes, seed);
+    let returns = evaluate(&mut env, &mut sac, args.eval_episodes, seed);
     let m = mean(&returns);
     let sd = (returns.iter().map(|r| (r - m) * (r - m)).sum::<f32>() / returns.len().max(1) as f32).sqrt();
     Ok((

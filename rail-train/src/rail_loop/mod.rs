@@ -19,7 +19,8 @@
 //!    success signal);
 //! 9. in training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with
 //!    its annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates
-//!    from the risk-prioritized replay after `learning_starts`.
+//!    from the risk-prioritized replay after `learning_starts` (SAC by default, any
+//!    [`crate::algo::OffPolicy`] learner through [`RailTrainer`]'s type parameter).
 //!
 //! The controller is not reset between episodes: its bandit keeps learning over the
 //! whole run, which is the point of an online shield selector. (Its IRS EMA and pending
@@ -31,10 +32,12 @@
 //! EMA, pending ring) by replaying it: rail-core's state is deliberately not
 //! serialisable, and replaying ~300 bytes per tick through a 200 ns `step` is cheap.
 
+use crate::algo::settings::Overrides;
+use crate::algo::LearnerContext;
+use crate::buffer::{PriorityConfig, ReplayConfig};
 use crate::metrics::MetricsConfig;
-use crate::replay::{PriorityConfig, ReplayConfig};
+use crate::policy::ObsNorm;
 use crate::rewards::DualRewardConfig;
-use crate::sac::{ObsNorm, SacConfig};
 use rail_core::RailConfig;
 use rail_sim::human::HumanConfig;
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS, OBS_DIM};
@@ -75,10 +78,13 @@ pub enum LoopError {
     Calibration(#[from] rail_std::ood::CalibrationError),
     /// The SAC agent refused its config.
     #[error(transparent)]
-    Sac(#[from] crate::sac::SacError),
+    Sac(#[from] crate::algo::SacError),
+    /// The learner refused its settings (or is not the one the run names).
+    #[error("learner: {0}")]
+    Algo(crate::algo::AlgoError),
     /// The replay buffer refused a config or a transition.
     #[error(transparent)]
-    Replay(#[from] crate::replay::ReplayError),
+    Replay(#[from] crate::buffer::ReplayError),
     /// The dual reward refused its weights.
     #[error(transparent)]
     Reward(#[from] crate::rewards::RewardConfigError),
@@ -217,12 +223,18 @@ pub struct LoopConfig {
     /// SAC compute threads.
     pub threads: usize,
     /// Weight of the behaviour-cloning term on takeover transitions in the actor loss
-    /// ([`SacConfig::bc_weight`]): how strongly the policy learns from the human's
-    /// corrections directly. 0 is plain SAC on the dual reward.
+    /// ([`crate::algo::BehaviourCloning`], attached to the learner by the trainer): how
+    /// strongly the policy learns from the human's corrections directly. 0 is the plain
+    /// learner on the dual reward.
     pub bc_weight: f32,
     /// Standardise the observation for actor and critics with the mean and deviation
     /// of the expert's drive on the OOD calibration scenes ([`observation_norm`]).
     pub obs_norm: bool,
+    /// The learner, by [`crate::algo::KNOWN`] name.
+    pub algo: String,
+    /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
+    /// laid over what the shared settings above give.
+    pub algo_settings: Overrides,
 }
 
 impl Default for LoopConfig {
@@ -252,6 +264,8 @@ impl Default for LoopConfig {
             threads: 1,
             bc_weight: 0.0,
             obs_norm: false,
+            algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
+            algo_settings: Overrides::new(),
         }
     }
 }
@@ -283,27 +297,26 @@ impl LoopConfig {
                 "need >= 2 (fit and held-out halves)",
             ));
         }
+        crate::algo::check_name(&self.algo).map_err(|e| LoopError::Algo(e.into()))?;
         parse_attack(&self.attack)?;
         self.reward.validate()?;
         self.metrics.validate()?;
         Ok(())
     }
 
-    /// The SAC config this loop trains with.
-    pub fn sac_config(&self) -> SacConfig {
-        SacConfig {
+    /// The shared settings the learner's config starts from, with the observation
+    /// standardisation `obs_norm` (fitted by the caller when [`LoopConfig::obs_norm`]).
+    pub fn learner_context(&self, obs_norm: Option<ObsNorm>) -> LearnerContext {
+        LearnerContext {
             obs_dim: OBS_DIM,
             act_dim: 2,
             hidden: self.hidden.clone(),
-            actor_lr: self.lr,
-            critic_lr: self.lr,
-            alpha_lr: self.lr,
+            lr: self.lr,
             gamma: self.gamma,
             tau: self.tau,
             threads: self.threads,
             seed: self.seed,
-            bc_weight: self.bc_weight,
-            ..SacConfig::default()
+            obs_norm,
         }
     }
 

@@ -1,15 +1,22 @@
-//! The RAIL trainer: a [`World`] plus SAC, replay and the dual reward.
+//! The RAIL trainer, the human-in-the-loop runner: a [`World`] plus any off-policy
+//! learner ([`OffPolicy`], SAC by default), the annotated replay and the dual reward.
+//!
+//! The learner's config is the algorithm's [`Algorithm::base_config`] for the run's
+//! shared settings ([`LoopConfig::learner_context`]) with the run's
+//! [`LoopConfig::algo_settings`] laid over it; behaviour cloning on takeover rows
+//! ([`LoopConfig::bc_weight`]) is attached as an auxiliary actor loss, by the run, so a
+//! resumed learner gets it again.
 
 use super::world::{build_world, RailLog, Tick, World};
 use super::{
     calibrated_rail_config, observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK,
     STREAM_POLICY, STREAM_REPLAY,
 };
+use crate::algo::{settings, Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
+use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
 use crate::metrics::{EpisodeAccumulator, EpisodeStats, TrainingCounters};
-use crate::replay::{RailAnnotation, Replay, Transition, TransitionFlags};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
-use crate::sac::{Batch, Sac};
 use rail_core::{Action, Rail};
 use rail_sim::OBS_DIM;
 use rand::Rng;
@@ -32,10 +39,9 @@ pub struct TrainProgress {
     pub episode_takeover_ticks: u32,
     /// Its mean IRS.
     pub episode_airs: f64,
-    /// Current entropy coefficient.
-    pub sac_alpha: f32,
-    /// Last critic loss.
-    pub critic_loss: f32,
+    /// The learner's last update statistics by name ([`UpdateStats::scalars`]; for SAC
+    /// `critic_loss`, `actor_loss`, `alpha`, ...).
+    pub learner: std::collections::BTreeMap<String, f32>,
 }
 
 /// The loop's own resumable state (everything except networks, replay and controller).
@@ -51,14 +57,15 @@ pub struct LoopState {
     pub rail_ticks: u64,
 }
 
-/// The RAIL trainer: a [`World`] plus SAC, replay and the dual reward.
+/// The RAIL trainer: a [`World`] plus an off-policy learner `A`, replay and the dual
+/// reward.
 #[derive(Debug)]
-pub struct RailTrainer {
+pub struct RailTrainer<A: OffPolicy = Sac> {
     cfg: LoopConfig,
     /// The closed loop.
     pub world: World,
-    /// The agent.
-    pub sac: Sac,
+    /// The learner.
+    pub agent: A,
     /// The replay buffer.
     pub replay: Replay,
     reward: DualReward,
@@ -72,23 +79,40 @@ pub struct RailTrainer {
     need_reset: bool,
     ep: EpisodeAccumulator,
     ep_dual: f64,
-    last_critic_loss: f32,
+    last_stats: Vec<(&'static str, f32)>,
 }
 
 impl RailTrainer {
-    /// A fresh trainer: validates `cfg`, calibrates the OOD cue, builds everything.
+    /// A fresh trainer with SAC ([`RailTrainer::build`] for another learner).
     pub fn new(cfg: LoopConfig) -> Result<Self, LoopError> {
+        Self::build(cfg)
+    }
+}
+
+impl<A: OffPolicy> RailTrainer<A> {
+    /// A fresh trainer: validates `cfg`, calibrates the OOD cue, builds everything; `A`
+    /// must be the learner `cfg.algo` names.
+    pub fn build(cfg: LoopConfig) -> Result<Self, LoopError> {
         cfg.validate()?;
         let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let mut world =
             build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
         world.log = Some(RailLog::default());
-        let mut sac_cfg = cfg.sac_config();
-        if cfg.obs_norm {
-            sac_cfg.obs_norm = Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?);
+        if cfg.algo != A::NAME {
+            return Err(LoopError::Algo(
+                format!("the run asks for `{}`, this trainer is `{}`", cfg.algo, A::NAME).into(),
+            ));
         }
-        let sac = Sac::new(sac_cfg)?;
+        let norm = if cfg.obs_norm {
+            Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?)
+        } else {
+            None
+        };
+        let algo_cfg = settings::overlay(&A::base_config(&cfg.learner_context(norm)), &cfg.algo_settings, A::NAME)
+            .map_err(|e| LoopError::Algo(e.into()))?;
+        let mut agent = A::build(algo_cfg).map_err(LoopError::Algo)?;
+        attach_run_losses(&cfg, &mut agent)?;
         let replay = Replay::new(cfg.replay_config())?;
         let reward = DualReward::new(cfg.reward.clone())?;
         Ok(Self {
@@ -101,29 +125,32 @@ impl RailTrainer {
             need_reset: true,
             ep: EpisodeAccumulator::new(&cfg.metrics, 0),
             ep_dual: 0.0,
-            last_critic_loss: 0.0,
+            last_stats: Vec::new(),
             world,
-            sac,
+            agent,
             replay,
             reward,
             cfg,
         })
     }
 
-    /// Rebuild a trainer from saved parts: the controller is replayed from `log`.
+    /// Rebuild a trainer from saved parts: the controller is replayed from `log`; the
+    /// run's auxiliary actor losses are attached to `agent` again.
     pub fn restore(
         cfg: LoopConfig,
-        sac: Sac,
+        agent: A,
         replay: Replay,
         log: RailLog,
         state: &LoopState,
     ) -> Result<Self, LoopError> {
-        let mut t = Self::new(cfg)?;
+        let mut t = Self::build(cfg)?;
         let mut log = log;
         log.truncate(state.rail_ticks as usize);
         log.replay_into(&mut t.world.rail);
         t.world.log = Some(log);
-        t.sac = sac;
+        let mut agent = agent;
+        attach_run_losses(&t.cfg, &mut agent)?;
+        t.agent = agent;
         t.replay = replay;
         t.counters = state.counters;
         t.policy_rng = state.policy_rng.restore();
@@ -176,7 +203,7 @@ impl RailTrainer {
         if self.counters.env_steps < self.cfg.learning_starts {
             a = [self.policy_rng.random_range(-1.0..=1.0), self.policy_rng.random_range(-1.0..=1.0)];
         } else {
-            self.sac.act(&self.obs, false, &mut self.policy_rng, &mut a);
+            self.agent.act(&self.obs, false, &mut self.policy_rng, &mut a);
         }
         let tick = self.world.tick(Action::new(a[0], a[1]), &mut self.next_obs);
         let event = tick.safety_event();
@@ -200,9 +227,9 @@ impl RailTrainer {
             for _ in 0..self.cfg.updates_per_step {
                 let size = self.cfg.batch.min(self.replay.len());
                 self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?;
-                let stats = self.sac.update(&self.batch);
-                self.replay.update_priorities(&self.batch.indices, &stats.td_abs);
-                self.last_critic_loss = stats.critic_loss;
+                let stats = self.agent.update(&self.batch);
+                self.replay.update_priorities(&self.batch.indices, stats.td_abs());
+                self.last_stats = stats.scalars();
                 self.counters.updates += 1;
             }
         }
@@ -220,8 +247,7 @@ impl RailTrainer {
                 episode_success: s.safe_success(),
                 episode_takeover_ticks: s.takeover_ticks,
                 episode_airs: if s.steps > 0 { s.irs_sum / f64::from(s.steps) } else { 0.0 },
-                sac_alpha: self.sac.alpha(),
-                critic_loss: self.last_critic_loss,
+                learner: self.last_stats.iter().map(|&(k, v)| (k.to_string(), v)).collect(),
             }));
         }
         Ok(None)
@@ -261,6 +287,7 @@ impl RailTrainer {
                 arm: au.arm,
                 alpha: au.alpha,
                 flags,
+                takeover_cost: tick.human.cost,
             }),
         })?;
         Ok(())
@@ -284,4 +311,18 @@ impl RailTrainer {
         }
         Ok(())
     }
+}
+
+/// Attach the auxiliary actor losses the run configures (behaviour cloning on takeover
+/// rows when `bc_weight > 0`).
+fn attach_run_losses<A: Algorithm>(cfg: &LoopConfig, agent: &mut A) -> Result<(), LoopError> {
+    let bc = BehaviourCloning::new(cfg.bc_weight).map_err(|_| LoopError::Config {
+        field: "bc_weight",
+        value: cfg.bc_weight.to_string(),
+        why: "must be finite and >= 0",
+    })?;
+    if bc.weight() > 0.0 {
+        agent.add_actor_loss(Box::new(bc)).map_err(LoopError::Algo)?;
+    }
+    Ok(())
 }

@@ -15,20 +15,12 @@
 //!    critics, one Adam step;
 //! 6. every `target_update_interval` updates, `Q' <- (1 - tau) Q' + tau Q`.
 //!
-//! # Learning from human corrections (behaviour cloning on takeover transitions)
-//! With [`SacConfig::bc_weight`] `w_bc > 0`, step 5 adds, as human-in-the-loop methods
-//! that learn from interventions do (HG-DAgger, IWR), a supervised term on the rows whose
-//! executed action was the human's ([`Batch::demo`] = 1, i.e. takeover transitions):
-//!
-//! ```text
-//! L_bc = w_bc * sum_i demo_i ||tanh(mu(s_i)) - a_i||^2 / max(1, sum_i demo_i)
-//! ```
-//!
-//! on the *deterministic* action `tanh(mu)`, the action evaluation executes. Without it
-//! SAC only sees the human's actions through the critics, and when the human drives most
-//! ticks the actor gets almost no signal about what to do itself. The term is unweighted
-//! by the replay's importance weights (it is not a TD estimate), and `w_bc = 0` (the
-//! default) leaves the update bit for bit as before.
+//! # Auxiliary actor losses
+//! Step 5 adds any [`ActorAuxLoss`] attached with [`Sac::add_actor_loss`] (configured
+//! by the runner, outside [`SacConfig`]): e.g. [`crate::algo::aux::BehaviourCloning`] on
+//! the rows the batch marks as human-driven. Each adds its value to the actor loss and
+//! its gradient with respect to the actor's raw output before the actor's backward pass.
+//! With none attached the update is Stable-Baselines3's SAC.
 //!
 //! # Observation standardisation
 //! With [`SacConfig::obs_norm`], actor and critics see `(s - shift) / scale` instead of
@@ -38,22 +30,22 @@
 //! Callers always pass raw observations; [`Sac::policy_net`] is the actor with the map
 //! folded in, for evaluation and export.
 //!
-//! The actor's log-std is clamped to `[-20, 2]` (SB3's bounds, zero gradient outside).
-//! The tanh correction of the log-density uses the exact identity
-//! `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))` instead of SB3's `+1e-6` guard.
+//! The actor is the tanh-squashed Gaussian of [`crate::policy::squashed_gaussian`]
+//! (log-std clamped to SB3's bounds, exact tanh correction of the density).
 //!
 //! Everything is written against plain slices, so any environment (rail-sim's
 //! [`rail_sim::Env`], the Pendulum check, the RAIL loop) can drive it.
 
+use super::aux::ActorAuxLoss;
+use crate::buffer::Batch;
 use crate::nn::gemm::Par;
 use crate::nn::{Adam, Mlp, ScalarAdam, Tape};
+use crate::policy::squashed_gaussian::{act_from, clamp_log_std, log_density_term, LOG_STD_MAX, LOG_STD_MIN};
+use crate::policy::ObsNorm;
 use crate::rng::{rng_for, RngState, TrainRng};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
-
-const LN_2: f32 = core::f32::consts::LN_2;
-const HALF_LN_2PI: f32 = 0.918_938_5;
 
 /// Hyperparameters of [`Sac`]; validated once by [`Sac::new`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -87,58 +79,10 @@ pub struct SacConfig {
     pub threads: usize,
     /// Seed of network initialisation and of the update noise.
     pub seed: u64,
-    /// Weight `w_bc` of the behaviour-cloning term on human-executed rows (see the
-    /// module docs); 0 is plain SAC.
-    #[serde(default)]
-    pub bc_weight: f32,
     /// Standardise observations with fixed statistics before the networks (see the
     /// module docs); `None` feeds them raw.
     #[serde(default)]
     pub obs_norm: Option<ObsNorm>,
-}
-
-/// A fixed per-column affine map of the observation, `(s - shift) / scale`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ObsNorm {
-    /// `[obs_dim]` subtracted first (a mean).
-    pub shift: Vec<f32>,
-    /// `[obs_dim]` divided by next (a standard deviation), all positive.
-    pub scale: Vec<f32>,
-}
-
-impl ObsNorm {
-    /// Mean and standard deviation of each column of `rows` (row-major, `obs_dim` wide),
-    /// the deviation floored at `min_scale` so that a column (nearly) constant in the
-    /// sample does not blow up when it later moves.
-    pub fn fit(rows: &[f32], obs_dim: usize, min_scale: f32) -> Self {
-        let n = (rows.len() / obs_dim).max(1) as f64;
-        let mut mean = vec![0.0f64; obs_dim];
-        for r in rows.chunks_exact(obs_dim) {
-            for (m, &x) in mean.iter_mut().zip(r) {
-                *m += x as f64;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n);
-        let mut var = vec![0.0f64; obs_dim];
-        for r in rows.chunks_exact(obs_dim) {
-            for ((v, &x), &m) in var.iter_mut().zip(r).zip(&mean) {
-                *v += (x as f64 - m).powi(2);
-            }
-        }
-        Self {
-            shift: mean.iter().map(|&m| m as f32).collect(),
-            scale: var.iter().map(|&v| ((v / n).sqrt() as f32).max(min_scale)).collect(),
-        }
-    }
-
-    fn apply(&self, src: &[f32], dst: &mut Vec<f32>) {
-        let d = self.shift.len();
-        dst.clear();
-        dst.extend(
-            src.chunks_exact(d)
-                .flat_map(|r| r.iter().zip(&self.shift).zip(&self.scale).map(|((&x, &m), &s)| (x - m) / s)),
-        );
-    }
 }
 
 impl Default for SacConfig {
@@ -160,7 +104,6 @@ impl Default for SacConfig {
             target_update_interval: 1,
             threads: 1,
             seed: 0,
-            bc_weight: 0.0,
             obs_norm: None,
         }
     }
@@ -229,19 +172,9 @@ impl SacConfig {
         if self.target_update_interval == 0 {
             return bad("target_update_interval", 0, "must be at least 1");
         }
-        if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
-            return bad("bc_weight", self.bc_weight, "must be finite and >= 0");
-        }
         if let Some(n) = &self.obs_norm {
-            if n.shift.len() != self.obs_dim || n.scale.len() != self.obs_dim {
-                return bad(
-                    "obs_norm",
-                    format!("{} / {} columns", n.shift.len(), n.scale.len()),
-                    "needs obs_dim columns",
-                );
-            }
-            if !n.shift.iter().all(|v| v.is_finite()) || !n.scale.iter().all(|v| v.is_finite() && *v > 0.0) {
-                return bad("obs_norm", "a non-finite or non-positive entry", "shift finite, scale finite and > 0");
+            if let Err(why) = n.check(self.obs_dim) {
+                return bad("obs_norm", why, "needs obs_dim columns, shift finite, scale finite and > 0");
             }
         }
         if !(1..=64).contains(&self.threads) {
@@ -255,55 +188,9 @@ impl SacConfig {
     }
 }
 
-/// A minibatch of transitions, row-major, reused across updates.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Batch {
-    /// Number of transitions.
-    pub size: usize,
-    /// `[size x obs_dim]` observations.
-    pub obs: Vec<f32>,
-    /// `[size x act_dim]` executed actions.
-    pub actions: Vec<f32>,
-    /// `[size]` rewards.
-    pub rewards: Vec<f32>,
-    /// `[size x obs_dim]` next observations.
-    pub next_obs: Vec<f32>,
-    /// `[size]` 1.0 where the transition ended in a terminal state (not a time limit).
-    pub terminated: Vec<f32>,
-    /// `[size]` importance weights (all 1 for uniform replay).
-    pub weights: Vec<f32>,
-    /// `[size]` replay slots the transitions came from (for priority updates).
-    pub indices: Vec<usize>,
-    /// `[size]` 1.0 where the executed action is a human demonstration (a takeover
-    /// step), else 0; only the behaviour-cloning term reads it.
-    pub demo: Vec<f32>,
-}
-
-impl Batch {
-    /// Buffers for `size` transitions of the given dimensions (weights set to 1).
-    pub fn with_capacity(size: usize, obs_dim: usize, act_dim: usize) -> Self {
-        let mut b = Self::default();
-        b.resize(size, obs_dim, act_dim);
-        b
-    }
-
-    /// Resize every buffer for `size` transitions.
-    pub fn resize(&mut self, size: usize, obs_dim: usize, act_dim: usize) {
-        self.size = size;
-        self.obs.resize(size * obs_dim, 0.0);
-        self.actions.resize(size * act_dim, 0.0);
-        self.rewards.resize(size, 0.0);
-        self.next_obs.resize(size * obs_dim, 0.0);
-        self.terminated.resize(size, 0.0);
-        self.weights.resize(size, 1.0);
-        self.indices.resize(size, 0);
-        self.demo.resize(size, 0.0);
-    }
-}
-
 /// What one [`Sac::update`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct UpdateStats {
+pub struct SacStats {
     /// `0.5 sum_j mean(w (Q_j - y)^2)`.
     pub critic_loss: f32,
     /// `mean(alpha log pi - min_j Q_j)`.
@@ -316,11 +203,9 @@ pub struct UpdateStats {
     pub mean_q: f32,
     /// `-mean(log pi(a_pi|s))`, a sample estimate of the policy entropy.
     pub entropy: f32,
-    /// The behaviour-cloning term `L_bc` (included in `actor_loss`; 0 when `bc_weight`
-    /// is 0 or the batch has no human rows).
-    pub bc_loss: f32,
-    /// Rows of the batch with a human action (`sum demo`).
-    pub demo_rows: usize,
+    /// Each attached auxiliary actor loss by name, in the order attached (included in
+    /// `actor_loss`).
+    pub aux: Vec<(&'static str, f32)>,
     /// Per transition, `(|Q_1 - y| + |Q_2 - y|) / 2`: the TD error that prioritized
     /// replay turns into priorities.
     pub td_abs: Vec<f32>,
@@ -455,6 +340,7 @@ pub struct Sac {
     pub(crate) rng: TrainRng,
     pool: Option<rayon::ThreadPool>,
     ws: Workspace,
+    aux: Vec<Box<dyn ActorAuxLoss>>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -507,6 +393,7 @@ impl Sac {
             actor,
             pool,
             ws: Workspace::default(),
+            aux: Vec::new(),
             cfg,
         })
     }
@@ -529,6 +416,16 @@ impl Sac {
             Some(n) => self.actor.fold_input_affine(&n.shift, &n.scale),
             None => self.actor.clone(),
         }
+    }
+
+    /// Add a term to the actor loss (module docs), applied after those already added.
+    pub fn add_actor_loss(&mut self, term: Box<dyn ActorAuxLoss>) {
+        self.aux.push(term);
+    }
+
+    /// The attached auxiliary actor losses.
+    pub fn actor_losses(&self) -> &[Box<dyn ActorAuxLoss>] {
+        &self.aux
     }
 
     /// Critic `j` (0 or 1).
@@ -579,20 +476,27 @@ impl Sac {
             None => obs,
         };
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
-        let (mean, log_std) = out.split_at(ad);
-        for ((a, &m), &ls) in action.iter_mut().zip(mean).zip(log_std) {
-            *a = if deterministic {
-                m.tanh()
-            } else {
-                let e: f32 = rng.sample(StandardNormal);
-                (m + clamp_log_std(ls).exp() * e).tanh()
-            };
-        }
+        act_from(out, deterministic, rng, action);
+    }
+
+    /// `log pi(action | obs)` under the current actor.
+    pub fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
+        assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
+        assert_eq!(action.len(), self.cfg.act_dim, "action length");
+        let obs = match &self.cfg.obs_norm {
+            Some(n) => {
+                n.apply(obs, &mut self.ws.norm_obs);
+                &self.ws.norm_obs[..]
+            }
+            None => obs,
+        };
+        let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
+        crate::policy::squashed_gaussian::log_prob_of(out, action)
     }
 
     /// One gradient step on `batch` (see the module docs); returns losses and the
     /// per-transition |TD error|.
-    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+    pub fn update(&mut self, batch: &Batch) -> SacStats {
         let n = 2 * batch.size * self.cfg.act_dim;
         self.ws.noise.resize(n, 0.0);
         for e in self.ws.noise.iter_mut() {
@@ -607,7 +511,7 @@ impl Sac {
     /// [`Sac::update`] with explicit reparameterisation noise (`[2 * size x act_dim]`:
     /// rows for `s`, then rows for `s'`), for tests against a reference implementation.
     #[doc(hidden)]
-    pub fn update_with_noise(&mut self, batch: &Batch, noise: &[f32]) -> UpdateStats {
+    pub fn update_with_noise(&mut self, batch: &Batch, noise: &[f32]) -> SacStats {
         match self.pool.take() {
             Some(pool) => {
                 let s = pool.install(|| self.update_inner(batch, noise));
@@ -618,7 +522,7 @@ impl Sac {
         }
     }
 
-    fn update_inner(&mut self, batch: &Batch, noise: &[f32]) -> UpdateStats {
+    fn update_inner(&mut self, batch: &Batch, noise: &[f32]) -> SacStats {
         let (od, ad, b) = (self.cfg.obs_dim, self.cfg.act_dim, batch.size);
         assert!(b > 0, "empty batch");
         assert!(
@@ -667,7 +571,7 @@ impl Sac {
                 let ls = clamp_log_std(ls);
                 let u = m + ls.exp() * e;
                 *a = u.tanh();
-                s += -0.5 * e * e - ls - HALF_LN_2PI - 2.0 * (LN_2 - u - softplus(-2.0 * u));
+                s += log_density_term(e, ls, u);
             }
             *lp = s;
         }
@@ -775,12 +679,12 @@ impl Sac {
                 dls[j] = if inside { du * clamp_log_std(ls_raw).exp() * noise[k] - alpha * inv_b } else { 0.0 };
             }
         }
-        let (bc_loss, demo_rows) = if self.cfg.bc_weight > 0.0 {
-            bc_term(self.cfg.bc_weight, &out[..b * 2 * ad], &batch.actions[..b * ad], &batch.demo, ad, &mut ws.dactor)
-        } else {
-            (0.0, 0)
-        };
-        actor_loss += bc_loss;
+        let mut aux = Vec::with_capacity(self.aux.len());
+        for term in &self.aux {
+            let l = term.add(&out[..b * 2 * ad], batch, ad, &mut ws.dactor);
+            actor_loss += l;
+            aux.push((term.name(), l));
+        }
         let grads = ws.actor_grads.get_or_insert_with(|| self.actor.zeros_like());
         self.actor.backward(&ws.actor_in, b, &mut ws.actor_tape, &ws.dactor, Some(grads), None, par);
         self.actor_opt.step(&mut self.actor, grads);
@@ -796,15 +700,14 @@ impl Sac {
             }
         }
 
-        UpdateStats {
+        SacStats {
             critic_loss: l0 + l1,
             actor_loss,
             alpha,
             alpha_loss: if self.cfg.auto_alpha { alpha_loss } else { 0.0 },
             mean_q,
             entropy: -mean_logp,
-            bc_loss,
-            demo_rows,
+            aux,
             td_abs,
         }
     }
@@ -832,60 +735,109 @@ impl Sac {
     }
 }
 
-/// The behaviour-cloning term on the human rows of a batch (module docs): returns
-/// `(L_bc, rows)` and adds `dL_bc/d mean` into the mean columns of `dactor`.
-///
-/// `out` is the actor's raw output `[rows x (mean | log_std)]`, `actions` the executed
-/// actions `[rows x act_dim]`, `demo` the per-row human flags (rows beyond `demo.len()`
-/// count as not human). With `a = tanh(mu)`,
-/// `dL/dmu = w_bc * 2 (a - a_h) (1 - a^2) / n_demo`; the log-std gets no gradient.
-pub fn bc_term(w_bc: f32, out: &[f32], actions: &[f32], demo: &[f32], ad: usize, dactor: &mut [f32]) -> (f32, usize) {
-    let rows = actions.len() / ad;
-    let is_demo = |i: usize| demo.get(i).is_some_and(|&d| d > 0.0);
-    let n = (0..rows).filter(|&i| is_demo(i)).count();
-    if n == 0 || w_bc == 0.0 {
-        return (0.0, n);
+impl super::UpdateStats for SacStats {
+    fn scalars(&self) -> Vec<(&'static str, f32)> {
+        let mut v = vec![
+            ("critic_loss", self.critic_loss),
+            ("actor_loss", self.actor_loss),
+            ("alpha", self.alpha),
+            ("alpha_loss", self.alpha_loss),
+            ("mean_q", self.mean_q),
+            ("entropy", self.entropy),
+        ];
+        v.extend_from_slice(&self.aux);
+        v
     }
-    let scale = w_bc / n as f32;
-    let mut loss = 0.0f32;
-    for i in (0..rows).filter(|&i| is_demo(i)) {
-        for j in 0..ad {
-            let a = out[i * 2 * ad + j].tanh();
-            let d = a - actions[i * ad + j];
-            loss += d * d;
-            dactor[i * 2 * ad + j] += scale * 2.0 * d * (1.0 - a * a);
+
+    fn td_abs(&self) -> &[f32] {
+        &self.td_abs
+    }
+}
+
+impl super::Algorithm for Sac {
+    const NAME: &'static str = "sac";
+    type Config = SacConfig;
+    type Stats = SacStats;
+
+    /// SB3's SAC with the run's shapes, widths, one learning rate for actor, critics and
+    /// entropy coefficient, discount, Polyak coefficient, threads, seed and observation
+    /// standardisation.
+    fn base_config(ctx: &super::LearnerContext) -> SacConfig {
+        SacConfig {
+            obs_dim: ctx.obs_dim,
+            act_dim: ctx.act_dim,
+            hidden: ctx.hidden.clone(),
+            actor_lr: ctx.lr,
+            critic_lr: ctx.lr,
+            alpha_lr: ctx.lr,
+            gamma: ctx.gamma,
+            tau: ctx.tau,
+            threads: ctx.threads,
+            seed: ctx.seed,
+            obs_norm: ctx.obs_norm.clone(),
+            ..SacConfig::default()
         }
     }
-    (scale * loss, n)
+
+    fn build(cfg: SacConfig) -> Result<Self, super::AlgoError> {
+        Ok(Sac::new(cfg)?)
+    }
+
+    fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+
+    fn save(&self, path: &std::path::Path) -> Result<(), super::AlgoError> {
+        Ok(Sac::save(self, path)?)
+    }
+
+    fn load(path: &std::path::Path) -> Result<Self, super::AlgoError> {
+        Ok(Sac::load(path)?)
+    }
+
+    fn add_actor_loss(&mut self, term: Box<dyn ActorAuxLoss>) -> Result<(), super::AlgoError> {
+        Sac::add_actor_loss(self, term);
+        Ok(())
+    }
 }
 
-/// SB3's log-std bounds.
-pub const LOG_STD_MIN: f32 = -20.0;
-/// SB3's log-std bounds.
-pub const LOG_STD_MAX: f32 = 2.0;
+impl crate::policy::Policy for Sac {
+    fn obs_dim(&self) -> usize {
+        self.cfg.obs_dim
+    }
 
-fn clamp_log_std(ls: f32) -> f32 {
-    ls.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    fn act_dim(&self) -> usize {
+        self.cfg.act_dim
+    }
+
+    fn act<R: Rng + ?Sized>(&mut self, obs: &[f32], deterministic: bool, rng: &mut R, action: &mut [f32]) {
+        Sac::act(self, obs, deterministic, rng, action)
+    }
+
+    fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
+        Sac::log_prob(self, obs, action)
+    }
+
+    fn deterministic_net(&self) -> Option<Mlp> {
+        Some(self.policy_net())
+    }
 }
 
-/// `ln(1 + e^x)` without overflow.
-fn softplus(x: f32) -> f32 {
-    if x > 20.0 {
-        x
-    } else {
-        x.exp().ln_1p()
+impl super::OffPolicy for Sac {
+    fn update(&mut self, batch: &Batch) -> SacStats {
+        Sac::update(self, batch)
     }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn small_cfg() -> SacConfig {
+    pub(crate) fn small_cfg() -> SacConfig {
         SacConfig { obs_dim: 3, act_dim: 2, hidden: vec![16, 16], seed: 5, ..SacConfig::default() }
     }
 
-    fn batch(n: usize, od: usize, ad: usize, seed: u64) -> Batch {
+    pub(crate) fn batch(n: usize, od: usize, ad: usize, seed: u64) -> Batch {
         let mut r = rng_for(seed, 0);
         let mut b = Batch::with_capacity(n, od, ad);
         for v in b.obs.iter_mut().chain(b.next_obs.iter_mut()).chain(b.actions.iter_mut()) {
@@ -909,20 +861,11 @@ mod tests {
     }
 
     #[test]
-    fn log_density_correction_identity() {
-        for u in [-8.0f32, -1.0, -0.1, 0.0, 0.3, 2.0, 9.0] {
-            let exact = (1.0f64 - (u as f64).tanh().powi(2)).ln();
-            let ours = 2.0 * (LN_2 - u - softplus(-2.0 * u));
-            assert!((exact - ours as f64).abs() < 1e-4 * (1.0 + exact.abs()), "u {u}: {exact} vs {ours}");
-        }
-    }
-
-    #[test]
     fn same_seed_same_updates_and_actions_in_bounds() {
         let run = |threads: usize| {
             let mut s = Sac::new(SacConfig { threads, ..small_cfg() }).unwrap();
             let b = batch(32, 3, 2, 1);
-            let mut last = UpdateStats::default();
+            let mut last = SacStats::default();
             for _ in 0..5 {
                 last = s.update(&b);
             }
@@ -963,101 +906,14 @@ mod tests {
     }
 
     #[test]
-    fn bc_term_matches_hand_computed_values() {
-        // act_dim 1, rows [mean | log_std]; rows 0 and 1 are human, row 2 is not.
-        let out = [0.0f32, 0.3, 0.5f32.atanh(), -0.2, 1.0, 0.1];
-        let actions = [0.5f32, 0.5, -1.0];
-        let demo = [1.0f32, 1.0, 0.0];
-        let mut d = [0.25f32, 7.0, 0.0, 7.0, 0.0, 7.0];
-        let (loss, n) = bc_term(2.0, &out, &actions, &demo, 1, &mut d);
-        // w / n = 1: row 0 has a = 0, error -0.5 (squared 0.25), row 1 is exact.
-        assert_eq!(n, 2);
-        assert!((loss - 0.25).abs() < 1e-6, "{loss}");
-        // dL/dmu = 1 * 2 * (0 - 0.5) * (1 - 0^2) = -1, added to what was there.
-        assert!((d[0] - (0.25 - 1.0)).abs() < 1e-6, "{}", d[0]);
-        assert!(d[2].abs() < 1e-6, "{}", d[2]);
-        assert_eq!(d[4], 0.0, "non-human row untouched");
-        assert_eq!([d[1], d[3], d[5]], [7.0; 3], "log-std columns untouched");
-        // act_dim 2, one human row: the saturation factor (1 - a^2) scales the gradient.
-        let out = [1.0f32, -0.5, 0.0, 0.0];
-        let mut d = [0.0f32; 4];
-        let (loss, n) = bc_term(0.5, &out, &[0.0, 0.0], &[1.0], 2, &mut d);
-        let (a0, a1) = (1.0f32.tanh(), (-0.5f32).tanh());
-        assert_eq!(n, 1);
-        assert!((loss - 0.5 * (a0 * a0 + a1 * a1)).abs() < 1e-6);
-        assert!((d[0] - 0.5 * 2.0 * a0 * (1.0 - a0 * a0)).abs() < 1e-6);
-        assert!((d[1] - 0.5 * 2.0 * a1 * (1.0 - a1 * a1)).abs() < 1e-6);
-        // No human rows: no loss, no gradient.
-        let mut d = [0.0f32; 4];
-        assert_eq!(bc_term(1.0, &out, &[0.3, 0.3], &[0.0], 2, &mut d), (0.0, 0));
-        assert_eq!(d, [0.0; 4]);
-    }
-
-    #[test]
-    fn zero_bc_weight_ignores_the_demo_flags() {
-        let run = |demo: f32| {
-            let mut s = Sac::new(small_cfg()).unwrap();
-            let mut b = batch(16, 3, 2, 4);
-            b.demo.fill(demo);
-            let st = s.update(&b);
-            (st, s.actor().clone())
-        };
-        assert_eq!(run(0.0), run(1.0));
-    }
-
-    #[test]
-    fn bc_on_takeover_rows_moves_the_actor_to_the_human_actions() {
-        // Human rows carry a_h = (0.6 s_0, -0.4 s_1); the reward says nothing about them.
-        let mut b = batch(64, 3, 2, 6);
-        for i in 0..64 {
-            b.actions[2 * i] = 0.6 * b.obs[3 * i];
-            b.actions[2 * i + 1] = -0.4 * b.obs[3 * i + 1];
-            b.demo[i] = if i % 2 == 0 { 1.0 } else { 0.0 };
-        }
-        let gap = |s: &mut Sac| {
-            let (mut err, mut r, mut a) = (0.0f32, rng_for(0, 0), [0.0f32; 2]);
-            for i in (0..64).step_by(2) {
-                s.act(&b.obs[3 * i..3 * i + 3], true, &mut r, &mut a);
-                err += (a[0] - b.actions[2 * i]).powi(2) + (a[1] - b.actions[2 * i + 1]).powi(2);
-            }
-            err / 32.0
-        };
-        let train = |w: f32| {
-            let mut s = Sac::new(SacConfig { bc_weight: w, ..small_cfg() }).unwrap();
-            let before = gap(&mut s);
-            let mut bc = 0.0;
-            for _ in 0..300 {
-                bc = s.update(&b).bc_loss;
-            }
-            (before, gap(&mut s), bc)
-        };
-        let (g0, g_plain, bc_plain) = train(0.0);
-        let (g0_bc, g_bc, bc_last) = train(5.0);
-        assert_eq!(g0, g0_bc, "same seed, same initial actor");
-        assert_eq!(bc_plain, 0.0);
-        assert!(g_bc < 0.1 * g0, "BC gap {g_bc} vs initial {g0}");
-        assert!(g_bc < 0.2 * g_plain, "BC gap {g_bc} vs plain SAC {g_plain}");
-        assert!((bc_last / 5.0 - g_bc).abs() < 0.05, "reported L_bc {bc_last} matches the gap {g_bc}");
-    }
-
-    #[test]
-    fn obs_norm_fit_matches_hand_computed_values() {
-        // Columns: [1, 3] -> mean 2, sd 1; [5, 5] -> mean 5, sd 0 floored to 0.5.
-        let n = ObsNorm::fit(&[1.0, 5.0, 3.0, 5.0], 2, 0.5);
-        assert_eq!(n.shift, vec![2.0, 5.0]);
-        assert_eq!(n.scale, vec![1.0, 0.5]);
-        let mut out = Vec::new();
-        n.apply(&[4.0, 6.0, 2.0, 4.0], &mut out);
-        assert_eq!(out, vec![2.0, 2.0, 0.0, -2.0]);
-    }
-
-    #[test]
     fn standardised_agent_acts_like_its_folded_policy_net() {
         let norm = ObsNorm { shift: vec![0.5, -0.2, 0.1], scale: vec![0.1, 2.0, 0.02] };
         let mut s = Sac::new(SacConfig { obs_norm: Some(norm.clone()), ..small_cfg() }).unwrap();
         let mut b = batch(32, 3, 2, 8);
-        // A fourth of the rows are human, so both paths of the update run.
-        b.demo.iter_mut().step_by(4).for_each(|d| *d = 1.0);
+        // A fourth of the rows are human and behaviour cloning is on, so both paths of
+        // the update run.
+        b.takeover.iter_mut().step_by(4).for_each(|d| *d = 1.0);
+        s.add_actor_loss(Box::new(crate::algo::aux::BehaviourCloning::new(1.0).unwrap()));
         for _ in 0..3 {
             s.update(&b);
         }
@@ -1078,14 +934,6 @@ mod tests {
         assert!(e.to_string().contains("obs_norm"), "{e}");
         let short = ObsNorm { shift: vec![0.0; 2], ..norm };
         assert!(Sac::new(SacConfig { obs_norm: Some(short), ..small_cfg() }).is_err());
-    }
-
-    #[test]
-    fn bc_weight_is_validated() {
-        for w in [-0.1f32, f32::NAN, f32::INFINITY] {
-            let e = Sac::new(SacConfig { bc_weight: w, ..small_cfg() }).unwrap_err();
-            assert!(e.to_string().contains("bc_weight"), "{e}");
-        }
     }
 
     #[test]

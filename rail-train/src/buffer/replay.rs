@@ -25,8 +25,8 @@
 //! annealed linearly from `beta0` to 1 over `beta_steps` sampled batches, which the
 //! critic loss multiplies in. Without a priority config sampling is uniform with weight 1.
 
-use crate::sac::Batch;
-use crate::sumtree::SumTree;
+use super::sumtree::SumTree;
+use super::Batch;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -106,6 +106,9 @@ pub struct RailAnnotation<'a> {
     pub alpha: f32,
     /// Flags of the step.
     pub flags: TransitionFlags,
+    /// Takeover cost charged on this step (HACO's; non-zero only on a takeover's first
+    /// step).
+    pub takeover_cost: f32,
 }
 
 /// One transition to store.
@@ -113,7 +116,7 @@ pub struct RailAnnotation<'a> {
 pub struct Transition<'a> {
     /// Observation `s_t`.
     pub obs: &'a [f32],
-    /// Executed action `u_t` (what SAC learns from).
+    /// Executed action `u_t` (what SAC's critics learn from).
     pub action: &'a [f32],
     /// Reward.
     pub reward: f32,
@@ -148,6 +151,8 @@ pub struct StoredAnnotation {
     pub flags: TransitionFlags,
     /// Safety cost.
     pub cost: f32,
+    /// Takeover cost.
+    pub takeover_cost: f32,
 }
 
 /// Settings of risk-prioritized sampling (see the module docs for the formula).
@@ -282,6 +287,7 @@ pub struct Replay {
     pub(crate) arm: Vec<u8>,
     pub(crate) alpha: Vec<f32>,
     pub(crate) flags: Vec<u8>,
+    pub(crate) takeover_cost: Vec<f32>,
     pub(crate) tree: Option<SumTree>,
 }
 
@@ -310,6 +316,7 @@ impl Replay {
             arm: vec![NO_ARM; n],
             alpha: vec![0.0; n],
             flags: vec![0; n],
+            takeover_cost: vec![0.0; n],
             tree: cfg.priority.as_ref().map(|_| SumTree::new(n)),
             cfg,
         })
@@ -386,6 +393,7 @@ impl Replay {
                 self.arm[i] = r.arm.unwrap_or(NO_ARM);
                 self.alpha[i] = r.alpha;
                 self.flags[i] = r.flags.to_bits();
+                self.takeover_cost[i] = r.takeover_cost;
             }
             None => {
                 self.policy_action[i * ad..(i + 1) * ad].copy_from_slice(t.action);
@@ -396,6 +404,7 @@ impl Replay {
                 self.arm[i] = NO_ARM;
                 self.alpha[i] = 0.0;
                 self.flags[i] = TransitionFlags { safety_event: t.cost > 0.0, ..Default::default() }.to_bits();
+                self.takeover_cost[i] = 0.0;
             }
         }
         if let Some(tree) = self.tree.as_mut() {
@@ -449,9 +458,14 @@ impl Replay {
             batch.obs[k * od..(k + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
             batch.next_obs[k * od..(k + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             batch.actions[k * ad..(k + 1) * ad].copy_from_slice(&self.action[i * ad..(i + 1) * ad]);
+            batch.agent_actions[k * ad..(k + 1) * ad].copy_from_slice(&self.policy_action[i * ad..(i + 1) * ad]);
             batch.rewards[k] = self.reward[i];
+            batch.costs[k] = self.cost[i];
             batch.terminated[k] = self.terminated[i] as f32;
-            batch.demo[k] = if TransitionFlags::from_bits(self.flags[i]).takeover { 1.0 } else { 0.0 };
+            let flags = TransitionFlags::from_bits(self.flags[i]);
+            batch.takeover[k] = if flags.takeover { 1.0 } else { 0.0 };
+            batch.takeover_start[k] = if flags.takeover_start { 1.0 } else { 0.0 };
+            batch.takeover_cost[k] = self.takeover_cost[i];
         }
         self.batches_sampled += 1;
         Ok(())
@@ -494,6 +508,7 @@ impl Replay {
             alpha: self.alpha[i],
             flags: TransitionFlags::from_bits(self.flags[i]),
             cost: self.cost[i],
+            takeover_cost: self.takeover_cost[i],
         }
     }
 }
@@ -541,6 +556,9 @@ mod tests {
             assert!([2.0, 3.0, 4.0].contains(&v), "{v}");
             assert_eq!(&b.obs[2 * k..2 * k + 2], &[v, -v]);
             assert_eq!(b.actions[k], v / 10.0);
+            // Plain RL: the agent's action is the executed one, no takeover.
+            assert_eq!(b.agent_actions[k], v / 10.0);
+            assert_eq!((b.takeover[k], b.takeover_cost[k]), (0.0, 0.0));
             assert_eq!(b.next_obs[2 * k], v + 1.0);
             assert_eq!(b.weights[k], 1.0);
         }
@@ -570,7 +588,7 @@ mod tests {
     }
 
     fn push_risky(r: &mut Replay, irs: f32, takeover: bool) -> usize {
-        let flags = TransitionFlags { takeover, ..Default::default() };
+        let flags = TransitionFlags { takeover, takeover_start: takeover, ..Default::default() };
         let ann = RailAnnotation {
             policy_action: &[0.5],
             shield_action: &[0.25],
@@ -580,12 +598,13 @@ mod tests {
             arm: Some(2),
             alpha: 0.7,
             flags,
+            takeover_cost: if takeover { 1.5 } else { 0.0 },
         };
         r.push(&Transition {
             obs: &[irs, 0.0],
             action: &[0.3],
             reward: 0.0,
-            cost: 0.0,
+            cost: irs,
             next_obs: &[0.0, 0.0],
             terminated: false,
             rail: Some(ann),
@@ -624,10 +643,17 @@ mod tests {
         }
         let (mut b, mut rng) = (Batch::default(), rng_for(5, 0));
         r.sample(32, &mut b, &mut rng).unwrap();
-        for (&i, &d) in b.indices.iter().zip(&b.demo) {
-            assert_eq!(d, if human[i] { 1.0 } else { 0.0 }, "slot {i}");
+        for (k, &i) in b.indices.iter().enumerate() {
+            let h = if human[i] { 1.0 } else { 0.0 };
+            assert_eq!(b.takeover[k], h, "slot {i}");
+            assert_eq!(b.takeover_start[k], h, "slot {i}");
+            assert_eq!(b.takeover_cost[k], 1.5 * h, "slot {i}");
+            // Both actions travel: the agent's proposal and what was executed.
+            assert_eq!((b.agent_actions[k], b.actions[k]), (0.5, 0.3), "slot {i}");
+            assert_eq!(b.costs[k], 0.1, "slot {i}");
         }
-        assert!(b.demo.contains(&1.0) && b.demo.contains(&0.0));
+        assert!(b.takeover.contains(&1.0) && b.takeover.contains(&0.0));
+        assert_eq!(b.human_rows(), b.takeover.iter().filter(|&&d| d == 1.0).count());
     }
 
     #[test]

@@ -1,15 +1,16 @@
-//! Plain SAC (no RAIL layer) trained and evaluated on any [`Env`], with
-//! Stable-Baselines3's `learn` loop: `learning_starts` uniformly random steps, then one
-//! policy step and `gradient_steps` updates every `train_freq` steps. A time-limit cut is
-//! stored as non-terminal (SB3's `handle_timeout_termination`).
+//! The off-policy runner: any [`OffPolicy`] learner (no RAIL layer, no human) trained on
+//! any [`Env`] with Stable-Baselines3's `learn` loop: `learning_starts` uniformly random
+//! steps, then one policy step and `gradient_steps` updates every `train_freq` steps. A
+//! time-limit cut is stored as non-terminal (SB3's `handle_timeout_termination`).
 //!
-//! Seeds: episode `e` of training resets the env with `episode_seed(seed, e)`, evaluation
-//! episode `e` with `episode_seed(seed ^ EVAL_SALT, e)`, so training and evaluation never
-//! share start states; exploration noise and replay sampling use their own RNG streams.
+//! Seeds: episode `e` of training resets the env with `episode_seed(seed, e)` (evaluation
+//! uses [`super::episodes`]' own seeds); exploration noise and replay sampling use their
+//! own RNG streams.
 
-use crate::replay::{Replay, Transition};
+use super::episodes::episode_seed;
+use crate::algo::{OffPolicy, UpdateStats};
+use crate::buffer::{Batch, Replay, Transition};
 use crate::rng::{rng_for, TrainRng};
-use crate::sac::{Batch, Sac, UpdateStats};
 use rail_sim::Env;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -38,9 +39,9 @@ impl Default for RunnerConfig {
     }
 }
 
-/// Where the loop is, for progress displays.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Progress {
+/// Where the loop is, for progress displays (`S`: the learner's update statistics).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Progress<S> {
     /// Env steps done.
     pub step: u64,
     /// Episodes finished.
@@ -48,7 +49,13 @@ pub struct Progress {
     /// Return of the last finished episode.
     pub last_return: Option<f32>,
     /// Stats of the last update.
-    pub last_update: Option<UpdateStats>,
+    pub last_update: Option<S>,
+}
+
+impl<S> Default for Progress<S> {
+    fn default() -> Self {
+        Self { step: 0, episodes: 0, last_return: None, last_update: None }
+    }
 }
 
 /// What a training run did.
@@ -64,27 +71,16 @@ pub struct TrainReport {
     pub wall_s: f64,
 }
 
-/// Salt separating evaluation episode seeds from training ones.
-pub const EVAL_SALT: u64 = 0x5eed_e7a1;
-
-/// Seed of episode `e` of a run seeded `seed` (SplitMix64 of the pair).
-pub fn episode_seed(seed: u64, e: u64) -> u64 {
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(e).wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 const STREAM_EXPLORE: u64 = 11;
 const STREAM_REPLAY: u64 = 12;
 
-/// Train `sac` on `env` storing into `replay`, calling `progress` after every env step.
-pub fn train<E: Env>(
+/// Train `algo` on `env` storing into `replay`, calling `progress` after every env step.
+pub fn train<E: Env, A: OffPolicy>(
     env: &mut E,
-    sac: &mut Sac,
+    algo: &mut A,
     replay: &mut Replay,
     cfg: &RunnerConfig,
-    mut progress: impl FnMut(&Progress),
+    mut progress: impl FnMut(&Progress<A::Stats>),
 ) -> TrainReport {
     let (od, ad) = (env.obs_dim(), env.act_dim());
     let mut explore: TrainRng = rng_for(cfg.seed, STREAM_EXPLORE);
@@ -104,7 +100,7 @@ pub fn train<E: Env>(
                 *a = explore.random_range(-1.0..=1.0);
             }
         } else {
-            sac.act(&obs, false, &mut explore, &mut action);
+            algo.act(&obs, false, &mut explore, &mut action);
         }
         let out = env.step(&action, &mut next_obs);
         ep_return += out.reward;
@@ -132,8 +128,8 @@ pub fn train<E: Env>(
         if done_steps > cfg.learning_starts && done_steps.checked_rem(cfg.train_freq) == Some(0) && !replay.is_empty() {
             for _ in 0..cfg.gradient_steps {
                 replay.sample(cfg.batch_size, &mut batch, &mut sample_rng).expect("buffer is not empty");
-                let stats = sac.update(&batch);
-                replay.update_priorities(&batch.indices, &stats.td_abs);
+                let stats = algo.update(&batch);
+                replay.update_priorities(&batch.indices, stats.td_abs());
                 prog.last_update = Some(stats);
                 report.updates += 1;
             }
@@ -144,47 +140,4 @@ pub fn train<E: Env>(
     report.steps = cfg.total_steps;
     report.wall_s = t0.elapsed().as_secs_f64();
     report
-}
-
-/// Returns of `episodes` evaluation episodes with the deterministic policy `tanh(mean)`.
-pub fn evaluate<E: Env>(env: &mut E, sac: &mut Sac, episodes: u64, seed: u64) -> Vec<f32> {
-    let mut rng = rng_for(seed, 0); // unused by deterministic actions, required by `act`
-    evaluate_with(env, episodes, seed, |obs, a| sac.act(obs, true, &mut rng, a))
-}
-
-/// Returns of `episodes` evaluation episodes of an arbitrary policy `policy(obs, action)`.
-pub fn evaluate_with<E: Env>(
-    env: &mut E,
-    episodes: u64,
-    seed: u64,
-    mut policy: impl FnMut(&[f32], &mut [f32]),
-) -> Vec<f32> {
-    let (od, ad) = (env.obs_dim(), env.act_dim());
-    let mut obs = vec![0.0f32; od];
-    let mut next = vec![0.0f32; od];
-    let mut action = vec![0.0f32; ad];
-    (0..episodes)
-        .map(|e| {
-            env.reset(episode_seed(seed ^ EVAL_SALT, e), &mut obs);
-            let mut ret = 0.0f32;
-            loop {
-                policy(&obs, &mut action);
-                let out = env.step(&action, &mut next);
-                ret += out.reward;
-                core::mem::swap(&mut obs, &mut next);
-                if out.done() {
-                    break ret;
-                }
-            }
-        })
-        .collect()
-}
-
-/// Mean of a slice (0 for an empty one).
-pub fn mean(xs: &[f32]) -> f32 {
-    if xs.is_empty() {
-        0.0
-    } else {
-        xs.iter().sum::<f32>() / xs.len() as f32
-    }
 }

@@ -1,0 +1,224 @@
+//! Auxiliary actor losses: terms any actor-critic adds to its actor loss, configured by
+//! the run rather than by the algorithm (e.g. [`crate::algo::Sac::add_actor_loss`]).
+//!
+//! # Behaviour cloning on human rows
+//! [`BehaviourCloning`] with weight `w_bc > 0` adds, as human-in-the-loop methods that
+//! learn from interventions do (HG-DAgger, IWR), a supervised term on the rows whose
+//! executed action was the human's ([`Batch::takeover`] = 1):
+//!
+//! ```text
+//! L_bc = w_bc * sum_i takeover_i ||tanh(mu(s_i)) - a_i||^2 / max(1, sum_i takeover_i)
+//! ```
+//!
+//! on the *deterministic* action `tanh(mu)`, the action evaluation executes. Without it
+//! an actor-critic only sees the human's actions through its critics, and when the human
+//! drives most ticks the actor gets almost no signal about what to do itself. The term is
+//! not weighted by a prioritized replay's importance weights (it is not a TD estimate).
+//! With no term attached the learner is unchanged bit for bit.
+
+use crate::buffer::Batch;
+use serde::{Deserialize, Serialize};
+
+/// A term added to an actor loss. `out` is the actor's raw output for the batch's
+/// observations, `[rows x (mean | log_std)]`; the term adds `dL/d out` into `dout` (same
+/// layout) and returns its value `L`.
+pub trait ActorAuxLoss: core::fmt::Debug + Send + Sync {
+    /// Name in the update statistics.
+    fn name(&self) -> &'static str;
+
+    /// Add the gradient into `dout` and return the loss.
+    fn add(&self, out: &[f32], batch: &Batch, act_dim: usize, dout: &mut [f32]) -> f32;
+}
+
+/// Settings of [`BehaviourCloning`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcConfig {
+    /// Weight `w_bc` (0: no term).
+    pub weight: f32,
+}
+
+/// Behaviour cloning on the batch's human rows; see the module docs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BehaviourCloning {
+    weight: f32,
+}
+
+impl BehaviourCloning {
+    /// The term with weight `w_bc`, which must be finite and `>= 0`.
+    pub fn new(weight: f32) -> Result<Self, String> {
+        if weight.is_finite() && weight >= 0.0 {
+            Ok(Self { weight })
+        } else {
+            Err(format!("behaviour-cloning weight {weight}: must be finite and >= 0"))
+        }
+    }
+
+    /// The term a [`BcConfig`] asks for: `None` when its weight is 0.
+    pub fn from_config(cfg: &BcConfig) -> Result<Option<Self>, String> {
+        Self::new(cfg.weight).map(|t| (t.weight > 0.0).then_some(t))
+    }
+
+    /// The weight.
+    pub fn weight(&self) -> f32 {
+        self.weight
+    }
+}
+
+impl ActorAuxLoss for BehaviourCloning {
+    fn name(&self) -> &'static str {
+        "bc_loss"
+    }
+
+    fn add(&self, out: &[f32], batch: &Batch, act_dim: usize, dout: &mut [f32]) -> f32 {
+        let rows = batch.size;
+        bc_term(self.weight, out, &batch.actions[..rows * act_dim], &batch.takeover, act_dim, dout).0
+    }
+}
+
+/// The behaviour-cloning term on the human rows of a batch (module docs): returns
+/// `(L_bc, rows)` and adds `dL_bc/d mean` into the mean columns of `dactor`.
+///
+/// `out` is the actor's raw output `[rows x (mean | log_std)]`, `actions` the executed
+/// actions `[rows x act_dim]`, `human` the per-row human flags (rows beyond
+/// `human.len()` count as not human). With `a = tanh(mu)`,
+/// `dL/dmu = w_bc * 2 (a - a_h) (1 - a^2) / n_human`; the log-std gets no gradient.
+pub fn bc_term(w_bc: f32, out: &[f32], actions: &[f32], human: &[f32], ad: usize, dactor: &mut [f32]) -> (f32, usize) {
+    let rows = actions.len() / ad;
+    let is_human = |i: usize| human.get(i).is_some_and(|&d| d > 0.0);
+    let n = (0..rows).filter(|&i| is_human(i)).count();
+    if n == 0 || w_bc == 0.0 {
+        return (0.0, n);
+    }
+    let scale = w_bc / n as f32;
+    let mut loss = 0.0f32;
+    for i in (0..rows).filter(|&i| is_human(i)) {
+        for j in 0..ad {
+            let a = out[i * 2 * ad + j].tanh();
+            let d = a - actions[i * ad + j];
+            loss += d * d;
+            dactor[i * 2 * ad + j] += scale * 2.0 * d * (1.0 - a * a);
+        }
+    }
+    (scale * loss, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::algo::sac::tests::{batch, small_cfg};
+    use crate::algo::Sac;
+    use crate::rng::rng_for;
+
+    fn bc(w: f32) -> Box<dyn ActorAuxLoss> {
+        Box::new(BehaviourCloning::new(w).unwrap())
+    }
+
+    #[test]
+    fn bc_term_matches_hand_computed_values() {
+        // act_dim 1, rows [mean | log_std]; rows 0 and 1 are human, row 2 is not.
+        let out = [0.0f32, 0.3, 0.5f32.atanh(), -0.2, 1.0, 0.1];
+        let actions = [0.5f32, 0.5, -1.0];
+        let human = [1.0f32, 1.0, 0.0];
+        let mut d = [0.25f32, 7.0, 0.0, 7.0, 0.0, 7.0];
+        let (loss, n) = bc_term(2.0, &out, &actions, &human, 1, &mut d);
+        // w / n = 1: row 0 has a = 0, error -0.5 (squared 0.25), row 1 is exact.
+        assert_eq!(n, 2);
+        assert!((loss - 0.25).abs() < 1e-6, "{loss}");
+        // dL/dmu = 1 * 2 * (0 - 0.5) * (1 - 0^2) = -1, added to what was there.
+        assert!((d[0] - (0.25 - 1.0)).abs() < 1e-6, "{}", d[0]);
+        assert!(d[2].abs() < 1e-6, "{}", d[2]);
+        assert_eq!(d[4], 0.0, "non-human row untouched");
+        assert_eq!([d[1], d[3], d[5]], [7.0; 3], "log-std columns untouched");
+        // act_dim 2, one human row: the saturation factor (1 - a^2) scales the gradient.
+        let out = [1.0f32, -0.5, 0.0, 0.0];
+        let mut d = [0.0f32; 4];
+        let (loss, n) = bc_term(0.5, &out, &[0.0, 0.0], &[1.0], 2, &mut d);
+        let (a0, a1) = (1.0f32.tanh(), (-0.5f32).tanh());
+        assert_eq!(n, 1);
+        assert!((loss - 0.5 * (a0 * a0 + a1 * a1)).abs() < 1e-6);
+        assert!((d[0] - 0.5 * 2.0 * a0 * (1.0 - a0 * a0)).abs() < 1e-6);
+        assert!((d[1] - 0.5 * 2.0 * a1 * (1.0 - a1 * a1)).abs() < 1e-6);
+        // No human rows: no loss, no gradient.
+        let mut d = [0.0f32; 4];
+        assert_eq!(bc_term(1.0, &out, &[0.3, 0.3], &[0.0], 2, &mut d), (0.0, 0));
+        assert_eq!(d, [0.0; 4]);
+    }
+
+    #[test]
+    fn without_a_term_the_takeover_flags_change_nothing() {
+        let run = |human: f32| {
+            let mut s = Sac::new(small_cfg()).unwrap();
+            let mut b = batch(16, 3, 2, 4);
+            b.takeover.fill(human);
+            let st = s.update(&b);
+            (st, s.actor().clone())
+        };
+        assert_eq!(run(0.0), run(1.0));
+    }
+
+    #[test]
+    fn a_zero_weight_term_is_plain_sac_bit_for_bit() {
+        let run = |with: bool| {
+            let mut s = Sac::new(small_cfg()).unwrap();
+            if with {
+                s.add_actor_loss(bc(0.0));
+            }
+            let mut b = batch(16, 3, 2, 4);
+            b.takeover.iter_mut().step_by(2).for_each(|d| *d = 1.0);
+            let mut st = s.update(&b);
+            st.aux.clear();
+            (st, s.actor().clone())
+        };
+        assert_eq!(run(false), run(true));
+    }
+
+    #[test]
+    fn bc_on_takeover_rows_moves_the_actor_to_the_human_actions() {
+        // Human rows carry a_h = (0.6 s_0, -0.4 s_1); the reward says nothing about them.
+        let mut b = batch(64, 3, 2, 6);
+        for i in 0..64 {
+            b.actions[2 * i] = 0.6 * b.obs[3 * i];
+            b.actions[2 * i + 1] = -0.4 * b.obs[3 * i + 1];
+            b.takeover[i] = if i % 2 == 0 { 1.0 } else { 0.0 };
+        }
+        let gap = |s: &mut Sac| {
+            let (mut err, mut r, mut a) = (0.0f32, rng_for(0, 0), [0.0f32; 2]);
+            for i in (0..64).step_by(2) {
+                s.act(&b.obs[3 * i..3 * i + 3], true, &mut r, &mut a);
+                err += (a[0] - b.actions[2 * i]).powi(2) + (a[1] - b.actions[2 * i + 1]).powi(2);
+            }
+            err / 32.0
+        };
+        let train = |w: f32| {
+            let mut s = Sac::new(small_cfg()).unwrap();
+            if w > 0.0 {
+                s.add_actor_loss(bc(w));
+            }
+            let before = gap(&mut s);
+            let mut loss = 0.0;
+            for _ in 0..300 {
+                let st = s.update(&b);
+                loss = st.aux.iter().find(|(n, _)| *n == "bc_loss").map_or(0.0, |p| p.1);
+            }
+            (before, gap(&mut s), loss)
+        };
+        let (g0, g_plain, bc_plain) = train(0.0);
+        let (g0_bc, g_bc, bc_last) = train(5.0);
+        assert_eq!(g0, g0_bc, "same seed, same initial actor");
+        assert_eq!(bc_plain, 0.0);
+        assert!(g_bc < 0.1 * g0, "BC gap {g_bc} vs initial {g0}");
+        assert!(g_bc < 0.2 * g_plain, "BC gap {g_bc} vs plain SAC {g_plain}");
+        assert!((bc_last / 5.0 - g_bc).abs() < 0.05, "reported L_bc {bc_last} matches the gap {g_bc}");
+    }
+
+    #[test]
+    fn bc_weight_is_validated() {
+        for w in [-0.1f32, f32::NAN, f32::INFINITY] {
+            let e = BehaviourCloning::new(w).unwrap_err();
+            assert!(e.contains("behaviour-cloning weight"), "{e}");
+        }
+        assert_eq!(BehaviourCloning::from_config(&BcConfig { weight: 0.0 }), Ok(None));
+        assert_eq!(BehaviourCloning::from_config(&BcConfig { weight: 2.0 }).unwrap().unwrap().weight(), 2.0);
+    }
+}

@@ -1,0 +1,142 @@
+//! Learning algorithms, one module each, behind common traits so the runners
+//! ([`crate::runner`]) drive any of them:
+//!
+//! - [`Algorithm`]: a serde config, construction from it, save/load, the statistics of
+//!   an update ([`UpdateStats`], named scalars the runners log), and the auxiliary actor
+//!   losses it accepts ([`aux`]).
+//! - [`OffPolicy`]: a [`Policy`] updated from replayed [`Batch`]es (SAC; HACO, CQL,
+//!   SAC-Lag to come). Offline learners use the same trait on a dataset's batches.
+//! - [`OnPolicy`]: a [`Policy`] with value heads updated from a whole
+//!   [`RolloutBuffer`] (PPO, PPO-Lag, CPO to come).
+//!
+//! [`settings`] builds an algorithm's config from the run's shared settings, then lays a
+//! TOML file's and `key=value` overrides over it through serde: no per-setting flag.
+//! [`KNOWN`] lists the names `rail train --algo` accepts.
+
+pub mod aux;
+pub mod sac;
+pub mod settings;
+
+pub use aux::{ActorAuxLoss, BcConfig, BehaviourCloning};
+pub use sac::{Sac, SacConfig, SacError, SacStats};
+
+use crate::buffer::{Batch, RolloutBuffer};
+use crate::policy::{ObsNorm, Policy};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use std::path::Path;
+
+/// An algorithm's error, said as it is (config, checkpoint or a refused term).
+pub type AlgoError = Box<dyn std::error::Error + Send + Sync>;
+
+/// The run-level settings every learner's config starts from: the problem's shape and
+/// the shared knobs of `rail train` (`--hidden`, `--lr`, `--threads`, `--seed`, ...).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LearnerContext {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Action length.
+    pub act_dim: usize,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Learning rate of every network.
+    pub lr: f32,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Polyak coefficient of target networks.
+    pub tau: f32,
+    /// Compute threads.
+    pub threads: usize,
+    /// Seed of initialisation and update noise.
+    pub seed: u64,
+    /// Fixed observation standardisation, when the run asks for one.
+    pub obs_norm: Option<ObsNorm>,
+}
+
+/// The statistics of one update.
+pub trait UpdateStats {
+    /// Named scalars, for logs and progress lines.
+    fn scalars(&self) -> Vec<(&'static str, f32)>;
+
+    /// Per-row |TD error| in batch order, for prioritized replay (empty: none).
+    fn td_abs(&self) -> &[f32] {
+        &[]
+    }
+}
+
+/// What every learner has; see the module docs.
+pub trait Algorithm: Sized {
+    /// The name `rail train --algo` knows it by.
+    const NAME: &'static str;
+    /// Its hyperparameters.
+    type Config: Clone + core::fmt::Debug + PartialEq + Serialize + DeserializeOwned;
+    /// What an update reports.
+    type Stats: UpdateStats;
+
+    /// The config a run with these shared settings starts from (before overrides).
+    fn base_config(ctx: &LearnerContext) -> Self::Config;
+
+    /// A fresh learner; the same config (seed included) gives the same learner.
+    fn build(cfg: Self::Config) -> Result<Self, AlgoError>;
+
+    /// The validated config.
+    fn config(&self) -> &Self::Config;
+
+    /// Write the complete learner (networks, optimisers, RNG) to `path` (safetensors).
+    fn save(&self, path: &Path) -> Result<(), AlgoError>;
+
+    /// Read a learner written by [`Algorithm::save`]; it continues exactly where the saved
+    /// one stopped. Auxiliary actor losses are the run's, not the learner's: attach them
+    /// again.
+    fn load(path: &Path) -> Result<Self, AlgoError>;
+
+    /// Attach an auxiliary actor loss; a learner without an actor loss refuses.
+    fn add_actor_loss(&mut self, term: Box<dyn ActorAuxLoss>) -> Result<(), AlgoError> {
+        let _ = term;
+        Err(format!("{} takes no auxiliary actor loss", Self::NAME).into())
+    }
+}
+
+/// An off-policy learner: one gradient step per sampled [`Batch`].
+pub trait OffPolicy: Algorithm + Policy {
+    /// One update on `batch`.
+    fn update(&mut self, batch: &Batch) -> Self::Stats;
+}
+
+/// An on-policy learner: value estimates while acting, then one update (its own epochs
+/// and minibatches) on the finished rollout.
+pub trait OnPolicy: Algorithm + Policy {
+    /// `(V(s), V_c(s))` of one observation (a learner without a cost critic returns 0
+    /// for the second).
+    fn values(&mut self, obs: &[f32]) -> (f32, f32);
+
+    /// The [`crate::buffer::GaeConfig`] its advantages use.
+    fn gae(&self) -> crate::buffer::GaeConfig;
+
+    /// Update on a rollout whose advantages [`RolloutBuffer::finish`] has computed.
+    fn update(&mut self, rollout: &RolloutBuffer) -> Self::Stats;
+}
+
+/// The names `rail train --algo` accepts.
+pub const KNOWN: &[&str] = &[Sac::NAME];
+
+/// `name` if it is a known algorithm, else an error listing the known ones.
+pub fn check_name(name: &str) -> Result<&'static str, String> {
+    KNOWN
+        .iter()
+        .copied()
+        .find(|k| *k == name)
+        .ok_or_else(|| format!("unknown algorithm `{name}`; known: {}", KNOWN.join(", ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_names_list_the_known_ones() {
+        assert_eq!(check_name("sac"), Ok("sac"));
+        let e = check_name("ppo").unwrap_err();
+        assert!(e.contains("`ppo`") && e.contains("known: sac"), "{e}");
+    }
+}

@@ -1,0 +1,268 @@
+//! The on-policy runner: any [`OnPolicy`] learner on any [`Env`]. It acts with the
+//! stochastic policy for `rollout_steps` steps, storing each step's log-probability and
+//! value estimates in a [`RolloutBuffer`], then bootstraps from the state after the last
+//! step, computes the reward and cost advantages ([`RolloutBuffer::finish`]) and hands the
+//! rollout to the learner's update; a shorter last rollout ends the run.
+//!
+//! A time-limit cut stores the values of the state it cut off (the rollout buffer
+//! bootstraps from them); a terminal state bootstraps from nothing. Episode seeds are
+//! [`super::episodes::episode_seed`]'s, as in the off-policy runner.
+
+use super::episodes::episode_seed;
+use crate::algo::{OnPolicy, UpdateStats};
+use crate::buffer::{RolloutBuffer, RolloutStep};
+use crate::rng::rng_for;
+use rail_sim::Env;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Settings of the on-policy loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnPolicyConfig {
+    /// Environment steps to take.
+    pub total_steps: u64,
+    /// Steps per rollout (SB3's PPO: 2048).
+    pub rollout_steps: usize,
+    /// Seed of env resets and of the action noise.
+    pub seed: u64,
+}
+
+impl Default for OnPolicyConfig {
+    fn default() -> Self {
+        Self { total_steps: 100_000, rollout_steps: 2048, seed: 0 }
+    }
+}
+
+/// What an on-policy run did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OnPolicyReport {
+    /// Env steps taken.
+    pub steps: u64,
+    /// Rollouts handed to the learner (updates).
+    pub rollouts: u64,
+    /// Returns of the finished training episodes.
+    pub episode_returns: Vec<f32>,
+    /// Costs of the finished training episodes.
+    pub episode_costs: Vec<f32>,
+    /// The last update's statistics.
+    pub last_update: Vec<(String, f32)>,
+    /// Wall time of the loop in seconds.
+    pub wall_s: f64,
+}
+
+const STREAM_ACT: u64 = 21;
+
+/// Train `algo` on `env`; `on_update` sees each finished rollout's statistics.
+pub fn train<E: Env, A: OnPolicy>(
+    env: &mut E,
+    algo: &mut A,
+    cfg: &OnPolicyConfig,
+    mut on_update: impl FnMut(u64, &A::Stats),
+) -> OnPolicyReport {
+    let (od, ad) = (env.obs_dim(), env.act_dim());
+    let mut rng = rng_for(cfg.seed, STREAM_ACT);
+    let mut buf = RolloutBuffer::new(cfg.rollout_steps.max(1), od, ad);
+    let (mut obs, mut next_obs, mut action) = (vec![0.0f32; od], vec![0.0f32; od], vec![0.0f32; ad]);
+    let mut report = OnPolicyReport::default();
+    let (mut episodes, mut ep_return, mut ep_cost) = (0u64, 0.0f32, 0.0f32);
+    let t0 = Instant::now();
+    env.reset(episode_seed(cfg.seed, 0), &mut obs);
+    for step in 0..cfg.total_steps {
+        algo.act(&obs, false, &mut rng, &mut action);
+        let log_prob = algo.log_prob(&obs, &action);
+        let (value, cost_value) = algo.values(&obs);
+        let out = env.step(&action, &mut next_obs);
+        let truncated = out.truncated && !out.terminated;
+        let bootstrap = if truncated { algo.values(&next_obs) } else { (0.0, 0.0) };
+        buf.push(&RolloutStep {
+            obs: &obs,
+            action: &action,
+            log_prob,
+            reward: out.reward,
+            cost: out.cost,
+            value,
+            cost_value,
+            terminated: out.terminated,
+            truncated,
+            bootstrap,
+        })
+        .expect("the buffer is emptied whenever it fills, and env dimensions are its own");
+        ep_return += out.reward;
+        ep_cost += out.cost;
+        if out.done() {
+            report.episode_returns.push(ep_return);
+            report.episode_costs.push(ep_cost);
+            (ep_return, ep_cost) = (0.0, 0.0);
+            episodes += 1;
+            env.reset(episode_seed(cfg.seed, episodes), &mut obs);
+        } else {
+            core::mem::swap(&mut obs, &mut next_obs);
+        }
+        if buf.is_full() || step + 1 == cfg.total_steps {
+            // `obs` is the state after the last step (unused if that step ended its
+            // episode: the buffer then bootstraps from the step itself).
+            let last = algo.values(&obs);
+            buf.finish(&algo.gae(), last);
+            let stats = algo.update(&buf);
+            report.rollouts += 1;
+            on_update(report.rollouts, &stats);
+            report.last_update = stats.scalars().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+            buf.clear();
+        }
+    }
+    report.steps = cfg.total_steps;
+    report.wall_s = t0.elapsed().as_secs_f64();
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    //! A test learner on a trivial task: REINFORCE with a learned baseline, for a
+    //! Gaussian whose mean is one parameter, on an env whose reward peaks at `a = 0.6`.
+    use super::*;
+    use crate::algo::{AlgoError, Algorithm, LearnerContext};
+    use crate::buffer::GaeConfig;
+    use crate::policy::Policy;
+    use rail_sim::StepOutcome;
+    use rand::Rng;
+    use rand_distr::StandardNormal;
+    use std::path::Path;
+
+    /// Five steps per episode, then a time-limit cut; reward `-(a - 0.6)^2`, cost
+    /// `|a| > 0.9`.
+    struct Peak {
+        t: u32,
+    }
+
+    impl Env for Peak {
+        type Info = ();
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn act_dim(&self) -> usize {
+            1
+        }
+        fn reset(&mut self, _seed: u64, obs: &mut [f32]) {
+            self.t = 0;
+            obs[0] = 1.0;
+        }
+        fn step(&mut self, a: &[f32], obs: &mut [f32]) -> StepOutcome<()> {
+            self.t += 1;
+            obs[0] = 1.0;
+            let a = a[0].clamp(-1.0, 1.0);
+            StepOutcome {
+                reward: -(a - 0.6) * (a - 0.6),
+                cost: (a.abs() > 0.9) as u8 as f32,
+                terminated: false,
+                truncated: self.t == 5,
+                info: (),
+            }
+        }
+    }
+
+    const STD: f32 = 0.3;
+
+    #[derive(Debug)]
+    struct Reinforce {
+        mean: f32,
+        baseline: f32,
+        cfg: (),
+        rollouts_seen: Vec<usize>,
+    }
+
+    #[derive(Debug)]
+    struct Stats(f32);
+    impl UpdateStats for Stats {
+        fn scalars(&self) -> Vec<(&'static str, f32)> {
+            vec![("mean", self.0)]
+        }
+    }
+
+    impl Algorithm for Reinforce {
+        const NAME: &'static str = "test-reinforce";
+        type Config = ();
+        type Stats = Stats;
+        fn base_config(_: &LearnerContext) {}
+        fn build(_: ()) -> Result<Self, AlgoError> {
+            Ok(Self { mean: -0.5, baseline: 0.0, cfg: (), rollouts_seen: Vec::new() })
+        }
+        fn config(&self) -> &() {
+            &self.cfg
+        }
+        fn save(&self, _: &Path) -> Result<(), AlgoError> {
+            Err("not saved".into())
+        }
+        fn load(_: &Path) -> Result<Self, AlgoError> {
+            Err("not saved".into())
+        }
+    }
+
+    impl Policy for Reinforce {
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn act_dim(&self) -> usize {
+            1
+        }
+        fn act<R: Rng + ?Sized>(&mut self, _: &[f32], deterministic: bool, rng: &mut R, a: &mut [f32]) {
+            let e: f32 = if deterministic { 0.0 } else { rng.sample(StandardNormal) };
+            a[0] = self.mean + STD * e;
+        }
+        fn log_prob(&mut self, _: &[f32], a: &[f32]) -> f32 {
+            let z = (a[0] - self.mean) / STD;
+            -0.5 * z * z - STD.ln() - 0.918_938_5
+        }
+    }
+
+    impl OnPolicy for Reinforce {
+        fn values(&mut self, _: &[f32]) -> (f32, f32) {
+            (self.baseline, 0.0)
+        }
+        fn gae(&self) -> GaeConfig {
+            GaeConfig { gamma: 0.0, lambda: 0.0, ..GaeConfig::default() }
+        }
+        fn update(&mut self, r: &RolloutBuffer) -> Stats {
+            self.rollouts_seen.push(r.len());
+            let n = r.len() as f32;
+            let mut batch = crate::buffer::Batch::default();
+            r.fill(&(0..r.len()).collect::<Vec<_>>(), &mut batch);
+            let (mut g, mut v) = (0.0f32, 0.0f32);
+            for k in 0..r.len() {
+                let (a, adv) = (batch.actions[k], batch.on_policy.advantages[k]);
+                g += adv * (a - self.mean) / (STD * STD);
+                v += batch.on_policy.returns[k] - self.baseline;
+            }
+            self.mean += 0.1 * g / n;
+            self.baseline += 0.5 * v / n;
+            Stats(self.mean)
+        }
+    }
+
+    #[test]
+    fn the_runner_drives_a_test_learner_to_the_optimum() {
+        let mut algo = Reinforce::build(()).unwrap();
+        let mut env = Peak { t: 0 };
+        let cfg = OnPolicyConfig { total_steps: 3_010, rollout_steps: 100, seed: 3 };
+        let mut means = Vec::new();
+        let rep = train(&mut env, &mut algo, &cfg, |k, s| means.push((k, s.0)));
+        // 30 full rollouts and the 10-step remainder.
+        assert_eq!(rep.rollouts, 31);
+        assert_eq!(algo.rollouts_seen.len(), 31);
+        assert!(algo.rollouts_seen[..30].iter().all(|&n| n == 100));
+        assert_eq!(algo.rollouts_seen[30], 10);
+        assert_eq!(means.len(), 31);
+        // Every episode is five steps, cut by the time limit.
+        assert_eq!(rep.episode_returns.len(), 3_010 / 5);
+        assert!((algo.mean - 0.6).abs() < 0.1, "mean {}", algo.mean);
+        let first: f32 = rep.episode_returns[..20].iter().sum::<f32>() / 20.0;
+        let last: f32 = rep.episode_returns[rep.episode_returns.len() - 20..].iter().sum::<f32>() / 20.0;
+        assert!(last > first + 0.5, "returns {first} -> {last}");
+        assert_eq!(rep.last_update, vec![("mean".to_string(), algo.mean)]);
+        // Same seed, same run.
+        let mut again = Reinforce::build(()).unwrap();
+        let rep2 = train(&mut Peak { t: 0 }, &mut again, &cfg, |_, _| {});
+        assert_eq!(rep2.episode_returns, rep.episode_returns);
+        assert_eq!(again.mean, algo.mean);
+    }
+}
