@@ -136,3 +136,48 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());
 }
+
+/// The learner's settings from `algo_settings` reach the agent (laid over the shared
+/// ones), and an unknown learner or setting is refused with its name.
+#[test]
+fn learner_settings_reach_the_agent_and_bad_ones_are_named() {
+    let mut cfg = tiny(0);
+    cfg.algo_settings.insert("actor_lr".into(), serde_json::json!(0.25));
+    cfg.algo_settings.insert("target_entropy".into(), serde_json::json!(-1.5));
+    let t = RailTrainer::new(cfg.clone()).unwrap();
+    let c = t.agent.config();
+    assert_eq!((c.actor_lr, c.critic_lr, c.target_entropy), (0.25, 1e-3, Some(-1.5)));
+    cfg.algo_settings.insert("actor_lrr".into(), serde_json::json!(1));
+    let e = RailTrainer::new(cfg).unwrap_err().to_string();
+    assert!(e.contains("unknown sac setting `actor_lrr`") && e.contains("actor_lr, alpha_lr"), "{e}");
+    let e = RailTrainer::new(LoopConfig { algo: "ppo".into(), ..tiny(0) }).unwrap_err().to_string();
+    assert!(e.contains("unknown algorithm `ppo`") && e.contains("known: sac"), "{e}");
+}
+
+/// Replay rows of the human-in-the-loop run keep the agent's proposal beside the
+/// executed action, and the takeover cost on (only) the first step of each takeover.
+#[test]
+fn replay_rows_keep_both_actions_and_the_takeover_cost() {
+    let mut t = RailTrainer::new(tiny(300)).unwrap();
+    t.run_until(300, |_| true, |_, _| {}).unwrap();
+    let (mut starts, mut charged) = (0, 0);
+    for i in 0..t.replay.len() {
+        let a = t.replay.annotation(i);
+        if a.takeover_cost > 0.0 {
+            assert!(a.flags.takeover_start, "slot {i}: a cost off a takeover start");
+            charged += 1;
+        }
+        starts += usize::from(a.flags.takeover_start);
+    }
+    assert_eq!(starts as u64, t.counters().takeovers, "every takeover start is stored");
+    assert!(starts > 0 && charged > 0, "the simulated human took over ({starts}) and was charged ({charged})");
+    // In a batch, the human's rows carry the human's action as executed and the agent's
+    // own proposal beside it.
+    let (mut b, mut rng) = (rail_train::Batch::default(), rail_train::rng::rng_for(0, 0));
+    t.replay.sample(256, &mut b, &mut rng).unwrap();
+    let ad = 2;
+    let human_differs = (0..b.size)
+        .filter(|&k| b.takeover[k] > 0.0 && b.actions[k * ad..(k + 1) * ad] != b.agent_actions[k * ad..(k + 1) * ad])
+        .count();
+    assert!(human_differs > 0, "{} human rows", b.human_rows());
+}

@@ -1,6 +1,14 @@
 //! `rail train`: train a RAIL agent into a run directory, or resume one.
+//!
+//! `--algo NAME` picks the learner ([`crate::algo::KNOWN`]); its settings are its
+//! config's fields, set from a TOML file (`--algo-config FILE`) and then from
+//! `--set key=value` flags (dotted keys for nested fields), both laid over what the
+//! shared flags (`--hidden`, `--lr`, `--threads`, ...) give, through serde
+//! ([`crate::algo::settings`]): every field can be set, none has its own flag. The
+//! overrides are saved in the run's `config.json`, so `--resume` keeps them.
 
 use super::CliError;
+use crate::algo::{check_name, settings, Algorithm, Sac};
 use crate::rail_loop::{LoopConfig, RailTrainer};
 use crate::run_dir::RunDir;
 use clap::Args;
@@ -11,6 +19,17 @@ use std::path::PathBuf;
 /// 1024, 256x256 networks, lr 1e-4, learning starts 100).
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
+    /// The learner (known: sac). With --resume: the run's unless given.
+    #[arg(long)]
+    pub algo: Option<String>,
+    /// TOML file of learner settings (keys of the learner's config; tables for nested
+    /// fields).
+    #[arg(long, value_name = "FILE")]
+    pub algo_config: Option<PathBuf>,
+    /// One learner setting, KEY=VALUE (value in TOML syntax: 3e-4, true, [64, 64]);
+    /// repeatable, applied after --algo-config.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Environment steps to train for (with --resume: the new total).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -86,8 +105,19 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
-    /// `base` with every option given on the command line applied.
-    pub fn apply(&self, mut c: LoopConfig) -> LoopConfig {
+    /// `base` with every option given on the command line applied; the learner's
+    /// settings are checked against its config here, before anything is written.
+    pub fn apply(&self, mut c: LoopConfig) -> Result<LoopConfig, CliError> {
+        if let Some(v) = &self.algo {
+            c.algo = check_name(v)?.to_string();
+        }
+        if let Some(p) = &self.algo_config {
+            c.algo_settings.extend(settings::read_toml(p)?);
+        }
+        for kv in &self.set {
+            let (k, v) = settings::parse_set(kv)?;
+            c.algo_settings.insert(k, v);
+        }
         if let Some(v) = self.steps {
             c.steps = v;
         }
@@ -151,7 +181,20 @@ impl TrainArgs {
         if let Some(v) = self.threads {
             c.threads = v;
         }
-        c
+        check_learner_settings(&c)?;
+        Ok(c)
+    }
+}
+
+/// Refuse a run whose learner is unknown or whose learner settings do not fit its config
+/// (unknown key, wrong type), naming the key.
+pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
+    match check_name(&c.algo)? {
+        Sac::NAME => {
+            settings::overlay(&Sac::base_config(&c.learner_context(None)), &c.algo_settings, Sac::NAME)?;
+            Ok(())
+        }
+        other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
 
@@ -204,7 +247,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let (dir, t) = match &args.resume {
         Some(d) => {
             let dir = RunDir::open(d)?;
-            let cfg = args.apply(dir.read_config()?);
+            let cfg = args.apply(dir.read_config()?)?;
             dir.write_config(&cfg)?;
             let t = match dir.latest_checkpoint()? {
                 Some(ck) => {
@@ -220,7 +263,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             (dir, t)
         }
         None => {
-            let cfg = args.apply(LoopConfig::default());
+            let cfg = args.apply(LoopConfig::default())?;
             let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
             dir.write_config(&cfg)?;
             (dir, RailTrainer::new(cfg)?)
@@ -229,8 +272,9 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let t = train_in(&dir, t, args.quiet)?;
     let c = t.counters();
     println!(
-        "trained {} steps ({} episodes, {} updates) in {:.1} s: {} safety violations, {} takeovers; run directory {}",
+        "trained {} steps with {} ({} episodes, {} updates) in {:.1} s: {} safety violations, {} takeovers; run directory {}",
         c.env_steps,
+        t.config().algo,
         c.episodes,
         c.updates,
         t0.elapsed().as_secs_f64(),
@@ -239,4 +283,62 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         dir.path().display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    fn args(extra: &[&str]) -> TrainArgs {
+        let argv = ["rail", "train"].iter().chain(extra).copied();
+        match Cli::try_parse_from(argv).unwrap().command {
+            Command::Train(a) => a,
+            other => panic!("parsed {other:?}"),
+        }
+    }
+
+    #[test]
+    fn algo_and_its_settings_come_from_flags_and_a_file() {
+        let dir = std::env::temp_dir().join(format!("rail-train-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("sac.toml");
+        std::fs::write(&file, "actor_lr = 0.5\ntarget_entropy = -3.0\n").unwrap();
+        let f = file.to_str().unwrap();
+        let a = args(&[
+            "--algo",
+            "sac",
+            "--algo-config",
+            f,
+            "--set",
+            "actor_lr=2e-4",
+            "--set",
+            "hidden=[8, 8]",
+            "--lr",
+            "0.01",
+        ]);
+        let c = a.apply(LoopConfig::default()).unwrap();
+        assert_eq!(c.algo, "sac");
+        let sac = settings::overlay(&Sac::base_config(&c.learner_context(None)), &c.algo_settings, "sac").unwrap();
+        // --set wins over the file, the file over the shared flags; the rest is shared.
+        assert_eq!((sac.actor_lr, sac.critic_lr, sac.target_entropy), (2e-4, 0.01, Some(-3.0)));
+        assert_eq!(sac.hidden, vec![8, 8]);
+        // Existing flags keep working beside them.
+        let c = args(&["--steps", "7", "--bc-weight", "3"]).apply(LoopConfig::default()).unwrap();
+        assert_eq!((c.steps, c.bc_weight, c.algo.as_str()), (7, 3.0, "sac"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn unknown_learners_and_settings_are_refused_by_name() {
+        let e = args(&["--algo", "haco"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown algorithm `haco`") && e.contains("known: sac"), "{e}");
+        let e = args(&["--set", "actor_rate=1"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown sac setting `actor_rate`"), "{e}");
+        let e = args(&["--set", "gamma=high"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("sac settings") && e.contains("string"), "{e}");
+        let e = args(&["--set", "gamma"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("key=value"), "{e}");
+    }
 }
