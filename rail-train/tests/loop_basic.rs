@@ -1,7 +1,8 @@
 //! The RAIL loop end to end on tiny networks: annotations, counters, determinism and
 //! resume from a checkpoint.
 
-use rail_train::rail_loop::{LoopConfig, RailTrainer, SimSettings};
+use rail_sim::SimConfig;
+use rail_train::rail_loop::{LoopConfig, RailTrainer};
 use rail_train::run_dir::RunDir;
 
 fn tiny(steps: u64) -> LoopConfig {
@@ -16,7 +17,7 @@ fn tiny(steps: u64) -> LoopConfig {
         checkpoint_every: 0,
         ood_calibration_scenes: 2,
         // Short episodes, so a few hundred steps cross several episode boundaries.
-        sim: SimSettings { horizon: 60, ..SimSettings::default() },
+        sim: SimConfig { horizon: 60, ..SimConfig::haco() },
         ..LoopConfig::default()
     }
 }
@@ -37,7 +38,7 @@ fn loop_runs_and_counts_what_it_stores() {
     assert_eq!(c.episodes, episodes);
     assert_eq!(t.replay.pushed(), 300, "every step is stored");
     assert_eq!(c.updates, 300 - 50, "one update per step after learning_starts");
-    assert_eq!(t.sac.updates(), c.updates);
+    assert_eq!(t.agent.updates(), c.updates);
     assert_eq!(t.rail_log().unwrap().len(), 300, "every controller input is logged");
     // Annotations agree with the counters.
     let (mut takeover, mut starts, mut shield, mut events) = (0, 0, 0, 0);
@@ -66,7 +67,7 @@ fn same_seed_same_run() {
     a.run_until(120, |_| true, |_, _| {}).unwrap();
     b.run_until(120, |_| true, |_, _| {}).unwrap();
     assert_eq!(a.counters(), b.counters());
-    assert_eq!(a.sac.actor(), b.sac.actor());
+    assert_eq!(a.agent.actor(), b.agent.actor());
     assert_eq!(a.rail_log(), b.rail_log());
 }
 
@@ -81,10 +82,13 @@ fn resume_from_a_checkpoint_continues_the_uninterrupted_run_exactly() {
 fn resume_with_bc_and_obs_norm_continues_exactly() {
     let cfg = LoopConfig { bc_weight: 10.0, obs_norm: true, ..tiny(260) };
     let t = RailTrainer::new(cfg.clone()).unwrap();
-    let n = t.sac.config().obs_norm.as_ref().expect("obs_norm on: the agent standardises");
+    let n = t.agent.config().obs_norm.as_ref().expect("obs_norm on: the agent standardises");
     assert!(n.scale.iter().all(|&s| s >= rail_train::rail_loop::OBS_NORM_MIN_SCALE));
     assert!(n.shift.iter().all(|&m| (0.0..=1.0).contains(&m)), "rail-sim's observations lie in [0, 1]");
-    assert_eq!(t.sac.config().bc_weight, 10.0);
+    // Behaviour cloning is the run's auxiliary actor loss, not a SAC setting.
+    let losses = t.agent.actor_losses();
+    assert_eq!(losses.len(), 1);
+    assert_eq!(losses[0].name(), "bc_loss");
     drop(t);
     resume_case("resume-bc", cfg);
 }
@@ -115,21 +119,66 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     assert_eq!(first.counters().env_steps, boundary);
     let ck = dir.save_checkpoint(&first).unwrap();
     assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
-    let saved_actor = first.sac.actor().clone();
-    let saved_theta = first.world.rail.state().bandit().theta();
+    let saved_actor = first.agent.actor().clone();
+    let saved_theta = first.world.rail().state().bandit().theta();
     drop(first);
 
     let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
-    assert_eq!(resumed.sac.actor(), &saved_actor, "weights come back");
-    assert_eq!(resumed.world.rail.state().bandit().theta(), saved_theta, "bandit comes back");
-    assert_eq!(resumed.world.rail.state().tick() as u64, boundary);
+    assert_eq!(resumed.agent.actor(), &saved_actor, "weights come back");
+    assert_eq!(resumed.world.rail().state().bandit().theta(), saved_theta, "bandit comes back");
+    assert_eq!(resumed.world.rail().state().tick() as u64, boundary);
     resumed.run_until(total, |_| true, |_, _| {}).unwrap();
 
     assert_eq!(resumed.counters(), full.counters());
-    assert_eq!(resumed.sac.actor(), full.sac.actor(), "resumed learning equals uninterrupted learning");
-    assert_eq!(resumed.sac.config(), full.sac.config());
-    assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
+    assert_eq!(resumed.agent.actor(), full.agent.actor(), "resumed learning equals uninterrupted learning");
+    assert_eq!(resumed.agent.config(), full.agent.config());
+    assert_eq!(resumed.world.rail().state().bandit().theta(), full.world.rail().state().bandit().theta());
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());
+}
+
+/// The learner's settings from `algo_settings` reach the agent (laid over the shared
+/// ones), and an unknown learner or setting is refused with its name.
+#[test]
+fn learner_settings_reach_the_agent_and_bad_ones_are_named() {
+    let mut cfg = tiny(0);
+    cfg.algo_settings.insert("actor_lr".into(), serde_json::json!(0.25));
+    cfg.algo_settings.insert("target_entropy".into(), serde_json::json!(-1.5));
+    let t = RailTrainer::new(cfg.clone()).unwrap();
+    let c = t.agent.config();
+    assert_eq!((c.actor_lr, c.critic_lr, c.target_entropy), (0.25, 1e-3, Some(-1.5)));
+    cfg.algo_settings.insert("actor_lrr".into(), serde_json::json!(1));
+    let e = RailTrainer::new(cfg).unwrap_err().to_string();
+    assert!(e.contains("unknown sac setting `actor_lrr`") && e.contains("actor_lr, alpha_lr"), "{e}");
+    let e = RailTrainer::new(LoopConfig { algo: "ppo".into(), ..tiny(0) }).unwrap_err().to_string();
+    assert!(e.contains("unknown algorithm `ppo`") && e.contains("known: sac"), "{e}");
+}
+
+/// Replay rows of the human-in-the-loop run keep the agent's proposal beside the
+/// executed action, and the takeover cost on (only) the first step of each takeover.
+#[test]
+fn replay_rows_keep_both_actions_and_the_takeover_cost() {
+    let mut t = RailTrainer::new(tiny(300)).unwrap();
+    t.run_until(300, |_| true, |_, _| {}).unwrap();
+    let (mut starts, mut charged) = (0, 0);
+    for i in 0..t.replay.len() {
+        let a = t.replay.annotation(i);
+        if a.takeover_cost > 0.0 {
+            assert!(a.flags.takeover_start, "slot {i}: a cost off a takeover start");
+            charged += 1;
+        }
+        starts += usize::from(a.flags.takeover_start);
+    }
+    assert_eq!(starts as u64, t.counters().takeovers, "every takeover start is stored");
+    assert!(starts > 0 && charged > 0, "the simulated human took over ({starts}) and was charged ({charged})");
+    // In a batch, the human's rows carry the human's action as executed and the agent's
+    // own proposal beside it.
+    let (mut b, mut rng) = (rail_train::Batch::default(), rail_train::rng::rng_for(0, 0));
+    t.replay.sample(256, &mut b, &mut rng).unwrap();
+    let ad = 2;
+    let human_differs = (0..b.size)
+        .filter(|&k| b.takeover[k] > 0.0 && b.actions[k * ad..(k + 1) * ad] != b.agent_actions[k * ad..(k + 1) * ad])
+        .count();
+    assert!(human_differs > 0, "{} human rows", b.human_rows());
 }

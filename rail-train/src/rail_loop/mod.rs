@@ -1,25 +1,14 @@
 //! The RAIL human-in-the-loop training loop over rail-sim.
 //!
-//! One control tick ([`World::tick`]), in this order:
-//! 1. the policy proposes `a_t` (SAC actor, stochastic in training, `tanh(mean)` in
-//!    evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does);
-//! 2. a CAN injection attack acting *before the safety layer* replaces it by
-//!    `sat(a_t + eta_t)`;
-//! 3. the cue inputs come from the environment (a LiDAR spoof has already tampered the
-//!    scan and the perceived objects, at the end of the previous step);
-//! 4. [`rail_core::Rail::step`] fuses the cues, picks a shield and blends: `u_t`;
-//! 5. the simulated human sees the state and `u_t` and may take over with `u_h`; the
-//!    controller is then stepped with the human's action so its audit record carries the
-//!    override (the first, human-less evaluation is a clone, dropped on a takeover, so
-//!    the controller advances exactly once per tick);
-//! 6. a CAN injection *at the actuator* (if so configured) biases the executed action;
-//! 7. the environment steps; attacks tamper the new sensors and the observation is
-//!    rewritten from them;
-//! 8. [`rail_core::Rail::feedback`] gets this tick's takeover flag (the bandit's delayed
-//!    success signal);
-//! 9. in training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with
-//!    its annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates
-//!    from the risk-prioritized replay after `learning_starts`.
+//! One control tick is rail-sim's closed loop ([`rail_sim::closed_loop`], whose docs give
+//! the order: policy, CAN injection before the layer, [`rail_core::Rail`], human, CAN
+//! injection at the actuator, simulator, sensor tampering, bandit feedback), driven by
+//! [`World::tick`]. The policy is the SAC actor (stochastic in training, `tanh(mean)` in
+//! evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does). In
+//! training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with its
+//! annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates from the
+//! risk-prioritized replay after `learning_starts` (SAC by default, any
+//! [`crate::algo::OffPolicy`] learner through [`RailTrainer`]'s type parameter).
 //!
 //! The controller is not reset between episodes: its bandit keeps learning over the
 //! whole run, which is the point of an online shield selector. (Its IRS EMA and pending
@@ -32,10 +21,12 @@
 //! serialisable, and replaying ~300 bytes per tick through `step` is cheap next to the
 //! training it resumes.
 
+use crate::algo::settings::Overrides;
+use crate::algo::LearnerContext;
+use crate::buffer::{PriorityConfig, ReplayConfig};
 use crate::metrics::MetricsConfig;
-use crate::replay::{PriorityConfig, ReplayConfig};
+use crate::policy::ObsNorm;
 use crate::rewards::DualRewardConfig;
-use crate::sac::{ObsNorm, SacConfig};
 use rail_core::RailConfig;
 use rail_sim::human::HumanConfig;
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS, OBS_DIM};
@@ -76,99 +67,19 @@ pub enum LoopError {
     Calibration(#[from] rail_std::ood::CalibrationError),
     /// The SAC agent refused its config.
     #[error(transparent)]
-    Sac(#[from] crate::sac::SacError),
+    Sac(#[from] crate::algo::SacError),
+    /// The learner refused its settings (or is not the one the run names).
+    #[error("learner: {0}")]
+    Algo(crate::algo::AlgoError),
     /// The replay buffer refused a config or a transition.
     #[error(transparent)]
-    Replay(#[from] crate::replay::ReplayError),
+    Replay(#[from] crate::buffer::ReplayError),
     /// The dual reward refused its weights.
     #[error(transparent)]
     Reward(#[from] crate::rewards::RewardConfigError),
     /// The metrics refused their config.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsConfigError),
-}
-
-/// The simulator settings a run can change (the rest is [`SimConfig::haco`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SimSettings {
-    /// Traffic vehicles per 10 m of lane (HACO 0.06).
-    pub traffic_density: f64,
-    /// Probability of an accident scene per block.
-    pub accident_prob: f64,
-    /// Sampled blocks after the first straight.
-    pub map_blocks: usize,
-    /// Ego top speed, km/h (HACO 40).
-    pub ego_max_speed_kmh: f64,
-    /// Episode length limit, ticks.
-    pub horizon: u32,
-}
-
-impl Default for SimSettings {
-    fn default() -> Self {
-        let h = SimConfig::haco();
-        Self {
-            traffic_density: h.traffic_density,
-            accident_prob: h.accident_prob,
-            map_blocks: h.map_blocks,
-            ego_max_speed_kmh: h.ego_max_speed_kmh,
-            horizon: h.horizon,
-        }
-    }
-}
-
-impl SimSettings {
-    /// The full simulator config.
-    pub fn sim_config(&self) -> SimConfig {
-        SimConfig {
-            traffic_density: self.traffic_density,
-            accident_prob: self.accident_prob,
-            map_blocks: self.map_blocks,
-            ego_max_speed_kmh: self.ego_max_speed_kmh,
-            horizon: self.horizon,
-            ..SimConfig::haco()
-        }
-    }
-}
-
-/// The simulated human's settings a run can change (the rest is [`HumanConfig`]'s
-/// default).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct HumanSettings {
-    /// A simulated human supervises training (evaluation decides for itself, see
-    /// [`crate::eval::EvalConfig::human`]).
-    pub in_training: bool,
-    /// Look-ahead of its danger check, ticks.
-    pub danger_horizon_steps: u32,
-    /// Deviation from the expert that counts as dangerous driving.
-    pub deviation_threshold: f32,
-    /// Minimum length of a takeover, ticks.
-    pub min_takeover_steps: u32,
-}
-
-impl Default for HumanSettings {
-    fn default() -> Self {
-        let h = HumanConfig::default();
-        Self {
-            in_training: true,
-            danger_horizon_steps: h.danger_horizon_steps,
-            deviation_threshold: h.deviation_threshold,
-            min_takeover_steps: h.min_takeover_steps,
-        }
-    }
-}
-
-impl HumanSettings {
-    /// The full human config.
-    pub fn human_config(&self) -> HumanConfig {
-        HumanConfig {
-            danger_horizon_steps: self.danger_horizon_steps,
-            deviation_threshold: self.deviation_threshold,
-            min_takeover_steps: self.min_takeover_steps,
-            ..HumanConfig::default()
-        }
-    }
 }
 
 /// Everything that defines a RAIL training run; saved as the run's `config.json`.
@@ -204,10 +115,14 @@ pub struct LoopConfig {
     pub attack: String,
     /// Put CAN injection at the actuator instead of before the safety layer.
     pub can_at_actuator: bool,
-    /// Simulator settings.
-    pub sim: SimSettings,
-    /// Simulated-human settings.
-    pub human: HumanSettings,
+    /// The simulator (default [`SimConfig::haco`]; a partial object fills its missing
+    /// keys from [`SimConfig::default`], so write it in full).
+    pub sim: SimConfig,
+    /// The simulated human's parameters.
+    pub human: HumanConfig,
+    /// A simulated human supervises training (evaluation decides for itself, see
+    /// [`crate::eval::EvalConfig::human`]).
+    pub human_in_training: bool,
     /// Metrics settings (DR comfort bound, ASR window).
     pub metrics: MetricsConfig,
     /// Save a checkpoint at the first episode end after every this many steps (0: only
@@ -218,12 +133,18 @@ pub struct LoopConfig {
     /// SAC compute threads.
     pub threads: usize,
     /// Weight of the behaviour-cloning term on takeover transitions in the actor loss
-    /// ([`SacConfig::bc_weight`]): how strongly the policy learns from the human's
-    /// corrections directly. 0 is plain SAC on the dual reward.
+    /// ([`crate::algo::BehaviourCloning`], attached to the learner by the trainer): how
+    /// strongly the policy learns from the human's corrections directly. 0 is the plain
+    /// learner on the dual reward.
     pub bc_weight: f32,
     /// Standardise the observation for actor and critics with the mean and deviation
     /// of the expert's drive on the OOD calibration scenes ([`observation_norm`]).
     pub obs_norm: bool,
+    /// The learner, by [`crate::algo::KNOWN`] name.
+    pub algo: String,
+    /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
+    /// laid over what the shared settings above give.
+    pub algo_settings: Overrides,
 }
 
 impl Default for LoopConfig {
@@ -245,14 +166,17 @@ impl Default for LoopConfig {
             reward: DualRewardConfig::default(),
             attack: "none".to_string(),
             can_at_actuator: false,
-            sim: SimSettings::default(),
-            human: HumanSettings::default(),
+            sim: SimConfig::haco(),
+            human: HumanConfig::default(),
+            human_in_training: true,
             metrics: MetricsConfig::default(),
             checkpoint_every: 5_000,
             ood_calibration_scenes: 6,
             threads: 1,
             bc_weight: 0.0,
             obs_norm: false,
+            algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
+            algo_settings: Overrides::new(),
         }
     }
 }
@@ -284,27 +208,26 @@ impl LoopConfig {
                 "need >= 2 (fit and held-out halves)",
             ));
         }
+        crate::algo::check_name(&self.algo).map_err(|e| LoopError::Algo(e.into()))?;
         parse_attack(&self.attack)?;
         self.reward.validate()?;
         self.metrics.validate()?;
         Ok(())
     }
 
-    /// The SAC config this loop trains with.
-    pub fn sac_config(&self) -> SacConfig {
-        SacConfig {
+    /// The shared settings the learner's config starts from, with the observation
+    /// standardisation `obs_norm` (fitted by the caller when [`LoopConfig::obs_norm`]).
+    pub fn learner_context(&self, obs_norm: Option<ObsNorm>) -> LearnerContext {
+        LearnerContext {
             obs_dim: OBS_DIM,
             act_dim: 2,
             hidden: self.hidden.clone(),
-            actor_lr: self.lr,
-            critic_lr: self.lr,
-            alpha_lr: self.lr,
+            lr: self.lr,
             gamma: self.gamma,
             tau: self.tau,
             threads: self.threads,
             seed: self.seed,
-            bc_weight: self.bc_weight,
-            ..SacConfig::default()
+            obs_norm,
         }
     }
 
