@@ -31,9 +31,9 @@ fn cues<const N: usize>() -> CueInputs<N> {
 }
 
 /// The control loop of one instantiation: `step`, `propose` + `commit` (a stale commit
-/// too), `feedback`, `begin_episode` and `reset`, with the human taking over now and then,
-/// so the engaged, takeover and feedback paths are all linked for this `N`, `K` and ring
-/// size `D`.
+/// too), `feedback`, `begin_episode`, `restore_state` and `reset`, with the human taking
+/// over now and then, so the engaged, takeover and feedback paths are all linked for this
+/// `N`, `K` and ring size `D`.
 fn drive<const N: usize, const K: usize, const D: usize>(rail: &mut Rail<N, K, StandardShields, D>) -> f32 {
     let cues = cues::<N>();
     let mut acc = 0.0f32;
@@ -62,6 +62,13 @@ fn drive<const N: usize, const K: usize, const D: usize>(rail: &mut Rail<N, K, S
         acc += f32::from(report.successes);
         if black_box(i == 50) {
             acc += f32::from(rail.begin_episode());
+        }
+        if black_box(i == 70) {
+            // A state put back, checked (here the controller's own, from a copy).
+            let state = black_box(rail.state().clone());
+            if rail.restore_state(state).is_err() {
+                return -8.0;
+            }
         }
     }
     rail.reset();

@@ -6,7 +6,10 @@
 /// The first sample initialises the average, so a controller that boots into a risky
 /// situation does not spend several ticks warming up from zero.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Ema {
+    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serde_fixed::float"))]
     value: f32,
     primed: bool,
 }
@@ -28,6 +31,11 @@ impl Ema {
     /// The current average (0 before the first sample).
     pub fn value(&self) -> f32 {
         self.value
+    }
+
+    /// Whether a sample has been taken (the next one is then smoothed, not taken as is).
+    pub fn primed(&self) -> bool {
+        self.primed
     }
 }
 

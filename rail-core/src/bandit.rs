@@ -15,6 +15,7 @@
 
 use crate::config::{ConfigError, ConfigErrorKind, ConfigField};
 use crate::rng::Pcg32;
+use crate::state::{StateError, StateField};
 
 /// One arm: a shield of the library and the gain it acts with.
 ///
@@ -218,7 +219,16 @@ mod shield_name {
 }
 
 /// The bandit's mutable state: parameters, temperature and generator.
+///
+/// With the feature `serde` it (de)serialises with the parameters one row per arm, the
+/// layout of [`BanditConfig::theta0`] (not the cue-major layout it computes with), and
+/// floats that read back bit for bit.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(from = "BanditStateData<K>", into = "BanditStateData<K>")
+)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BanditState<const K: usize = 9> {
     /// `theta_kj` at `[j][k]`: one row per cue, so that the scores of all arms are
@@ -228,6 +238,34 @@ pub struct BanditState<const K: usize = 9> {
     temperature: f32,
     rng: Pcg32,
     updates: u32,
+}
+
+/// The serialised form of [`BanditState`]: the parameters one row per arm.
+#[cfg(feature = "serde")]
+#[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
+#[serde(rename = "BanditState", deny_unknown_fields)]
+struct BanditStateData<const K: usize> {
+    #[serde(serialize_with = "crate::serde_fixed::floats", deserialize_with = "crate::serde_fixed::de_array2")]
+    theta: [[f32; 3]; K],
+    #[serde(serialize_with = "crate::serde_fixed::float")]
+    temperature: f32,
+    rng: Pcg32,
+    updates: u32,
+}
+
+#[cfg(feature = "serde")]
+impl<const K: usize> From<BanditState<K>> for BanditStateData<K> {
+    fn from(s: BanditState<K>) -> Self {
+        Self { theta: s.theta(), temperature: s.temperature, rng: s.rng, updates: s.updates }
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<const K: usize> From<BanditStateData<K>> for BanditState<K> {
+    fn from(d: BanditStateData<K>) -> Self {
+        let theta = core::array::from_fn(|j| core::array::from_fn(|k| d.theta[k][j]));
+        Self { theta, temperature: d.temperature, rng: d.rng, updates: d.updates }
+    }
 }
 
 /// Scores and the sampled arm of one selection.
@@ -259,6 +297,23 @@ impl<const K: usize> BanditState<K> {
     /// Number of updates so far.
     pub fn updates(&self) -> u32 {
         self.updates
+    }
+
+    /// Whether this state is one `cfg` can reach: every parameter finite and within
+    /// `theta_max`, the temperature between the floor and the initial temperature, and
+    /// the generator's increment odd (as every PCG32 stream's is).
+    pub(crate) fn check(&self, cfg: &BanditConfig<K>) -> Result<(), StateError> {
+        let bound = cfg.theta_max;
+        if !self.theta.iter().flatten().all(|t| *t >= -bound && *t <= bound) {
+            return Err(StateError::new(StateField::BanditTheta));
+        }
+        if !(self.temperature >= cfg.temperature_min && self.temperature <= cfg.temperature) {
+            return Err(StateError::new(StateField::BanditTemperature));
+        }
+        if !self.rng.is_valid() {
+            return Err(StateError::new(StateField::BanditRng));
+        }
+        Ok(())
     }
 
     /// Linear scores `z_k = theta_k . c` of every arm.

@@ -39,7 +39,8 @@
 //! nothing relies on FMA contraction, so a host build and a Cortex-M4F build agree bit
 //! for bit.
 //!
-//! Features: `serde` (serialize config pieces and [`AuditRecord`]), `defmt` (format them
+//! Features: `serde` (serialize the configuration, [`AuditRecord`] and the controller's
+//! [`RailState`], which [`Rail::restore_state`] takes back checked), `defmt` (format them
 //! on a probe).
 #![no_std]
 #![forbid(unsafe_code)]
@@ -78,4 +79,4 @@ pub use inputs::{CueInputs, StepInput, Threat};
 pub use irs::{noisy_or, Irs};
 pub use rail::{FeedbackReport, Proposal, Rail, StaleProposal, StepOutput};
 pub use shield::{BrakeBias, Shield, ShieldContext, ShieldSet, SpeedCap, StandardShields, SteeringGuard};
-pub use state::{Pending, RailState};
+pub use state::{Pending, RailState, StateError, StateField};

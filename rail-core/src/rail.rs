@@ -12,6 +12,7 @@ use crate::rng::Pcg32;
 use crate::shield::{ShieldContext, ShieldSet, StandardShields};
 use core::mem::MaybeUninit;
 
+use crate::state::StateError;
 pub use crate::state::{Pending, RailState, DEFAULT_RING};
 
 /// What one [`Rail::step`] returns.
@@ -302,6 +303,35 @@ impl<const N: usize, const K: usize, S: ShieldSet, const D: usize> Rail<N, K, S,
         st.takeover = false;
         self.generation = self.generation.wrapping_add(1);
         dropped
+    }
+
+    /// Put a state back, for example a checkpoint's ([`RailState`] serialises with the
+    /// feature `serde`): the controller then goes on exactly as the one the state was
+    /// taken from, given the same configuration and shields.
+    ///
+    /// The state is checked against this controller's configuration first (the
+    /// bandit's parameters within `theta_max`, its temperature within its range, arms
+    /// below `K`, the pending decisions' values and order, the EMA and authority in
+    /// range; see [`StateField`](crate::state::StateField)), and a state no controller
+    /// with this configuration could be in is refused with the first field found wrong;
+    /// the controller is then left as it was. Proposals made before are stale either way.
+    ///
+    /// ```
+    /// use rail_core::{Action, CueInputs, Rail, RailConfig, StepInput};
+    ///
+    /// let mut rail: Rail = Rail::new(RailConfig::default()).unwrap();
+    /// let input = StepInput { cues: CueInputs::clear(10.0), action: Action::new(0.1, 0.2), human: None };
+    /// rail.step(&input);
+    /// let saved = rail.state().clone();
+    /// let mut resumed: Rail = Rail::new(RailConfig::default()).unwrap();
+    /// resumed.restore_state(saved).unwrap();
+    /// assert_eq!(resumed.step(&input), rail.step(&input));
+    /// ```
+    pub fn restore_state(&mut self, state: RailState<K, D>) -> Result<(), StateError> {
+        self.generation = self.generation.wrapping_add(1);
+        state.check(&self.config.bandit)?;
+        self.state = state;
+        Ok(())
     }
 
     /// Run one control tick: [`Rail::propose`] then [`Rail::commit`] with the input's

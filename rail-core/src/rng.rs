@@ -23,6 +23,12 @@ impl Pcg32 {
         s
     }
 
+    /// Whether the generator has the odd increment every stream of [`Pcg32::new`] has
+    /// (an even one shortens the period; only a corrupted state has it).
+    pub const fn is_valid(&self) -> bool {
+        self.inc & 1 == 1
+    }
+
     /// The next 32 random bits.
     #[inline]
     pub fn next_u32(&mut self) -> u32 {
