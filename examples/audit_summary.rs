@@ -28,7 +28,7 @@ fn demo() -> Result<PathBuf, Box<dyn std::error::Error>> {
     let held: Vec<[f32; 72]> = (0..1000).map(|_| lidar.scan()).collect();
     let (model, _) = OodCalibration::fit(&train, &held, &CalibrationOptions::default())?;
     let file = ConfigFile { ood: OodSection::inline(&model), ..ConfigFile::default() };
-    let loaded = file.resolve::<72>(&dir.join("rail.toml"))?;
+    let loaded = file.resolve(&dir.join("rail.toml"))?;
 
     let jsonl = dir.join("audit.jsonl");
     let csv = dir.join("audit.csv");

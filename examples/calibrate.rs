@@ -174,9 +174,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "  mean log-likelihood {:.5} (paper defaults 0.3/0.4/0.3: {:.5}), {} incidents in {} samples",
         fit.log_likelihood, fit.log_likelihood_default, fit.incidents, fit.samples
     );
-    file.weights.curvature = fit.weights[0];
-    file.weights.ttc = fit.weights[1];
-    file.weights.ood = fit.weights[2];
+    file.rail.weights = fit.weights;
 
     config::save(&cfg_path, &file)?;
     let loaded = config::load(&cfg_path)?;

@@ -204,7 +204,7 @@ impl ConfigField {
             BanditTemperatureMin => ("bandit.temperature_min", "finite and at least 0.001"),
             BanditTemperatureDecay => ("bandit.temperature_decay", "in (0, 1]"),
             BanditEffortPenalty => ("bandit.effort_penalty", "in [0, 10]"),
-            BanditHorizon => ("bandit.horizon", "in 1..=D, the capacity of the pending-decision ring (64 by default)"),
+            BanditHorizon => ("bandit.horizon", "in 1..=D, D the capacity of the pending-decision ring"),
             ShieldsSteeringGuardWheelbase => ("shields.steering_guard.wheelbase", "finite and > 0"),
             ShieldsSteeringGuardMaxSteer => ("shields.steering_guard.max_steer", "finite and > 0"),
             ShieldsSpeedCapVHigh => ("shields.speed_cap.v_high", "finite and at least `shields.speed_cap.v_low`"),

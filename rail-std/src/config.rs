@@ -1,9 +1,12 @@
 //! TOML configuration files for the whole controller.
 //!
-//! A file mirrors [`RailConfig`] key for key, plus the standard shields' parameters and
-//! where the OOD model comes from. Every key is optional: a missing key takes
-//! rail-core's default, so the empty file is the paper's configuration. Unknown keys
-//! are errors, so a typo (`horizn = 30`) cannot silently leave a default in place.
+//! A file is rail-core's own serde form of [`RailConfig`] (every key the struct's field,
+//! see rail-core's docs for what each means and allows) plus four keys of the file: its
+//! format `version`, the `beams` the OOD model is for, where the OOD model comes from
+//! (`[ood]`) and the standard shields' parameters (`[shields]`). Every key is optional:
+//! a missing key takes rail-core's default, so the empty file is the paper's
+//! configuration. Unknown keys are errors, so a typo (`horizn = 30`) cannot silently
+//! leave a default in place.
 //!
 //! ```toml
 //! version = 1            # file format version
@@ -16,10 +19,7 @@
 //! ttc = 0.4
 //! ood = 0.3
 //!
-//! [authority]
-//! tau = 0.3
-//! full = 0.6
-//!
+//! [authority]            # tau, full
 //! [curvature]            # kappa_max, gain, v_floor, speed_max, kappa_plan_max, yaw_rate_max
 //! [ttc]                  # tau, eps, gap_max, closing_speed_max
 //!
@@ -31,10 +31,10 @@
 //!
 //! [bandit]               # learning_rate, baseline, theta_max, temperature, temperature_min,
 //!                        # temperature_decay, effort_penalty, horizon, seed
-//! [[bandit.arms]]        # exactly 9 arms, each a shield (name or index), gain and prior
+//! theta0 = [[2.0, 0.0, 0.0], ...]   # the prior, one [curvature, ttc, ood] row per arm
+//! [[bandit.arms]]        # exactly 9 arms, each a shield (name or index) and a gain
 //! shield = "steering_guard"
 //! gain = 0.35
-//! theta0 = [2.0, 0.0, 0.0]
 //!
 //! [shields.steering_guard]   # wheelbase, max_steer
 //! [shields.speed_cap]        # v_high, v_low, k_p
@@ -45,18 +45,14 @@
 //! newline is reported as a probable truncation.
 //!
 //! Errors name the file, the key as a dotted path (`bandit.arms[3].gain`), the line
-//! when it can be found, and the reason; rail-core's own validation errors are mapped
-//! back to the key that holds the value.
+//! when it can be found, and the reason; rail-core's validation errors say what the
+//! value must be in rail-core's words ([`rail_core::ConfigField::allowed`]).
 
 use crate::fsutil::write_atomic;
 use crate::model_file::{self, ModelFileError};
-use rail_core::bandit::BanditConfig;
-use rail_core::{
-    Arm, AuthorityMap, ConfigError, ConfigErrorKind, CurvatureCue, OodModel, Rail, RailConfig, SpeedCap,
-    StandardShields, SteeringGuard, TtcCue,
-};
-use serde::de::{self, Visitor};
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use rail_core::{ConfigError, ConfigField, OodModel, Rail, RailConfig, StandardShields};
+use serde::de::{DeserializeSeed, IntoDeserializer, MapAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -165,157 +161,6 @@ fn key_prefix(key: &str) -> String {
     }
 }
 
-/// A shield of the standard library, by name (`steering_guard`, `brake_bias`,
-/// `speed_cap`) or index (0, 1, 2). Written as the name.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ShieldRef(pub u8);
-
-const SHIELD_NAMES: [&str; 3] = ["steering_guard", "brake_bias", "speed_cap"];
-
-impl Serialize for ShieldRef {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match SHIELD_NAMES.get(usize::from(self.0)) {
-            Some(n) => s.serialize_str(n),
-            None => s.serialize_u8(self.0),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for ShieldRef {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl Visitor<'_> for V {
-            type Value = ShieldRef;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a shield name (\"steering_guard\", \"brake_bias\", \"speed_cap\") or index 0..=2")
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> Result<ShieldRef, E> {
-                u8::try_from(v).map(ShieldRef).map_err(|_| E::invalid_value(de::Unexpected::Signed(v), &self))
-            }
-            fn visit_u64<E: de::Error>(self, v: u64) -> Result<ShieldRef, E> {
-                u8::try_from(v).map(ShieldRef).map_err(|_| E::invalid_value(de::Unexpected::Unsigned(v), &self))
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> Result<ShieldRef, E> {
-                SHIELD_NAMES
-                    .iter()
-                    .position(|n| *n == v)
-                    .map(|i| ShieldRef(i as u8))
-                    .ok_or_else(|| E::invalid_value(de::Unexpected::Str(v), &self))
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-/// `[weights]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct WeightsSection {
-    /// `w_curv`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub curvature: f32,
-    /// `w_ttc`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub ttc: f32,
-    /// `w_ood`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub ood: f32,
-}
-
-impl Default for WeightsSection {
-    fn default() -> Self {
-        let [curvature, ttc, ood] = RailConfig::<1>::default().weights;
-        Self { curvature, ttc, ood }
-    }
-}
-
-/// `[authority]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AuthoritySection {
-    /// Threshold `tau`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub tau: f32,
-    /// IRS of full authority.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub full: f32,
-}
-
-impl Default for AuthoritySection {
-    fn default() -> Self {
-        let a = AuthorityMap::default();
-        Self { tau: a.tau, full: a.full }
-    }
-}
-
-/// `[curvature]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CurvatureSection {
-    /// Normalising curvature, 1/m.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub kappa_max: f32,
-    /// Logistic gain.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub gain: f32,
-    /// Speed floor, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub v_floor: f32,
-    /// Largest credible speed, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub speed_max: f32,
-    /// Largest credible planned curvature, 1/m.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub kappa_plan_max: f32,
-    /// Largest credible yaw rate, rad/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub yaw_rate_max: f32,
-}
-
-impl Default for CurvatureSection {
-    fn default() -> Self {
-        CurvatureCue::default().into()
-    }
-}
-
-impl From<CurvatureCue> for CurvatureSection {
-    fn from(c: CurvatureCue) -> Self {
-        Self {
-            kappa_max: c.kappa_max,
-            gain: c.gain,
-            v_floor: c.v_floor,
-            speed_max: c.speed_max,
-            kappa_plan_max: c.kappa_plan_max,
-            yaw_rate_max: c.yaw_rate_max,
-        }
-    }
-}
-
-/// `[ttc]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TtcSection {
-    /// Time scale, s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub tau: f32,
-    /// Closing-speed floor, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub eps: f32,
-    /// Largest credible gap, m.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub gap_max: f32,
-    /// Largest credible closing speed, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub closing_speed_max: f32,
-}
-
-impl Default for TtcSection {
-    fn default() -> Self {
-        let t = TtcCue::default();
-        Self { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max }
-    }
-}
-
 /// `ood.isotropic`: the uncalibrated placeholder model.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -393,205 +238,113 @@ impl OodSection {
     }
 }
 
-/// One `[[bandit.arms]]` entry.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ArmSection {
-    /// The shield.
-    pub shield: ShieldRef,
-    /// Its gain, in `[0, 1]`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub gain: f32,
-    /// Initial `theta_k` over `[curvature, ttc, ood]`; when omitted, rail-core's
-    /// standard prior: 2 on the cue the arm's shield answers, 0 elsewhere.
-    #[serde(default, skip_serializing_if = "Option::is_none", serialize_with = "crate::float::ser_opt_f32x3")]
-    pub theta0: Option<[f32; 3]>,
-}
-
-impl ArmSection {
-    /// `theta0`, or the standard prior when it is not set.
-    pub fn theta0(&self) -> [f32; 3] {
-        self.theta0.unwrap_or_else(|| {
-            let mut t = [0.0; 3];
-            // Shield i of the standard library answers cue i.
-            if let Some(x) = t.get_mut(usize::from(self.shield.0)) {
-                *x = 2.0;
-            }
-            t
-        })
-    }
-}
-
-/// `[bandit]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BanditSection {
-    /// Learning rate `eta`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub learning_rate: f32,
-    /// Feedback baseline `b`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub baseline: f32,
-    /// Bound on `|theta_kj|`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub theta_max: f32,
-    /// Initial temperature.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub temperature: f32,
-    /// Temperature floor.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub temperature_min: f32,
-    /// Temperature factor per update.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub temperature_decay: f32,
-    /// Effort penalty `lambda`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub effort_penalty: f32,
-    /// Feedback horizon `Delta`, ticks.
-    pub horizon: u16,
-    /// Sampling seed (below 2^63: TOML integers are signed 64-bit).
-    pub seed: u64,
-    /// The arms, exactly [`ARMS`] of them.
-    pub arms: Vec<ArmSection>,
-}
-
-impl Default for BanditSection {
-    fn default() -> Self {
-        Self::from(&BanditConfig::<ARMS>::standard())
-    }
-}
-
-impl From<&BanditConfig<ARMS>> for BanditSection {
-    fn from(b: &BanditConfig<ARMS>) -> Self {
-        Self {
-            learning_rate: b.learning_rate,
-            baseline: b.baseline,
-            theta_max: b.theta_max,
-            temperature: b.temperature,
-            temperature_min: b.temperature_min,
-            temperature_decay: b.temperature_decay,
-            effort_penalty: b.effort_penalty,
-            horizon: b.horizon,
-            seed: b.seed,
-            arms: b
-                .arms
-                .iter()
-                .zip(&b.theta0)
-                .map(|(a, t)| ArmSection { shield: ShieldRef(a.shield), gain: a.gain, theta0: Some(*t) })
-                .collect(),
-        }
-    }
-}
-
-/// `[shields.steering_guard]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SteeringGuardSection {
-    /// Wheelbase, m.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub wheelbase: f32,
-    /// Steering angle at full command, rad.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub max_steer: f32,
-}
-
-impl Default for SteeringGuardSection {
-    fn default() -> Self {
-        let s = SteeringGuard::default();
-        Self { wheelbase: s.wheelbase, max_steer: s.max_steer }
-    }
-}
-
-/// `[shields.speed_cap]`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SpeedCapSection {
-    /// Cap at gain 0, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub v_high: f32,
-    /// Cap at gain 1, m/s.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub v_low: f32,
-    /// Proportional gain.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub k_p: f32,
-}
-
-impl Default for SpeedCapSection {
-    fn default() -> Self {
-        let s = SpeedCap::default();
-        Self { v_high: s.v_high, v_low: s.v_low, k_p: s.k_p }
-    }
-}
-
-/// `[shields]` (the brake bias has no parameters).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ShieldsSection {
-    /// Shield 0.
-    pub steering_guard: SteeringGuardSection,
-    /// Shield 2.
-    pub speed_cap: SpeedCapSection,
-}
-
-impl From<&StandardShields> for ShieldsSection {
-    fn from(s: &StandardShields) -> Self {
-        Self {
-            steering_guard: SteeringGuardSection {
-                wheelbase: s.steering_guard.wheelbase,
-                max_steer: s.steering_guard.max_steer,
-            },
-            speed_cap: SpeedCapSection { v_high: s.speed_cap.v_high, v_low: s.speed_cap.v_low, k_p: s.speed_cap.k_p },
-        }
-    }
-}
-
-/// The whole file. `ConfigFile::default()` is rail-core's default configuration.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ConfigFile {
+/// The whole file: rail-core's [`RailConfig`] as itself, and the file's own keys.
+/// `ConfigFile::default()` is rail-core's default configuration.
+///
+/// `rail.ood` is not part of the file (rail-core keeps the model out of its serde form):
+/// the model is what [`ConfigFile::ood`] names, loaded by [`ConfigFile::resolve`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ConfigFile<const N: usize = 72> {
     /// File format version, [`CONFIG_VERSION`].
     pub version: u32,
     /// LiDAR beams `N`.
     pub beams: usize,
-    /// EMA factor `beta`.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub ema_beta: f32,
-    /// Largest change of `alpha` per tick.
-    #[serde(serialize_with = "crate::float::ser_f32")]
-    pub alpha_rate: f32,
-    /// `[weights]`.
-    pub weights: WeightsSection,
-    /// `[authority]`.
-    pub authority: AuthoritySection,
-    /// `[curvature]`.
-    pub curvature: CurvatureSection,
-    /// `[ttc]`.
-    pub ttc: TtcSection,
-    /// `[ood]`.
+    /// Everything but the OOD model, keys at the top level of the file.
+    #[serde(flatten)]
+    pub rail: RailConfig<N, ARMS>,
+    /// `[ood]`: where the OOD model comes from.
     pub ood: OodSection,
-    /// `[bandit]`.
-    pub bandit: BanditSection,
-    /// `[shields]`.
-    pub shields: ShieldsSection,
+    /// `[shields]`: the standard shields' parameters.
+    pub shields: StandardShields,
 }
 
-impl Default for ConfigFile {
+impl Default for ConfigFile<72> {
     fn default() -> Self {
-        let c = RailConfig::<72>::default();
+        Self::defaults()
+    }
+}
+
+impl<const N: usize> ConfigFile<N> {
+    /// rail-core's default configuration for `N` beams (`default()` is the 72-beam one).
+    pub fn defaults() -> Self {
         Self {
             version: CONFIG_VERSION,
-            beams: 72,
-            ema_beta: c.ema_beta,
-            alpha_rate: c.alpha_rate,
-            weights: WeightsSection::default(),
-            authority: AuthoritySection::default(),
-            curvature: CurvatureSection::default(),
-            ttc: TtcSection::default(),
+            beams: N,
+            rail: RailConfig::default(),
             ood: OodSection::rail_default(),
-            bandit: BanditSection::default(),
-            shields: ShieldsSection::default(),
+            shields: StandardShields::default(),
         }
+    }
+}
+
+/// The file's own keys, taken out of the top-level table while the rest goes to
+/// rail-core's `RailConfig` deserialiser as it is.
+#[derive(Default)]
+struct FileKeys {
+    version: Option<u32>,
+    beams: Option<usize>,
+    ood: Option<OodSection>,
+    shields: Option<StandardShields>,
+}
+
+impl<'de, const N: usize> Deserialize<'de> for ConfigFile<N> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for V<N> {
+            type Value = ConfigFile<N>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a RAIL configuration table")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<ConfigFile<N>, A::Error> {
+                let mut keys = FileKeys::default();
+                let rail = RailConfig::<N, ARMS>::deserialize(Rest { map, keys: &mut keys })?;
+                let d = ConfigFile::<N>::defaults();
+                Ok(ConfigFile {
+                    version: keys.version.unwrap_or(d.version),
+                    beams: keys.beams.unwrap_or(d.beams),
+                    rail,
+                    ood: keys.ood.unwrap_or(d.ood),
+                    shields: keys.shields.unwrap_or(d.shields),
+                })
+            }
+        }
+        d.deserialize_map(V::<N>)
+    }
+}
+
+/// The top-level table without the file's own keys, as a deserialiser of its own.
+struct Rest<'k, A> {
+    map: A,
+    keys: &'k mut FileKeys,
+}
+
+impl<'de, A: MapAccess<'de>> Deserializer<'de> for Rest<'_, A> {
+    type Error = A::Error;
+    fn deserialize_any<V: Visitor<'de>>(self, v: V) -> Result<V::Value, A::Error> {
+        v.visit_map(self)
+    }
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf option unit
+        unit_struct newtype_struct seq tuple tuple_struct map struct enum identifier ignored_any
+    }
+}
+
+impl<'de, A: MapAccess<'de>> MapAccess<'de> for Rest<'_, A> {
+    type Error = A::Error;
+    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, A::Error> {
+        while let Some(key) = self.map.next_key::<String>()? {
+            match key.as_str() {
+                "version" => self.keys.version = Some(self.map.next_value()?),
+                "beams" => self.keys.beams = Some(self.map.next_value()?),
+                "ood" => self.keys.ood = Some(self.map.next_value()?),
+                "shields" => self.keys.shields = Some(self.map.next_value()?),
+                _ => return seed.deserialize(key.into_deserializer()).map(Some),
+            }
+        }
+        Ok(None)
+    }
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, A::Error> {
+        self.map.next_value_seed(seed)
     }
 }
 
@@ -603,7 +356,7 @@ pub struct LoadedConfig<const N: usize = 72> {
     /// The shields, validated.
     pub shields: StandardShields,
     /// The file as parsed.
-    pub file: ConfigFile,
+    pub file: ConfigFile<N>,
     /// Where it came from.
     pub path: PathBuf,
 }
@@ -625,76 +378,32 @@ fn bad(key: impl Into<String>, reason: impl Into<String>) -> Bad {
     Bad::Key(key.into(), reason.into())
 }
 
-fn kind_reason(kind: ConfigErrorKind) -> &'static str {
-    match kind {
-        ConfigErrorKind::NonFinite => "must be finite",
-        ConfigErrorKind::NotPositive => "must be positive",
-        ConfigErrorKind::OutOfRange => "is out of its allowed range",
-        ConfigErrorKind::NotOnSimplex => "must be non-negative and sum to 1",
-        ConfigErrorKind::Inconsistent => "contradicts another setting",
-    }
+/// rail-core's error, with the file's key (`bandit.arms[4].gain`; the OOD model's parts
+/// under the table the model came from, `ood.isotropic.std`) and rail-core's own words
+/// for what the value must be, plus what the file's values make of it where that helps.
+fn from_core<const N: usize>(e: ConfigError, file: &ConfigFile<N>, ood_key: &str) -> Bad {
+    let w = &file.rail.weights;
+    let context = match e.config_field() {
+        Some(ConfigField::Weights) => format!(" (they sum to {})", w[0] + w[1] + w[2]),
+        Some(ConfigField::AuthorityFull) => {
+            format!(" ({} for these weights)", rail_core::irs::max_reachable(w))
+        }
+        Some(ConfigField::BanditHorizon) => format!(" (D = {RING})"),
+        _ => String::new(),
+    };
+    let key = e.key().to_string();
+    let key = match key.strip_prefix("ood.") {
+        Some(rest) if e.config_field() != Some(ConfigField::OodRangeTolerance) => format!("{ood_key}.{rest}"),
+        _ => key,
+    };
+    Bad::Key(key, format!("must be {}{context}", e.allowed))
 }
 
-/// rail-core's error, with the file's key and a reason that says what is allowed.
-fn from_core(e: ConfigError, file: &ConfigFile, ood_key: &str) -> Bad {
-    let f = e.field;
-    let reason = match (f, e.kind) {
-        ("weights", _) => {
-            let w = &file.weights;
-            format!("must be non-negative and sum to 1 (they sum to {})", w.curvature + w.ttc + w.ood)
-        }
-        ("authority.tau", _) => "must be in [0, 1)".into(),
-        ("authority.full", ConfigErrorKind::Inconsistent) => "must be greater than `authority.tau`".into(),
-        ("authority.full", _) => {
-            let w = [file.weights.curvature, file.weights.ttc, file.weights.ood];
-            format!(
-                "must not exceed the largest reachable IRS 1 - prod(1 - w_i) = {} (full authority must be reachable)",
-                rail_core::irs::max_reachable(&w)
-            )
-        }
-        ("ema_beta" | "alpha_rate" | "bandit.temperature_decay", _) => "must be in (0, 1]".into(),
-        ("curvature.speed_max", _) => "must be finite and greater than `curvature.v_floor`".into(),
-        ("bandit.horizon", _) => format!("must be in 1..={RING} (the pending-decision ring)"),
-        ("bandit.temperature", _) => "must be in [`bandit.temperature_min`, 1000]".into(),
-        ("bandit.temperature_min", _) => "must be at least 0.001".into(),
-        ("bandit.learning_rate" | "bandit.effort_penalty", _) => "must be in [0, 10]".into(),
-        ("bandit.baseline", _) => "must be in [-10, 10]".into(),
-        ("shields.speed_cap.v_high", _) => "must be finite and at least `shields.speed_cap.v_low`".into(),
-        ("shields.speed_cap.v_low", _) => "must be finite and >= 0".into(),
-        ("ood.range_tolerance", _) => "must be in [0, 0.5]".into(),
-        (_, k) => kind_reason(k).into(),
-    };
-    // rail-core names the OOD model's parts `ood.*`; in the file they sit under the
-    // table the model came from (`ood.isotropic.std`, `ood.inline.delta_m`).
-    let key = match (f, f.strip_prefix("ood.")) {
-        ("ood.range_tolerance", _) | (_, None) => f.to_string(),
-        (_, Some(rest)) => format!("{ood_key}.{rest}"),
-    };
-    Bad::Key(key, reason)
-}
-
-impl ConfigFile {
+impl<const N: usize> ConfigFile<N> {
     /// The file of a configuration; `ood` says how to write its OOD model (a model
     /// cannot be recovered from a `RailConfig` as a path).
-    pub fn from_config<const N: usize>(c: &RailConfig<N, ARMS>, shields: &StandardShields, ood: OodSection) -> Self {
-        Self {
-            version: CONFIG_VERSION,
-            beams: N,
-            ema_beta: c.ema_beta,
-            alpha_rate: c.alpha_rate,
-            weights: WeightsSection { curvature: c.weights[0], ttc: c.weights[1], ood: c.weights[2] },
-            authority: AuthoritySection { tau: c.authority.tau, full: c.authority.full },
-            curvature: c.curvature.into(),
-            ttc: TtcSection {
-                tau: c.ttc.tau,
-                eps: c.ttc.eps,
-                gap_max: c.ttc.gap_max,
-                closing_speed_max: c.ttc.closing_speed_max,
-            },
-            ood,
-            bandit: BanditSection::from(&c.bandit),
-            shields: ShieldsSection::from(shields),
-        }
+    pub fn from_config(c: &RailConfig<N, ARMS>, shields: &StandardShields, ood: OodSection) -> Self {
+        Self { version: CONFIG_VERSION, beams: N, rail: c.clone(), ood, shields: *shields }
     }
 
     /// The file as TOML text.
@@ -702,7 +411,7 @@ impl ConfigFile {
         toml::to_string(self).map_err(|e| e.to_string())
     }
 
-    fn ood_model<const N: usize>(&self, base: &Path) -> Result<(OodModel<N>, &'static str), Bad> {
+    fn ood_model(&self, base: &Path) -> Result<(OodModel<N>, &'static str), Bad> {
         let o = &self.ood;
         let set = [o.model.is_some(), o.isotropic.is_some(), o.inline.is_some()];
         if set.iter().filter(|s| **s).count() > 1 {
@@ -748,77 +457,18 @@ impl ConfigFile {
         Ok((model, key))
     }
 
-    fn build<const N: usize>(&self, base: &Path) -> Result<(RailConfig<N, ARMS>, StandardShields), Bad> {
+    fn build(&self, base: &Path) -> Result<(RailConfig<N, ARMS>, StandardShields), Bad> {
         if self.version != CONFIG_VERSION {
             return Err(bad("version", format!("is {}, this build reads version {CONFIG_VERSION}", self.version)));
         }
         if self.beams != N {
             return Err(bad("beams", format!("is {}, this controller is built for {N} beams", self.beams)));
         }
-        let b = &self.bandit;
-        if b.arms.len() != ARMS {
-            return Err(bad("bandit.arms", format!("has {} arms, expected {ARMS}", b.arms.len())));
-        }
-        for (k, a) in b.arms.iter().enumerate() {
-            if usize::from(a.shield.0) >= SHIELD_NAMES.len() {
-                return Err(bad(format!("bandit.arms[{k}].shield"), "must be a shield index 0..=2 or name"));
-            }
-            if !(a.gain >= 0.0 && a.gain <= 1.0) {
-                return Err(bad(format!("bandit.arms[{k}].gain"), "must be in [0, 1]"));
-            }
-            if !a.theta0().iter().all(|t| t.is_finite() && t.abs() <= b.theta_max) {
-                return Err(bad(
-                    format!("bandit.arms[{k}].theta0"),
-                    format!("must be finite with every |entry| <= bandit.theta_max = {}", b.theta_max),
-                ));
-            }
-        }
-        let (ood, ood_key) = self.ood_model::<N>(base)?;
-        let arms: [Arm; ARMS] = core::array::from_fn(|k| Arm { shield: b.arms[k].shield.0, gain: b.arms[k].gain });
-        let theta0: [[f32; 3]; ARMS] = core::array::from_fn(|k| b.arms[k].theta0());
-        let s = &self.shields;
-        let shields = StandardShields {
-            steering_guard: SteeringGuard {
-                wheelbase: s.steering_guard.wheelbase,
-                max_steer: s.steering_guard.max_steer,
-            },
-            brake_bias: rail_core::BrakeBias,
-            speed_cap: SpeedCap { v_high: s.speed_cap.v_high, v_low: s.speed_cap.v_low, k_p: s.speed_cap.k_p },
-        };
-        let c = &self.curvature;
-        let t = &self.ttc;
-        let cfg = RailConfig {
-            weights: [self.weights.curvature, self.weights.ttc, self.weights.ood],
-            authority: AuthorityMap { tau: self.authority.tau, full: self.authority.full },
-            ema_beta: self.ema_beta,
-            alpha_rate: self.alpha_rate,
-            curvature: CurvatureCue {
-                kappa_max: c.kappa_max,
-                gain: c.gain,
-                v_floor: c.v_floor,
-                speed_max: c.speed_max,
-                kappa_plan_max: c.kappa_plan_max,
-                yaw_rate_max: c.yaw_rate_max,
-            },
-            ttc: TtcCue { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max },
-            ood,
-            bandit: BanditConfig {
-                arms,
-                theta0,
-                learning_rate: b.learning_rate,
-                baseline: b.baseline,
-                theta_max: b.theta_max,
-                temperature: b.temperature,
-                temperature_min: b.temperature_min,
-                temperature_decay: b.temperature_decay,
-                effort_penalty: b.effort_penalty,
-                horizon: b.horizon,
-                seed: b.seed,
-            },
-        };
-        shields.validate().map_err(|e| from_core(e, self, ood_key))?;
-        cfg.validate(3, RING).map_err(|e| from_core(e, self, ood_key))?;
-        Ok((cfg, shields))
+        let (ood, ood_key) = self.ood_model(base)?;
+        let cfg = RailConfig { ood, ..self.rail.clone() };
+        self.shields.validate().map_err(|e| from_core(e, self, ood_key))?;
+        cfg.validate(StandardShields::NAMES.len(), RING).map_err(|e| from_core(e, self, ood_key))?;
+        Ok((cfg, self.shields))
     }
 }
 
@@ -896,7 +546,7 @@ pub fn parse<const N: usize>(text: &str, path: &Path) -> Result<LoadedConfig<N>,
     }
     let de =
         toml::Deserializer::parse(text).map_err(|e| parse_err(String::new(), e.span(), e.message().to_string()))?;
-    let file: ConfigFile = serde_path_to_error::deserialize(de).map_err(|e| {
+    let file: ConfigFile<N> = serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
         let key = if key == "." { String::new() } else { key };
         let inner = e.into_inner();
@@ -905,17 +555,17 @@ pub fn parse<const N: usize>(text: &str, path: &Path) -> Result<LoadedConfig<N>,
     file.resolve_with(path, Some(text))
 }
 
-impl ConfigFile {
+impl<const N: usize> ConfigFile<N> {
     /// Validate this file's values and build the controller configuration; `path` is
     /// used in messages and its directory to resolve a relative `ood.model`.
-    pub fn resolve<const N: usize>(&self, path: &Path) -> Result<LoadedConfig<N>, ConfigFileError> {
+    pub fn resolve(&self, path: &Path) -> Result<LoadedConfig<N>, ConfigFileError> {
         self.clone().resolve_with(path, None)
     }
 
-    fn resolve_with<const N: usize>(self, path: &Path, text: Option<&str>) -> Result<LoadedConfig<N>, ConfigFileError> {
+    fn resolve_with(self, path: &Path, text: Option<&str>) -> Result<LoadedConfig<N>, ConfigFileError> {
         let base = path.parent().unwrap_or(Path::new(""));
         let line = |key: &str| text.and_then(|t| locate(t, key));
-        match self.build::<N>(base) {
+        match self.build(base) {
             Ok((config, shields)) => Ok(LoadedConfig { config, shields, file: self, path: path.to_owned() }),
             Err(Bad::Key(key, reason)) => {
                 Err(ConfigFileError::Invalid { path: path.to_owned(), line: line(&key), key, reason })
@@ -948,7 +598,7 @@ pub fn load_beams<const N: usize>(path: impl AsRef<Path>) -> Result<LoadedConfig
 /// std::fs::write(&path, "[bandit]\nhorizon = 300\n").unwrap();
 /// let err = rail_std::config::load(&path).unwrap_err();
 /// assert_eq!(err.key(), Some("bandit.horizon"));
-/// assert!(err.to_string().ends_with("rail.toml:2: `bandit.horizon` must be in 1..=64 (the pending-decision ring)"));
+/// assert!(err.to_string().ends_with("rail.toml:2: `bandit.horizon` must be in 1..=D, D the capacity of the pending-decision ring (D = 64)"));
 /// ```
 pub fn load(path: impl AsRef<Path>) -> Result<LoadedConfig<72>, ConfigFileError> {
     load_beams::<72>(path)
@@ -956,7 +606,7 @@ pub fn load(path: impl AsRef<Path>) -> Result<LoadedConfig<72>, ConfigFileError>
 
 /// Write `file` to `path` as TOML, atomically (an existing file is replaced whole or
 /// not at all).
-pub fn save(path: impl AsRef<Path>, file: &ConfigFile) -> Result<(), ConfigFileError> {
+pub fn save<const N: usize>(path: impl AsRef<Path>, file: &ConfigFile<N>) -> Result<(), ConfigFileError> {
     let path = path.as_ref();
     let text = file.to_toml().map_err(|reason| ConfigFileError::Serialize { path: path.to_owned(), reason })?;
     write_atomic(path, text.as_bytes()).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })

@@ -47,7 +47,7 @@ pub struct RecordedTick<const N: usize = 72> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Recording<const N: usize = 72> {
     /// The configuration (OOD model inline).
-    pub config: ConfigFile,
+    pub config: ConfigFile<N>,
     /// The ticks, in order.
     pub ticks: Vec<RecordedTick<N>>,
     /// A torn final line, if the recorder was interrupted mid-write.
@@ -154,10 +154,10 @@ impl<const N: usize> Recording<N> {
     /// Run the recorded inputs through a fresh controller built from the recorded
     /// configuration and compare every output.
     pub fn replay(&self) -> Result<ReplayReport, ConfigFileError> {
-        let loaded = self.config.resolve::<N>(Path::new("<recording>"))?;
+        let loaded = self.config.resolve(Path::new("<recording>"))?;
         let mut rail: Rail<N, ARMS, StandardShields, RING> = loaded.rail().map_err(|e| ConfigFileError::Invalid {
             path: PathBuf::from("<recording>"),
-            key: e.field.into(),
+            key: e.key().to_string(),
             line: None,
             reason: e.to_string(),
         })?;
@@ -187,10 +187,10 @@ impl<const N: usize> Recording<N> {
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Header {
+struct Header<const N: usize> {
     format: String,
     version: u32,
-    config: ConfigFile,
+    config: ConfigFile<N>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -286,7 +286,7 @@ pub struct RecordingWriter<W: Write, const N: usize = 72> {
 impl<W: Write, const N: usize> RecordingWriter<W, N> {
     /// Start a recording over `out` with `config` (its OOD model should be inline, or
     /// the recording depends on the model file).
-    pub fn new(mut out: W, config: &ConfigFile) -> Result<Self, LogError> {
+    pub fn new(mut out: W, config: &ConfigFile<N>) -> Result<Self, LogError> {
         let h = Header { format: FORMAT.into(), version: VERSION, config: config.clone() };
         let mut line = serde_json::to_string(&h).unwrap_or_default().into_bytes();
         line.push(b'\n');
@@ -313,7 +313,7 @@ impl<W: Write, const N: usize> RecordingWriter<W, N> {
 
 impl<const N: usize> RecordingWriter<File, N> {
     /// Create a new recording file (never overwrites one).
-    pub fn create(path: impl AsRef<Path>, config: &ConfigFile) -> Result<Self, LogError> {
+    pub fn create(path: impl AsRef<Path>, config: &ConfigFile<N>) -> Result<Self, LogError> {
         let path = path.as_ref();
         let f = OpenOptions::new()
             .write(true)
@@ -336,7 +336,7 @@ impl<const N: usize> RecordingWriter<File, N> {
 /// use rail_std::config::ConfigFile;
 /// use rail_std::replay::{read_recording, Recorder};
 ///
-/// let loaded = ConfigFile::default().resolve::<72>("rail.toml".as_ref()).unwrap();
+/// let loaded = ConfigFile::<72>::default().resolve("rail.toml".as_ref()).unwrap();
 /// let mut rec = Recorder::new(Vec::new(), &loaded).unwrap();
 /// for t in 0..50 {
 ///     let input = StepInput { cues: CueInputs::clear(8.0), action: Action::new(0.0, 0.2), human: None };
@@ -397,7 +397,7 @@ pub fn record<const N: usize>(
 ) -> Result<Recording<N>, ConfigFileError> {
     let mut rail = loaded.rail().map_err(|e| ConfigFileError::Invalid {
         path: loaded.path.clone(),
-        key: e.field.into(),
+        key: e.key().to_string(),
         line: None,
         reason: e.to_string(),
     })?;
@@ -451,7 +451,7 @@ fn read_inner<R: Read, const N: usize>(input: R, path: &Path) -> Result<Recordin
             records_before: n,
         };
         if line == 1 {
-            let h: Header = text
+            let h: Header<N> = text
                 .and_then(|t| serde_json::from_str(t).map_err(|e| e.to_string()))
                 .map_err(|r| malformed(format!("recording header: {r}"), 0))?;
             if h.format != FORMAT || h.version != VERSION {

@@ -24,11 +24,28 @@ fn the_empty_file_and_the_default_file_are_rail_cores_defaults() {
     assert_eq!(empty.config, RailConfig::<72>::default());
     assert_eq!(empty.shields, StandardShields::default());
     let p = dir.path().join("default.toml");
-    config::save(&p, &ConfigFile::default()).unwrap();
+    config::save(&p, &ConfigFile::<72>::default()).unwrap();
     let text = std::fs::read_to_string(&p).unwrap();
     let back = config::load(&p).unwrap();
     assert_eq!(back.config, RailConfig::<72>::default(), "{text}");
     assert_eq!(back.file, ConfigFile::default());
+    // rail-core's own fields appear as themselves, the file's keys beside them.
+    for key in [
+        "version = 1",
+        "beams = 72",
+        "ema_beta = 0.5",
+        "[weights]",
+        "ttc = 0.4",
+        "[curvature]",
+        "[ttc]",
+        "[ood.isotropic]",
+        "theta0 = [",
+        "[[bandit.arms]]",
+        "[shields.steering_guard]",
+        "[shields.speed_cap]",
+    ] {
+        assert!(text.contains(key), "{key}: {text}");
+    }
     assert!(
         text.contains("[bandit]") && text.contains("horizon = 20") && text.contains("shield = \"brake_bias\""),
         "{text}"
@@ -78,7 +95,7 @@ fn ood_model_comes_from_a_file_relative_to_the_config() {
     let loaded = config::load(&p).unwrap();
     assert_eq!(loaded.config.ood, m.clone().with_range_tolerance(0.01).unwrap());
     // Inline form, as recordings use it, gives the same model.
-    let mut f = ConfigFile::default();
+    let mut f = ConfigFile::<72>::default();
     f.ood = OodSection::inline(&m);
     let q = dir.path().join("inline.toml");
     config::save(&q, &f).unwrap();
@@ -95,19 +112,20 @@ fn ood_model_comes_from_a_file_relative_to_the_config() {
 #[test]
 fn invalid_values_name_the_key_the_line_and_the_reason() {
     let cases: &[(&str, &str, usize, &str)] = &[
-        ("[weights]\ncurvature = 0.5\nttc = 0.5\nood = 0.5\n", "weights", 1, "sum to 1 (they sum to 1.5)"),
+        ("[weights]\ncurvature = 0.5\nttc = 0.5\nood = 0.5\n", "weights", 1, "summing to 1 (within 1e-4) (they sum to 1.5)"),
         ("[authority]\ntau = 1.2\n", "authority.tau", 2, "must be in [0, 1)"),
         ("[authority]\ntau = 0.3\nfull = 0.8\n", "authority.full", 3, "largest reachable IRS"),
         ("[authority]\nfull = 0.2\n", "authority.full", 2, "greater than `authority.tau`"),
         ("ema_beta = 0.0\n", "ema_beta", 1, "must be in (0, 1]"),
-        ("\n\n[curvature]\nkappa_max = -1.0\n", "curvature.kappa_max", 4, "must be positive"),
+        ("\n\n[curvature]\nkappa_max = -1.0\n", "curvature.kappa_max", 4, "must be finite and > 0"),
         ("[curvature]\nspeed_max = 1.0\n", "curvature.speed_max", 2, "greater than `curvature.v_floor`"),
-        ("[ttc]\ntau = inf\n", "ttc.tau", 2, "must be positive"),
-        ("[bandit]\nseed = 1\nhorizon = 100\n", "bandit.horizon", 3, "1..=64"),
+        ("[ttc]\ntau = inf\n", "ttc.tau", 2, "must be finite and > 0"),
+        ("[bandit]\nseed = 1\nhorizon = 100\n", "bandit.horizon", 3, "(D = 64)"),
         ("[bandit]\ntemperature_min = 0.0\n", "bandit.temperature_min", 2, "at least 0.001"),
         ("[shields.speed_cap]\nv_low = 30.0\n", "shields.speed_cap.v_high", 1, "at least `shields.speed_cap.v_low`"),
-        ("[shields.steering_guard]\nwheelbase = 0.0\n", "shields.steering_guard.wheelbase", 2, "must be positive"),
-        ("[ood]\nisotropic = { mean = 0.5, std = 0.0 }\n", "ood.isotropic.std", 2, "must be positive"),
+        ("[shields.steering_guard]\nwheelbase = 0.0\n", "shields.steering_guard.wheelbase", 2, "must be finite and > 0"),
+        ("[ood]\nisotropic = { mean = 0.5, std = 0.0 }\n", "ood.isotropic.std", 2, "must be finite and > 0"),
+        ("[bandit]\ntheta0 = [[9.0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]\n", "bandit.theta0[0]", 2, "every |entry| <= `bandit.theta_max`"),
         ("[ood]\nisotropic = { mean = 0.5, std = 0.1 }\nmodel = \"x\"\n", "ood", 1, "only one of"),
         ("[ood]\nrange_tolerance = 0.9\n", "ood.range_tolerance", 2, "[0, 0.5]"),
         ("beams = 64\n", "beams", 1, "built for 72 beams"),
@@ -135,7 +153,14 @@ fn arm_errors_point_at_the_arm() {
     assert_eq!(e.line(), Some(3 + 4 * 4 + 3), "{e}");
     let e = err("[[bandit.arms]]\nshield = \"brake_bias\"\ngain = 0.5\n");
     assert_eq!(e.key(), Some("bandit.arms"));
-    assert!(e.to_string().contains("has 1 arms, expected 9"), "{e}");
+    assert!(e.to_string().contains("expected an array of 9 elements"), "{e}");
+    let mut text = String::from("[bandit]\n");
+    for k in 0..9 {
+        text += &format!("\n[[bandit.arms]]\nshield = {}\ngain = 0.5\n", if k == 2 { 5 } else { 0 });
+    }
+    let e = err(&text);
+    assert_eq!(e.key(), Some("bandit.arms[2].shield"), "{e}");
+    assert!(e.to_string().contains("the index of a shield of the set"), "{e}");
     let e = err("[[bandit.arms]]\nshield = \"wheel\"\ngain = 0.5\n");
     assert!(matches!(e, ConfigFileError::Parse { .. }), "{e:?}");
     assert_eq!(e.key(), Some("bandit.arms[0].shield"), "{e}");
@@ -164,13 +189,17 @@ fn malformed_files_say_where() {
     let e = err("[bandit]\nseed = -1\n");
     assert_eq!(e.key(), Some("bandit.seed"), "{e}");
     // Missing file.
+    let e = err("ema_betta = 0.5\n");
+    assert!(e.to_string().contains("rail.toml:1") && e.to_string().contains("ema_betta"), "{e}");
+    let e = err("[weights]\nlidar = 0.5\n");
+    assert!(e.to_string().contains("rail.toml:2") && e.to_string().contains("lidar"), "{e}");
     let e = config::load("/nonexistent/rail.toml").unwrap_err();
     assert!(e.to_string().starts_with("/nonexistent/rail.toml: "), "{e}");
 }
 
 #[test]
 fn a_truncated_file_is_an_error_unless_cut_at_a_line_end() {
-    let text = ConfigFile::default().to_toml().unwrap();
+    let text = ConfigFile::<72>::default().to_toml().unwrap();
     let dir = tempfile::tempdir().unwrap();
     for cut in 1..text.len() {
         let p = write(dir.path(), "cut.toml", &text[..cut]);
@@ -193,11 +222,11 @@ fn a_truncated_file_is_an_error_unless_cut_at_a_line_end() {
 fn a_failed_save_keeps_the_existing_file() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("rail.toml");
-    config::save(&p, &ConfigFile::default()).unwrap();
+    config::save(&p, &ConfigFile::<72>::default()).unwrap();
     let before = std::fs::read(&p).unwrap();
     // A path whose parent is a file cannot be written: the error names it.
     let bad = p.join("x.toml");
-    let e = config::save(&bad, &ConfigFile::default()).unwrap_err();
+    let e = config::save(&bad, &ConfigFile::<72>::default()).unwrap_err();
     assert!(e.to_string().contains("rail.toml/x.toml"), "{e}");
     assert_eq!(std::fs::read(&p).unwrap(), before);
 }

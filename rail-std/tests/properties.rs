@@ -125,25 +125,26 @@ proptest! {
     #[test]
     fn config_text_round_trips_any_finite_value_bit_for_bit(v in prop::collection::vec(finite_f32(), 8), seed in 0u64..(1 << 62)) {
         use rail_std::config::{ConfigFile, OodSection};
-        let mut f = ConfigFile::default();
-        f.weights.ttc = v[0];
-        f.authority.full = v[1];
-        f.curvature.gain = v[2];
-        f.ttc.eps = v[3];
-        f.bandit.temperature = v[4];
-        f.bandit.arms[2].theta0 = Some([v[5], v[6], v[7]]);
+        let mut f = ConfigFile::<72>::default();
+        f.rail.weights[1] = v[0];
+        f.rail.authority.full = v[1];
+        f.rail.curvature.gain = v[2];
+        f.rail.ttc.eps = v[3];
+        f.rail.bandit.temperature = v[4];
+        f.rail.bandit.theta0[2] = [v[5], v[6], v[7]];
         f.shields.speed_cap.k_p = v[7];
-        f.bandit.seed = seed;
+        f.rail.bandit.seed = seed;
         f.ood = OodSection { range_tolerance: Some(v[6]), ..OodSection::rail_default() };
         let text = f.to_toml().unwrap();
         let back: ConfigFile = toml::from_str(&text).unwrap();
         let bits = |c: &ConfigFile| {
-            let t = c.bandit.arms[2].theta0.unwrap();
-            [c.weights.ttc, c.authority.full, c.curvature.gain, c.ttc.eps, c.bandit.temperature, t[0], t[1], t[2],
+            let r = &c.rail;
+            let t = r.bandit.theta0[2];
+            [r.weights[1], r.authority.full, r.curvature.gain, r.ttc.eps, r.bandit.temperature, t[0], t[1], t[2],
              c.shields.speed_cap.k_p, c.ood.range_tolerance.unwrap()].map(f32::to_bits)
         };
         prop_assert_eq!(bits(&back), bits(&f));
-        prop_assert_eq!(back.bandit.seed, seed);
+        prop_assert_eq!(back.rail.bandit.seed, seed);
         // and through JSON, as recordings store it
         let back: ConfigFile = serde_json::from_str(&serde_json::to_string(&f).unwrap()).unwrap();
         prop_assert_eq!(bits(&back), bits(&f));

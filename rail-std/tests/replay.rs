@@ -12,9 +12,9 @@ fn calibrated() -> rail_std::LoadedConfig<72> {
     let train: Vec<[f32; 72]> = (0..800).map(|_| lidar.scan()).collect();
     let held: Vec<[f32; 72]> = (0..400).map(|_| lidar.scan()).collect();
     let (model, _) = OodCalibration::fit(&train, &held, &CalibrationOptions::default()).unwrap();
-    let mut file = ConfigFile::default();
+    let mut file = ConfigFile::<72>::default();
     file.ood = rail_std::config::OodSection::inline(&model);
-    file.resolve::<72>("rail.toml".as_ref()).unwrap()
+    file.resolve("rail.toml".as_ref()).unwrap()
 }
 
 #[test]
@@ -31,7 +31,7 @@ fn a_recorded_drive_replays_bit_exactly_through_a_file() {
     let bytes = rec.write_to(Vec::new()).unwrap();
     let back: Recording<72> = read_recording(&bytes[..]).unwrap();
     assert_eq!(back.ticks.len(), 600);
-    assert_eq!(back.config.resolve::<72>("x".as_ref()).unwrap().config, loaded.config);
+    assert_eq!(back.config.resolve("x".as_ref()).unwrap().config, loaded.config);
     let report = back.replay().unwrap();
     assert!(report.is_exact(), "{:?}", report.mismatch);
     assert_eq!(report.ticks, 600);
