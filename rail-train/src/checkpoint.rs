@@ -1,4 +1,5 @@
-//! Checkpoints as safetensors files: [`Sac::save`]/[`Sac::load`] and
+//! Checkpoints as safetensors files: [`Sac::save`]/[`Sac::load`] (what
+//! [`crate::algo::Algorithm`]'s save/load call for SAC) and
 //! [`Replay::save`]/[`Replay::load`].
 //!
 //! A SAC checkpoint holds everything its next update depends on: actor, both critics and
@@ -12,15 +13,15 @@
 //! Tensor names: `{net}.{layer}.w` (row-major `[in, out]`, see [`crate::nn`]) and
 //! `{net}.{layer}.b`, with `net` one of `actor`, `critic0`, `critic1`, `target0`,
 //! `target1`, and `{net}.adam_m` / `{net}.adam_v` prefixes for optimiser moments. Scalars
-//! and configs go in the safetensors metadata (JSON strings). Files are written to a
-//! temporary name and renamed, so a run killed while saving keeps its previous
-//! checkpoint intact.
+//! and configs go in the safetensors metadata (JSON strings). Files are replaced
+//! atomically ([`rail_std::fsutil::write_atomic`]), so a run killed while saving keeps
+//! its previous checkpoint intact.
 
+use crate::algo::{Sac, SacConfig, SacError};
+use crate::buffer::sumtree::SumTree;
+use crate::buffer::{Replay, ReplayConfig, ReplayError, NUM_CUES};
 use crate::nn::{Adam, Mlp, ScalarAdam};
-use crate::replay::{Replay, ReplayConfig, ReplayError, NUM_CUES};
 use crate::rng::RngState;
-use crate::sac::{Sac, SacConfig, SacError};
-use crate::sumtree::SumTree;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -68,7 +69,8 @@ impl TensorFile {
         self.tensors.insert(name.to_string(), (dtype, shape.to_vec(), bytes));
     }
 
-    /// Write to `path` (via a temporary file and a rename).
+    /// Write to `path` atomically ([`rail_std::fsutil::write_atomic`]), creating its
+    /// directory if needed.
     pub fn write(&self, path: &Path) -> Result<(), FileError> {
         let err = |why: String| FileError { path: path.display().to_string(), why };
         let views = self
@@ -83,9 +85,7 @@ impl TensorFile {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| err(format!("create directory: {e}")))?;
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        std::fs::write(&tmp, bytes).map_err(|e| err(format!("write {}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(format!("rename from {}: {e}", tmp.display())))
+        rail_std::fsutil::write_atomic(path, &bytes).map_err(|e| err(format!("{}: {}", e.step, e.source)))
     }
 
     /// Read `path`.
@@ -288,6 +288,7 @@ impl Replay {
         f.put_u8("arm", &[n], &self.arm[..n]);
         f.put_f32("alpha", &[n], &self.alpha[..n]);
         f.put_u8("flags", &[n], &self.flags[..n]);
+        f.put_f32("takeover_cost", &[n], &self.takeover_cost[..n]);
         if let Some(t) = &self.tree {
             f.put_f64("priority", &[n], &t.leaves()[..n]);
         }
@@ -327,6 +328,10 @@ impl Replay {
             r.arm[..n].copy_from_slice(&f.u8("arm", n)?);
             r.alpha[..n].copy_from_slice(&f.f32("alpha", n)?);
             r.flags[..n].copy_from_slice(&f.u8("flags", n)?);
+            // Files written before the column existed hold no takeover costs (zeros).
+            if f.tensors.contains_key("takeover_cost") {
+                r.takeover_cost[..n].copy_from_slice(&f.f32("takeover_cost", n)?);
+            }
             if let Some(t) = r.tree.as_mut() {
                 let mut fresh = SumTree::new(t.capacity());
                 for (i, p) in f.f64("priority", n)?.into_iter().enumerate() {
@@ -346,9 +351,9 @@ impl Replay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::replay::{PriorityConfig, RailAnnotation, Transition, TransitionFlags};
+    use crate::buffer::Batch;
+    use crate::buffer::{PriorityConfig, RailAnnotation, Transition, TransitionFlags};
     use crate::rng::rng_for;
-    use crate::sac::Batch;
     use rand::Rng;
 
     fn tmp(name: &str) -> std::path::PathBuf {
@@ -375,6 +380,9 @@ mod tests {
         }
         let p = tmp("sac");
         a.save(&p).unwrap();
+        a.save(&p).unwrap();
+        let dir: Vec<_> = std::fs::read_dir(p.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(dir, ["sac.safetensors"], "saved atomically: no temporary file left");
         let mut b = Sac::load(&p).unwrap();
         for s in 3..6 {
             assert_eq!(a.update(&batch(s)), b.update(&batch(s)));
@@ -415,7 +423,8 @@ mod tests {
                 dominant_cue: (i % 3) as u8,
                 arm: if i % 2 == 0 { Some(i as u8) } else { None },
                 alpha: 0.05 * v,
-                flags: TransitionFlags { takeover: i == 4, ..Default::default() },
+                flags: TransitionFlags { takeover: i == 4, takeover_start: i == 4, ..Default::default() },
+                takeover_cost: if i == 4 { 0.75 } else { 0.0 },
             };
             r.push(&Transition {
                 obs: &[v, v, v],
