@@ -3,6 +3,7 @@
 use crate::authority::AuthorityMap;
 use crate::bandit::BanditConfig;
 use crate::cue::{CurvatureCue, OodModel, TtcCue};
+use core::ffi::CStr;
 use core::fmt;
 
 /// Why a configuration was rejected (the C ABI's `RailConfigErrorKind`).
@@ -163,65 +164,76 @@ impl ConfigField {
     };
 
     /// `(dotted name, what the value must be)`: the whole table.
-    const fn spec(self) -> (&'static str, &'static str) {
+    const fn spec(self) -> (&'static CStr, &'static CStr) {
         use ConfigField::*;
         match self {
-            Weights => ("weights", "finite, each in [0, 1], summing to 1 (within 1e-4)"),
-            AuthorityTau => ("authority.tau", "in [0, 1)"),
+            Weights => (c"weights", c"finite, each in [0, 1], summing to 1 (within 1e-4)"),
+            AuthorityTau => (c"authority.tau", c"in [0, 1)"),
             AuthorityFull => (
-                "authority.full",
-                "greater than `authority.tau` and at most the largest reachable IRS 1 - prod(1 - w_i)",
+                c"authority.full",
+                c"greater than `authority.tau` and at most the largest reachable IRS 1 - prod(1 - w_i)",
             ),
-            EmaBeta => ("ema_beta", "in (0, 1]"),
-            AlphaRate => ("alpha_rate", "in (0, 1]"),
-            CurvatureKappaMax => ("curvature.kappa_max", "finite and > 0"),
-            CurvatureGain => ("curvature.gain", "finite and > 0"),
-            CurvatureVFloor => ("curvature.v_floor", "finite and > 0"),
-            CurvatureSpeedMax => ("curvature.speed_max", "finite and greater than `curvature.v_floor`"),
-            CurvatureKappaPlanMax => ("curvature.kappa_plan_max", "finite and > 0"),
-            CurvatureYawRateMax => ("curvature.yaw_rate_max", "finite and > 0"),
-            TtcTau => ("ttc.tau", "finite and > 0"),
-            TtcEps => ("ttc.eps", "finite and > 0"),
-            TtcGapMax => ("ttc.gap_max", "finite and > 0"),
-            TtcClosingSpeedMax => ("ttc.closing_speed_max", "finite and > 0"),
-            OodMean => ("ood.mean", "finite"),
-            OodWhitening => {
-                ("ood.whitening", "finite with a positive diagonal (the factor L^-1 of a positive-definite covariance)")
-            }
-            OodMuM => ("ood.mu_m", "finite"),
-            OodDeltaM => ("ood.delta_m", "finite and > 0, with 1 / delta_m finite"),
-            OodRangeTolerance => ("ood.range_tolerance", "in [0, 0.5]"),
-            BanditArms => ("bandit.arms", "1 to 255 arms"),
+            EmaBeta => (c"ema_beta", c"in (0, 1]"),
+            AlphaRate => (c"alpha_rate", c"in (0, 1]"),
+            CurvatureKappaMax => (c"curvature.kappa_max", c"finite and > 0"),
+            CurvatureGain => (c"curvature.gain", c"finite and > 0"),
+            CurvatureVFloor => (c"curvature.v_floor", c"finite and > 0"),
+            CurvatureSpeedMax => (c"curvature.speed_max", c"finite and greater than `curvature.v_floor`"),
+            CurvatureKappaPlanMax => (c"curvature.kappa_plan_max", c"finite and > 0"),
+            CurvatureYawRateMax => (c"curvature.yaw_rate_max", c"finite and > 0"),
+            TtcTau => (c"ttc.tau", c"finite and > 0"),
+            TtcEps => (c"ttc.eps", c"finite and > 0"),
+            TtcGapMax => (c"ttc.gap_max", c"finite and > 0"),
+            TtcClosingSpeedMax => (c"ttc.closing_speed_max", c"finite and > 0"),
+            OodMean => (c"ood.mean", c"finite"),
+            OodWhitening => (
+                c"ood.whitening",
+                c"finite with a positive diagonal (the factor L^-1 of a positive-definite covariance)",
+            ),
+            OodMuM => (c"ood.mu_m", c"finite"),
+            OodDeltaM => (c"ood.delta_m", c"finite and > 0, with 1 / delta_m finite"),
+            OodRangeTolerance => (c"ood.range_tolerance", c"in [0, 0.5]"),
+            BanditArms => (c"bandit.arms", c"1 to 255 arms"),
             BanditArmsShield => {
-                ("bandit.arms.shield", "the index of a shield of the set (0..=2 or a name for the standard shields)")
+                (c"bandit.arms.shield", c"the index of a shield of the set (0..=2 or a name for the standard shields)")
             }
-            BanditArmsGain => ("bandit.arms.gain", "in [0, 1]"),
-            BanditTheta0 => ("bandit.theta0", "finite with every |entry| <= `bandit.theta_max`"),
-            BanditLearningRate => ("bandit.learning_rate", "in [0, 10]"),
-            BanditBaseline => ("bandit.baseline", "in [-10, 10]"),
-            BanditThetaMax => ("bandit.theta_max", "finite and > 0"),
-            BanditTemperature => ("bandit.temperature", "in [`bandit.temperature_min`, 1000]"),
-            BanditTemperatureMin => ("bandit.temperature_min", "finite and at least 0.001"),
-            BanditTemperatureDecay => ("bandit.temperature_decay", "in (0, 1]"),
-            BanditEffortPenalty => ("bandit.effort_penalty", "in [0, 10]"),
-            BanditHorizon => ("bandit.horizon", "in 1..=D, D the capacity of the pending-decision ring"),
-            ShieldsSteeringGuardWheelbase => ("shields.steering_guard.wheelbase", "finite and > 0"),
-            ShieldsSteeringGuardMaxSteer => ("shields.steering_guard.max_steer", "finite and > 0"),
-            ShieldsSpeedCapVHigh => ("shields.speed_cap.v_high", "finite and at least `shields.speed_cap.v_low`"),
-            ShieldsSpeedCapVLow => ("shields.speed_cap.v_low", "finite and >= 0"),
-            ShieldsSpeedCapKP => ("shields.speed_cap.k_p", "finite and > 0"),
-            OodBeams => ("ood.beams", "at least 1 (the beam count N)"),
-            OodStd => ("ood.std", "finite and > 0"),
+            BanditArmsGain => (c"bandit.arms.gain", c"in [0, 1]"),
+            BanditTheta0 => (c"bandit.theta0", c"finite with every |entry| <= `bandit.theta_max`"),
+            BanditLearningRate => (c"bandit.learning_rate", c"in [0, 10]"),
+            BanditBaseline => (c"bandit.baseline", c"in [-10, 10]"),
+            BanditThetaMax => (c"bandit.theta_max", c"finite and > 0"),
+            BanditTemperature => (c"bandit.temperature", c"in [`bandit.temperature_min`, 1000]"),
+            BanditTemperatureMin => (c"bandit.temperature_min", c"finite and at least 0.001"),
+            BanditTemperatureDecay => (c"bandit.temperature_decay", c"in (0, 1]"),
+            BanditEffortPenalty => (c"bandit.effort_penalty", c"in [0, 10]"),
+            BanditHorizon => (c"bandit.horizon", c"in 1..=D, D the capacity of the pending-decision ring"),
+            ShieldsSteeringGuardWheelbase => (c"shields.steering_guard.wheelbase", c"finite and > 0"),
+            ShieldsSteeringGuardMaxSteer => (c"shields.steering_guard.max_steer", c"finite and > 0"),
+            ShieldsSpeedCapVHigh => (c"shields.speed_cap.v_high", c"finite and at least `shields.speed_cap.v_low`"),
+            ShieldsSpeedCapVLow => (c"shields.speed_cap.v_low", c"finite and >= 0"),
+            ShieldsSpeedCapKP => (c"shields.speed_cap.k_p", c"finite and > 0"),
+            OodBeams => (c"ood.beams", c"at least 1 (the beam count N)"),
+            OodStd => (c"ood.std", c"finite and > 0"),
         }
     }
 
     /// The dotted name, e.g. `"bandit.horizon"`.
     pub const fn name(self) -> &'static str {
-        self.spec().0
+        text(self.spec().0)
     }
 
     /// What the value must be, completing "must be ...", e.g. `"in (0, 1]"`.
     pub const fn allowed(self) -> &'static str {
+        text(self.spec().1)
+    }
+
+    /// [`ConfigField::name`], NUL-terminated (for the C ABI).
+    pub const fn name_c(self) -> &'static CStr {
+        self.spec().0
+    }
+
+    /// [`ConfigField::allowed`], NUL-terminated (for the C ABI).
+    pub const fn allowed_c(self) -> &'static CStr {
         self.spec().1
     }
 
@@ -233,6 +245,14 @@ impl ConfigField {
     /// The field of a code (its `i32` value).
     pub fn from_code(code: i32) -> Option<Self> {
         Self::ALL.iter().copied().find(|f| *f as i32 == code)
+    }
+}
+
+/// The table's texts are ASCII literals, so this never takes the empty fallback.
+const fn text(c: &'static CStr) -> &'static str {
+    match core::str::from_utf8(c.to_bytes()) {
+        Ok(s) => s,
+        Err(_) => "",
     }
 }
 

@@ -45,9 +45,10 @@ extern crate std;
 use core::ffi::c_char;
 use core::mem::{align_of, size_of, MaybeUninit};
 use rail_core::{
-    Action, Arm, AuthorityMap, BanditConfig, BrakeBias, ConfigError, ConfigErrorKind, Cue, CueInputs, CurvatureCue,
-    Rail, RailConfig as CoreConfig, SpeedCap, StandardShields, SteeringGuard, StepInput, Threat, TtcCue,
+    Action, BanditConfig, BrakeBias, ConfigError, Cue, CueInputs, Rail, RailConfig as CoreConfig, StandardShields,
+    StepInput, Threat,
 };
+pub use rail_core::{Arm, AuthorityMap, ConfigErrorKind, ConfigField, CurvatureCue, SpeedCap, SteeringGuard, TtcCue};
 
 /// LiDAR beams of the C ABI's controller.
 pub const RAIL_BEAMS: usize = 72;
@@ -115,152 +116,34 @@ pub enum RailStatus {
     RailErrOutOfRange = -4,
 }
 
-/// Why a configuration field was rejected (mirror of rail-core's `ConfigErrorKind`).
-#[repr(i32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RailConfigErrorKind {
-    /// No error.
-    RailConfigOk = 0,
-    /// NaN or infinite.
-    RailConfigNonFinite = 1,
-    /// Must be strictly positive.
-    RailConfigNotPositive = 2,
-    /// Outside its allowed range.
-    RailConfigOutOfRange = 3,
-    /// The IRS weights are not on the simplex.
-    RailConfigNotOnSimplex = 4,
-    /// Contradicts another field.
-    RailConfigInconsistent = 5,
-    /// A kind this version of the header does not know.
-    RailConfigOtherKind = 99,
-}
+/// `RailConfigError::field` on success.
+pub const RAIL_FIELD_NONE: i32 = 0;
+/// `RailConfigError::field` for a field outside rail-core's schema.
+pub const RAIL_FIELD_OTHER: i32 = 99;
+/// `RailConfigError::kind` on success.
+pub const RAIL_CONFIG_OK: i32 = 0;
 
-/// The configuration field an error is about; `rail_config_field_name` gives its
-/// dotted name.
-#[repr(i32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[allow(missing_docs)]
-pub enum RailConfigField {
-    RailFieldNone = 0,
-    RailFieldWeights,
-    RailFieldAuthorityTau,
-    RailFieldAuthorityFull,
-    RailFieldEmaBeta,
-    RailFieldAlphaRate,
-    RailFieldCurvatureKappaMax,
-    RailFieldCurvatureGain,
-    RailFieldCurvatureVFloor,
-    RailFieldCurvatureSpeedMax,
-    RailFieldCurvatureKappaPlanMax,
-    RailFieldCurvatureYawRateMax,
-    RailFieldTtcTau,
-    RailFieldTtcEps,
-    RailFieldTtcGapMax,
-    RailFieldTtcClosingSpeedMax,
-    RailFieldOodMean,
-    RailFieldOodWhitening,
-    RailFieldOodMuM,
-    RailFieldOodDeltaM,
-    RailFieldOodRangeTolerance,
-    RailFieldBanditArms,
-    RailFieldBanditArmsShield,
-    RailFieldBanditArmsGain,
-    RailFieldBanditTheta0,
-    RailFieldBanditLearningRate,
-    RailFieldBanditBaseline,
-    RailFieldBanditThetaMax,
-    RailFieldBanditTemperature,
-    RailFieldBanditTemperatureMin,
-    RailFieldBanditTemperatureDecay,
-    RailFieldBanditEffortPenalty,
-    RailFieldBanditHorizon,
-    RailFieldShieldsSteeringGuardWheelbase,
-    RailFieldShieldsSteeringGuardMaxSteer,
-    RailFieldShieldsSpeedCapVHigh,
-    RailFieldShieldsSpeedCapVLow,
-    RailFieldShieldsSpeedCapKP,
-    /// A field this version of the header does not know.
-    RailFieldOther = 99,
-}
-
-/// `(field, dotted name as rail-core spells it, NUL-terminated name for C)`.
-const FIELDS: [(RailConfigField, &str, &core::ffi::CStr); 37] = {
-    use RailConfigField::*;
-    [
-        (RailFieldWeights, "weights", c"weights"),
-        (RailFieldAuthorityTau, "authority.tau", c"authority.tau"),
-        (RailFieldAuthorityFull, "authority.full", c"authority.full"),
-        (RailFieldEmaBeta, "ema_beta", c"ema_beta"),
-        (RailFieldAlphaRate, "alpha_rate", c"alpha_rate"),
-        (RailFieldCurvatureKappaMax, "curvature.kappa_max", c"curvature.kappa_max"),
-        (RailFieldCurvatureGain, "curvature.gain", c"curvature.gain"),
-        (RailFieldCurvatureVFloor, "curvature.v_floor", c"curvature.v_floor"),
-        (RailFieldCurvatureSpeedMax, "curvature.speed_max", c"curvature.speed_max"),
-        (RailFieldCurvatureKappaPlanMax, "curvature.kappa_plan_max", c"curvature.kappa_plan_max"),
-        (RailFieldCurvatureYawRateMax, "curvature.yaw_rate_max", c"curvature.yaw_rate_max"),
-        (RailFieldTtcTau, "ttc.tau", c"ttc.tau"),
-        (RailFieldTtcEps, "ttc.eps", c"ttc.eps"),
-        (RailFieldTtcGapMax, "ttc.gap_max", c"ttc.gap_max"),
-        (RailFieldTtcClosingSpeedMax, "ttc.closing_speed_max", c"ttc.closing_speed_max"),
-        (RailFieldOodMean, "ood.mean", c"ood.mean"),
-        (RailFieldOodWhitening, "ood.whitening", c"ood.whitening"),
-        (RailFieldOodMuM, "ood.mu_m", c"ood.mu_m"),
-        (RailFieldOodDeltaM, "ood.delta_m", c"ood.delta_m"),
-        (RailFieldOodRangeTolerance, "ood.range_tolerance", c"ood.range_tolerance"),
-        (RailFieldBanditArms, "bandit.arms", c"bandit.arms"),
-        (RailFieldBanditArmsShield, "bandit.arms.shield", c"bandit.arms.shield"),
-        (RailFieldBanditArmsGain, "bandit.arms.gain", c"bandit.arms.gain"),
-        (RailFieldBanditTheta0, "bandit.theta0", c"bandit.theta0"),
-        (RailFieldBanditLearningRate, "bandit.learning_rate", c"bandit.learning_rate"),
-        (RailFieldBanditBaseline, "bandit.baseline", c"bandit.baseline"),
-        (RailFieldBanditThetaMax, "bandit.theta_max", c"bandit.theta_max"),
-        (RailFieldBanditTemperature, "bandit.temperature", c"bandit.temperature"),
-        (RailFieldBanditTemperatureMin, "bandit.temperature_min", c"bandit.temperature_min"),
-        (RailFieldBanditTemperatureDecay, "bandit.temperature_decay", c"bandit.temperature_decay"),
-        (RailFieldBanditEffortPenalty, "bandit.effort_penalty", c"bandit.effort_penalty"),
-        (RailFieldBanditHorizon, "bandit.horizon", c"bandit.horizon"),
-        (
-            RailFieldShieldsSteeringGuardWheelbase,
-            "shields.steering_guard.wheelbase",
-            c"shields.steering_guard.wheelbase",
-        ),
-        (
-            RailFieldShieldsSteeringGuardMaxSteer,
-            "shields.steering_guard.max_steer",
-            c"shields.steering_guard.max_steer",
-        ),
-        (RailFieldShieldsSpeedCapVHigh, "shields.speed_cap.v_high", c"shields.speed_cap.v_high"),
-        (RailFieldShieldsSpeedCapVLow, "shields.speed_cap.v_low", c"shields.speed_cap.v_low"),
-        (RailFieldShieldsSpeedCapKP, "shields.speed_cap.k_p", c"shields.speed_cap.k_p"),
-    ]
-};
-
-/// A config error: which field and why.
+/// A config error: which field and why, as rail-core's codes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RailConfigError {
-    /// The offending field (`RAIL_FIELD_NONE` on success).
-    pub field: RailConfigField,
-    /// What is wrong with it (`RAIL_CONFIG_OK` on success).
-    pub kind: RailConfigErrorKind,
+    /// The offending field, a `RailConfigField` (`RAIL_FIELD_NONE` on success).
+    pub field: i32,
+    /// What is wrong with it, a `RailConfigErrorKind` (`RAIL_CONFIG_OK` on success).
+    pub kind: i32,
+    /// The element of an array field (the arm of `bandit.arms.gain`), -1 for none.
+    pub index: i32,
 }
 
 impl RailConfigError {
-    const NONE: Self = Self { field: RailConfigField::RailFieldNone, kind: RailConfigErrorKind::RailConfigOk };
+    const NONE: Self = Self { field: RAIL_FIELD_NONE, kind: RAIL_CONFIG_OK, index: -1 };
 
     fn from_core(e: &ConfigError) -> Self {
-        let field =
-            FIELDS.iter().find(|(_, name, _)| *name == e.field).map_or(RailConfigField::RailFieldOther, |f| f.0);
-        let kind = match e.kind {
-            ConfigErrorKind::NonFinite => RailConfigErrorKind::RailConfigNonFinite,
-            ConfigErrorKind::NotPositive => RailConfigErrorKind::RailConfigNotPositive,
-            ConfigErrorKind::OutOfRange => RailConfigErrorKind::RailConfigOutOfRange,
-            ConfigErrorKind::NotOnSimplex => RailConfigErrorKind::RailConfigNotOnSimplex,
-            ConfigErrorKind::Inconsistent => RailConfigErrorKind::RailConfigInconsistent,
-            #[allow(unreachable_patterns)]
-            _ => RailConfigErrorKind::RailConfigOtherKind,
-        };
-        Self { field, kind }
+        Self {
+            field: e.config_field().map_or(RAIL_FIELD_OTHER, |f| f as i32),
+            kind: e.kind as i32,
+            index: e.index.map_or(-1, i32::from),
+        }
     }
 }
 
@@ -436,30 +319,6 @@ pub struct RailFeedback {
     pub failures: u16,
 }
 
-/// Curvature-cue parameters.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
-pub struct RailCurvatureCue {
-    pub kappa_max: f32,
-    pub gain: f32,
-    pub v_floor: f32,
-    pub speed_max: f32,
-    pub kappa_plan_max: f32,
-    pub yaw_rate_max: f32,
-}
-
-/// TTC-cue parameters.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
-pub struct RailTtcCue {
-    pub tau: f32,
-    pub eps: f32,
-    pub gap_max: f32,
-    pub closing_speed_max: f32,
-}
-
 /// Clean-LiDAR model of the OOD cue.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -477,65 +336,38 @@ pub struct RailOodModel {
     pub range_tolerance: f32,
 }
 
-/// One bandit arm: a shield (0 steering guard, 1 brake bias, 2 speed cap) and its gain.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
-pub struct RailArm {
-    pub shield: u8,
-    pub gain: f32,
-}
+/// rail-core's bandit configuration for the C ABI's arm count.
+pub type RailBanditConfig = BanditConfig<RAIL_ARMS>;
 
-/// Shield-selection bandit.
+/// Parameters of the standard shields (the brake bias has none).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
-pub struct RailBanditConfig {
-    pub arms: [RailArm; RAIL_ARMS],
-    pub theta0: [[f32; 3]; RAIL_ARMS],
-    pub learning_rate: f32,
-    pub baseline: f32,
-    pub theta_max: f32,
-    pub temperature: f32,
-    pub temperature_min: f32,
-    pub temperature_decay: f32,
-    pub effort_penalty: f32,
-    pub horizon: u16,
-    pub seed: u64,
-}
-
-/// Parameters of the three standard shields.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)]
 pub struct RailShields {
-    pub steering_guard_wheelbase: f32,
-    pub steering_guard_max_steer: f32,
-    pub speed_cap_v_high: f32,
-    pub speed_cap_v_low: f32,
-    pub speed_cap_k_p: f32,
+    /// Shield 0.
+    pub steering_guard: SteeringGuard,
+    /// Shield 2.
+    pub speed_cap: SpeedCap,
 }
 
-/// The whole controller configuration (mirror of rail-core's `RailConfig<72, 9>` plus
-/// the standard shields). About 21 KB: give it static storage on a microcontroller.
-/// Fill it with `rail_config_default`, change fields, pass it to `rail_init`.
+/// The whole controller configuration: rail-core's `RailConfig<72, 9>` with its
+/// parameter structs as they are, the OOD model in row form, and the standard shields.
+/// About 21 KB: give it static storage on a microcontroller. Fill it with
+/// `rail_config_default`, change fields, pass it to `rail_init`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RailConfig {
     /// Noisy-OR weights `(w_curv, w_ttc, w_ood)`, on the simplex.
     pub weights: [f32; 3],
-    /// Authority threshold `tau`.
-    pub authority_tau: f32,
-    /// IRS of full authority.
-    pub authority_full: f32,
+    /// Authority map.
+    pub authority: AuthorityMap,
     /// EMA factor of the IRS, in `(0, 1]`.
     pub ema_beta: f32,
     /// Largest change of the authority per tick, in `(0, 1]`.
     pub alpha_rate: f32,
     /// Curvature cue.
-    pub curvature: RailCurvatureCue,
+    pub curvature: CurvatureCue,
     /// TTC cue.
-    pub ttc: RailTtcCue,
+    pub ttc: TtcCue,
     /// OOD cue.
     pub ood: RailOodModel,
     /// Bandit.
@@ -545,24 +377,9 @@ pub struct RailConfig {
 }
 
 impl RailConfig {
-    /// The C mirror of a rail-core configuration and shield set.
+    /// The C form of a rail-core configuration and shield set. The OOD model is written
+    /// row by row, which is the only part whose C form differs from rail-core's.
     fn fill_from_core(&mut self, c: &CoreConfig<RAIL_BEAMS, RAIL_ARMS>, s: &StandardShields) {
-        self.weights = c.weights;
-        self.authority_tau = c.authority.tau;
-        self.authority_full = c.authority.full;
-        self.ema_beta = c.ema_beta;
-        self.alpha_rate = c.alpha_rate;
-        let k = &c.curvature;
-        self.curvature = RailCurvatureCue {
-            kappa_max: k.kappa_max,
-            gain: k.gain,
-            v_floor: k.v_floor,
-            speed_max: k.speed_max,
-            kappa_plan_max: k.kappa_plan_max,
-            yaw_rate_max: k.yaw_rate_max,
-        };
-        let t = &c.ttc;
-        self.ttc = RailTtcCue { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max };
         let o = &c.ood;
         self.ood.mean = *o.mean();
         for (i, row) in self.ood.whitening.iter_mut().enumerate() {
@@ -573,27 +390,10 @@ impl RailConfig {
         self.ood.mu_m = o.mu_m();
         self.ood.delta_m = o.delta_m();
         self.ood.range_tolerance = o.range_tolerance();
-        let b = &c.bandit;
-        self.bandit = RailBanditConfig {
-            arms: b.arms.map(|a| RailArm { shield: a.shield, gain: a.gain }),
-            theta0: b.theta0,
-            learning_rate: b.learning_rate,
-            baseline: b.baseline,
-            theta_max: b.theta_max,
-            temperature: b.temperature,
-            temperature_min: b.temperature_min,
-            temperature_decay: b.temperature_decay,
-            effort_penalty: b.effort_penalty,
-            horizon: b.horizon,
-            seed: b.seed,
-        };
-        self.shields = RailShields {
-            steering_guard_wheelbase: s.steering_guard.wheelbase,
-            steering_guard_max_steer: s.steering_guard.max_steer,
-            speed_cap_v_high: s.speed_cap.v_high,
-            speed_cap_v_low: s.speed_cap.v_low,
-            speed_cap_k_p: s.speed_cap.k_p,
-        };
+        let CoreConfig { weights, authority, ema_beta, alpha_rate, curvature, ttc, ood: _, bandit } = c;
+        (self.weights, self.authority, self.ema_beta, self.alpha_rate) = (*weights, *authority, *ema_beta, *alpha_rate);
+        (self.curvature, self.ttc, self.bandit) = (*curvature, *ttc, *bandit);
+        self.shields = RailShields { steering_guard: s.steering_guard, speed_cap: s.speed_cap };
     }
 
     /// The rail-core controller this configuration describes, validated (by value: for
@@ -612,43 +412,13 @@ impl RailConfig {
         let o = &self.ood;
         c.ood.load(&o.mean, &o.whitening, o.mu_m, o.delta_m)?;
         c.ood.set_range_tolerance(o.range_tolerance)?;
-        c.weights = self.weights;
-        c.authority = AuthorityMap { tau: self.authority_tau, full: self.authority_full };
-        c.ema_beta = self.ema_beta;
-        c.alpha_rate = self.alpha_rate;
-        let k = &self.curvature;
-        c.curvature = CurvatureCue {
-            kappa_max: k.kappa_max,
-            gain: k.gain,
-            v_floor: k.v_floor,
-            speed_max: k.speed_max,
-            kappa_plan_max: k.kappa_plan_max,
-            yaw_rate_max: k.yaw_rate_max,
-        };
-        let t = &self.ttc;
-        c.ttc = TtcCue { tau: t.tau, eps: t.eps, gap_max: t.gap_max, closing_speed_max: t.closing_speed_max };
-        let b = &self.bandit;
-        c.bandit = BanditConfig {
-            arms: b.arms.map(|a| Arm { shield: a.shield, gain: a.gain }),
-            theta0: b.theta0,
-            learning_rate: b.learning_rate,
-            baseline: b.baseline,
-            theta_max: b.theta_max,
-            temperature: b.temperature,
-            temperature_min: b.temperature_min,
-            temperature_decay: b.temperature_decay,
-            effort_penalty: b.effort_penalty,
-            horizon: b.horizon,
-            seed: b.seed,
-        };
-        let sh = &self.shields;
+        let Self { weights, authority, ema_beta, alpha_rate, curvature, ttc, ood: _, bandit, shields } = *self;
+        (c.weights, c.authority, c.ema_beta, c.alpha_rate) = (weights, authority, ema_beta, alpha_rate);
+        (c.curvature, c.ttc, c.bandit) = (curvature, ttc, bandit);
         *s = StandardShields {
-            steering_guard: SteeringGuard {
-                wheelbase: sh.steering_guard_wheelbase,
-                max_steer: sh.steering_guard_max_steer,
-            },
+            steering_guard: shields.steering_guard,
             brake_bias: BrakeBias,
-            speed_cap: SpeedCap { v_high: sh.speed_cap_v_high, v_low: sh.speed_cap_v_low, k_p: sh.speed_cap_k_p },
+            speed_cap: shields.speed_cap,
         };
         s.validate()
     }
@@ -886,7 +656,14 @@ pub unsafe extern "C" fn rail_reset(ctrl: *mut RailController) -> RailStatus {
 /// The string is static and NUL-terminated.
 #[no_mangle]
 pub extern "C" fn rail_config_field_name(field: i32) -> *const c_char {
-    FIELDS.iter().find(|(f, _, _)| *f as i32 == field).map_or(c"unknown", |f| f.2).as_ptr()
+    ConfigField::from_code(field).map_or(c"unknown", ConfigField::name_c).as_ptr()
+}
+
+/// What a config field's value must be (`"finite and > 0"`), as rail-core states it;
+/// `"unknown"` for any other value. The string is static and NUL-terminated.
+#[no_mangle]
+pub extern "C" fn rail_config_field_allowed(field: i32) -> *const c_char {
+    ConfigField::from_code(field).map_or(c"unknown", ConfigField::allowed_c).as_ptr()
 }
 
 /// A short name of a status code (`"RAIL_OK"`), static and NUL-terminated.

@@ -91,46 +91,38 @@ fn default_config_round_trips_through_the_mirror() {
     assert_eq!(got.bandit, want.bandit);
     assert_eq!(got.ood.mean(), want.ood.mean());
     assert_eq!(got.ood.whitening_at(5, 5), want.ood.whitening_at(5, 5));
-    assert_eq!(cfg.shields.speed_cap_v_high, SpeedCap::default().v_high);
+    assert_eq!(cfg.shields.speed_cap, SpeedCap::default());
+    assert_eq!(cfg.shields.steering_guard, SteeringGuard::default());
+    assert_eq!(cfg.authority, AuthorityMap::default());
 }
 
 #[test]
 fn config_errors_name_the_field() {
-    type Case = (fn(&mut RailConfig), RailConfigField, RailConfigErrorKind);
-    let cases: [Case; 6] = [
-        (|c| c.ttc.tau = -1.0, RailConfigField::RailFieldTtcTau, RailConfigErrorKind::RailConfigNotPositive),
-        (
-            |c| c.weights = [0.5, 0.5, 0.5],
-            RailConfigField::RailFieldWeights,
-            RailConfigErrorKind::RailConfigNotOnSimplex,
-        ),
-        (|c| c.bandit.horizon = 0, RailConfigField::RailFieldBanditHorizon, RailConfigErrorKind::RailConfigOutOfRange),
-        (
-            |c| c.ood.whitening[3][3] = 0.0,
-            RailConfigField::RailFieldOodWhitening,
-            RailConfigErrorKind::RailConfigNotPositive,
-        ),
-        (
-            |c| c.ood.range_tolerance = 0.9,
-            RailConfigField::RailFieldOodRangeTolerance,
-            RailConfigErrorKind::RailConfigOutOfRange,
-        ),
-        (
-            |c| c.shields.speed_cap_k_p = f32::NAN,
-            RailConfigField::RailFieldShieldsSpeedCapKP,
-            RailConfigErrorKind::RailConfigNotPositive,
-        ),
+    use ConfigErrorKind as K;
+    use ConfigField as F;
+    type Case = (fn(&mut RailConfig), F, K, i32);
+    let cases: [Case; 7] = [
+        (|c| c.ttc.tau = -1.0, F::TtcTau, K::NotPositive, -1),
+        (|c| c.weights = [0.5, 0.5, 0.5], F::Weights, K::NotOnSimplex, -1),
+        (|c| c.bandit.horizon = 0, F::BanditHorizon, K::OutOfRange, -1),
+        (|c| c.bandit.arms[4].gain = 2.0, F::BanditArmsGain, K::OutOfRange, 4),
+        (|c| c.ood.whitening[3][3] = 0.0, F::OodWhitening, K::NotPositive, -1),
+        (|c| c.ood.range_tolerance = 0.9, F::OodRangeTolerance, K::OutOfRange, -1),
+        (|c| c.shields.speed_cap.k_p = f32::NAN, F::ShieldsSpeedCapKP, K::NotPositive, -1),
     ];
     let mut ctrl = boxed::<RailController>();
-    for (break_it, field, kind) in cases {
+    for (break_it, field, kind, index) in cases {
         let mut cfg = boxed::<RailConfig>();
         assert_eq!(unsafe { rail_config_default(&mut *cfg) }, RailStatus::RailOk);
         break_it(&mut cfg);
         let mut err = RailConfigError::NONE;
         assert_eq!(unsafe { rail_init(&mut *ctrl, &*cfg, &mut err) }, RailStatus::RailErrInvalidConfig);
-        assert_eq!(err, RailConfigError { field, kind });
+        assert_eq!(err, RailConfigError { field: field as i32, kind: kind as i32, index });
+        // The names and ranges C sees are rail-core's table.
         let name = unsafe { core::ffi::CStr::from_ptr(rail_config_field_name(field as i32)) };
-        assert_eq!(FIELDS.iter().find(|f| f.0 == field).unwrap().1, name.to_str().unwrap());
+        assert_eq!(name.to_str().unwrap(), field.name());
+        let allowed = unsafe { core::ffi::CStr::from_ptr(rail_config_field_allowed(field as i32)) };
+        assert_eq!(allowed.to_str().unwrap(), field.allowed());
         // A failed init leaves the controller unusable, not half-built.
         let mut u = RailAction::default();
         let input = RailStepInput::from_core(&rail_stream::tick(0).0);
@@ -139,8 +131,10 @@ fn config_errors_name_the_field() {
             RailStatus::RailErrNotInitialised
         );
     }
-    let unknown = unsafe { core::ffi::CStr::from_ptr(rail_config_field_name(12345)) };
-    assert_eq!(unknown.to_str().unwrap(), "unknown");
+    for code in [RAIL_FIELD_NONE, RAIL_FIELD_OTHER, 12345] {
+        let unknown = unsafe { core::ffi::CStr::from_ptr(rail_config_field_name(code)) };
+        assert_eq!(unknown.to_str().unwrap(), "unknown");
+    }
 }
 
 #[test]
@@ -204,11 +198,7 @@ fn controller_storage_is_declared_large_enough() {
 fn header_is_up_to_date() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let config = cbindgen::Config::from_file(dir.join("cbindgen.toml")).unwrap();
-    let bindings = cbindgen::Builder::new()
-        .with_config(config)
-        .with_src(dir.join("src/lib.rs"))
-        .generate()
-        .expect("cbindgen failed");
+    let bindings = cbindgen::Builder::new().with_config(config).with_crate(dir).generate().expect("cbindgen failed");
     let mut generated = Vec::new();
     bindings.write(&mut generated);
     let generated = String::from_utf8(generated).unwrap();

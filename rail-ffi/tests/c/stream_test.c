@@ -85,25 +85,36 @@ static void check_errors(void) {
     /* A config error names its field. */
     cfg.ttc.tau = -1.0f;
     CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_ERR_INVALID_CONFIG);
-    CHECK(err.field == RAIL_FIELD_TTC_TAU);
-    CHECK(err.kind == RAIL_CONFIG_NOT_POSITIVE);
+    CHECK(err.field == RAIL_CONFIG_FIELD_TTC_TAU);
+    CHECK(err.kind == RAIL_CONFIG_ERROR_KIND_NOT_POSITIVE);
+    CHECK(err.index == -1);
     CHECK(strcmp(rail_config_field_name(err.field), "ttc.tau") == 0);
+    CHECK(strcmp(rail_config_field_allowed(err.field), "finite and > 0") == 0);
     CHECK(rail_step(&ctrl, &in, &u, NULL) == RAIL_ERR_NOT_INITIALISED);
 
     CHECK(rail_config_default(&cfg) == RAIL_OK);
     cfg.ood.whitening[7][7] = 0.0f;
     CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_ERR_INVALID_CONFIG);
-    CHECK(err.field == RAIL_FIELD_OOD_WHITENING);
+    CHECK(err.field == RAIL_CONFIG_FIELD_OOD_WHITENING);
 
     CHECK(rail_config_default(&cfg) == RAIL_OK);
     cfg.bandit.arms[4].shield = 7;
     CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_ERR_INVALID_CONFIG);
-    CHECK(err.field == RAIL_FIELD_BANDIT_ARMS_SHIELD);
-    CHECK(err.kind == RAIL_CONFIG_OUT_OF_RANGE);
+    CHECK(err.field == RAIL_CONFIG_FIELD_BANDIT_ARMS_SHIELD);
+    CHECK(err.kind == RAIL_CONFIG_ERROR_KIND_OUT_OF_RANGE);
+    CHECK(err.index == 4);
+
+    /* The parameter structs are rail-core's own. */
+    CHECK(rail_config_default(&cfg) == RAIL_OK);
+    CHECK(cfg.authority.tau == 0.3f && cfg.shields.speed_cap.v_high == 15.0f);
+    CHECK(cfg.bandit.arms[5].shield == RAIL_SHIELD_BRAKE_BIAS && cfg.bandit.theta0[5][1] == 2.0f);
+    cfg.shields.steering_guard.wheelbase = 0.0f;
+    CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_ERR_INVALID_CONFIG);
+    CHECK(err.field == RAIL_CONFIG_FIELD_SHIELDS_STEERING_GUARD_WHEELBASE);
 
     CHECK(rail_config_default(&cfg) == RAIL_OK);
     CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_OK);
-    CHECK(err.field == RAIL_FIELD_NONE);
+    CHECK(err.field == RAIL_FIELD_NONE && err.kind == RAIL_CONFIG_OK);
     CHECK(rail_last_audit(&ctrl, &audit) == RAIL_ERR_OUT_OF_RANGE);
     CHECK(rail_step(NULL, &in, &u, NULL) == RAIL_ERR_NULL);
     CHECK(rail_step(&ctrl, NULL, &u, NULL) == RAIL_ERR_NULL);
