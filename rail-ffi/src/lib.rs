@@ -25,8 +25,9 @@
 //!
 //! Every function checks its pointers for null and the controller for a completed
 //! `rail_init` (a magic word; zeroed static storage reads as "not initialised"), and
-//! reports through [`RailStatus`]; a config error names its field ([`RailConfigField`])
-//! and what is wrong ([`RailConfigErrorKind`]). `step` and `feedback` never fail
+//! reports through [`RailStatus`]; a config error names its field ([`ConfigField`],
+//! `RailConfigField` in C) and what is wrong ([`ConfigErrorKind`], `RailConfigErrorKind`),
+//! in rail-core's own codes, names and ranges. `step` and `feedback` never fail
 //! otherwise: rail-core saturates bad inputs and flags them in the audit record.
 //!
 //! `no_std`: the crate is `#![no_std]`; the default feature `std` only links std so the
