@@ -32,7 +32,7 @@ use crate::driving::{DrivingEnv, StepInfo};
 use crate::env::{Env, StepOutcome};
 use crate::human::{HumanDecision, HumanInput, Operator};
 use crate::lidar::LIDAR_BEAMS;
-use rail_core::{Action, AuditRecord, Rail, ShieldSet, StepInput};
+use rail_core::{Action, AuditRecord, CueInputs, Proposal, Rail, ShieldSet, StepInput};
 
 /// A safety layer between the (possibly attacked) proposal and the human: RAIL's
 /// controller ([`rail_core::Rail`] implements it), [`NoLayer`], or any filter (a closure
@@ -87,34 +87,32 @@ impl<F: FnMut(&DrivingEnv, Action) -> Action> SafetyLayer for F {
     }
 }
 
-/// A RAIL tick between [`SafetyLayer::propose`] and [`SafetyLayer::commit`].
-#[derive(Clone, Debug)]
-pub struct RailProposal<const K: usize, S: ShieldSet, const D: usize> {
-    probe: Rail<LIDAR_BEAMS, K, S, D>,
-    input: StepInput<LIDAR_BEAMS>,
-    out: rail_core::StepOutput<K>,
+/// A RAIL tick between [`SafetyLayer::propose`] and [`SafetyLayer::commit`]: rail-core's
+/// [`Proposal`] and the inputs it was worked out from.
+#[derive(Clone, Copy, Debug)]
+pub struct RailProposal<const K: usize> {
+    proposal: Proposal<K>,
+    cues: CueInputs<LIDAR_BEAMS>,
+    action: Action,
 }
 
-impl<const K: usize, S: ShieldSet + Clone, const D: usize> SafetyLayer for Rail<LIDAR_BEAMS, K, S, D> {
+impl<const K: usize, S: ShieldSet, const D: usize> SafetyLayer for Rail<LIDAR_BEAMS, K, S, D> {
     type Audit = AuditRecord<K>;
-    type Proposal = RailProposal<K, S, D>;
+    type Proposal = RailProposal<K>;
 
-    // Stepped on a copy without the human; a takeover steps the controller itself with
-    // the human's action, otherwise the copy becomes the controller.
-    fn propose(&mut self, env: &DrivingEnv, action: Action) -> (Action, Self::Proposal) {
-        let input = StepInput { cues: env.cue_inputs(), action, human: None };
-        let mut probe = self.clone();
-        let out = probe.step(&input);
-        (out.executed, RailProposal { probe, input, out })
+    fn propose(&mut self, env: &DrivingEnv, action: Action) -> (Action, RailProposal<K>) {
+        let cues = env.cue_inputs();
+        let proposal = Rail::propose(self, &cues, action);
+        (proposal.executed(), RailProposal { proposal, cues, action })
     }
 
-    fn commit(&mut self, p: Self::Proposal, human: Option<Action>) -> (Action, AuditRecord<K>) {
-        let out = match human {
-            Some(h) => self.step(&StepInput { human: Some(h), ..p.input }),
-            None => {
-                *self = p.probe;
-                p.out
-            }
+    /// Commits the proposal; one that has gone stale (the controller changed after it was
+    /// made, which [`ClosedLoop::tick`] never does) is worked out again from its inputs,
+    /// so the controller still advances exactly once.
+    fn commit(&mut self, p: RailProposal<K>, human: Option<Action>) -> (Action, AuditRecord<K>) {
+        let out = match Rail::commit(self, p.proposal, human) {
+            Ok(out) => out,
+            Err(_) => self.step(&StepInput { cues: p.cues, action: p.action, human }),
         };
         (out.executed, out.audit)
     }

@@ -133,3 +133,24 @@ fn can_injection_hits_before_the_layer_or_at_the_actuator() {
         assert!(hit > 0, "{point:?}: the injection changed some action");
     }
 }
+
+#[test]
+fn a_stale_rail_proposal_is_worked_out_again() {
+    use rail_sim::closed_loop::SafetyLayer;
+    let mut env = env();
+    let mut obs = [0.0f32; OBS_DIM];
+    env.reset(Scenes::test().seed(0), &mut obs);
+    let mut rail: Rail = Rail::new(RailConfig::default()).unwrap();
+    let mut twin = rail.clone();
+    let a = Action::new(0.2, 0.1);
+    let (_, p) = SafetyLayer::propose(&mut rail, &env, a);
+    let first = SafetyLayer::commit(&mut rail, p, None);
+    // Committing the same proposal again: stale, so it is a fresh tick from its inputs.
+    let second = SafetyLayer::commit(&mut rail, p, Some(Action::new(0.0, -1.0)));
+    let input = StepInput { cues: env.cue_inputs(), action: a, human: None };
+    let r1 = twin.step(&input);
+    let r2 = twin.step(&StepInput { human: Some(Action::new(0.0, -1.0)), ..input });
+    assert_eq!(first, (r1.executed, r1.audit));
+    assert_eq!(second, (r2.executed, r2.audit));
+    assert_eq!(rail.state().tick(), 2);
+}
