@@ -345,6 +345,7 @@ impl Replay {
         .map_err(err)?;
         (r.len, r.head, r.pushed, r.batches_sampled, r.max_td) =
             (st.len, st.head, st.pushed, st.batches_sampled, st.max_td);
+        r.rebuild_human_index();
         Ok(r)
     }
 }

@@ -9,6 +9,7 @@
 //!   sampled in batches.
 
 pub mod batch;
+pub mod count_tree;
 pub mod dataset;
 pub mod replay;
 pub mod rollout;

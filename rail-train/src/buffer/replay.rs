@@ -24,7 +24,14 @@
 //! carries the importance weight `w_i = (N P(i))^-beta / max_batch w` with `beta`
 //! annealed linearly from `beta0` to 1 over `beta_steps` sampled batches, which the
 //! critic loss multiplies in. Without a priority config sampling is uniform with weight 1.
+//!
+//! # Balanced sampling
+//! [`Replay::sample_balanced`] draws `min(max_human, human rows)` rows uniformly from the
+//! rows where the human drove and the rest uniformly from the agent's rows, as HACO's
+//! two-buffer sampler does, with weight 1 (priorities are not used). The human rows are
+//! tracked in a [`CountTree`], a function of the stored flags alone.
 
+use super::count_tree::CountTree;
 use super::sumtree::SumTree;
 use super::Batch;
 use rand::Rng;
@@ -289,6 +296,7 @@ pub struct Replay {
     pub(crate) flags: Vec<u8>,
     pub(crate) takeover_cost: Vec<f32>,
     pub(crate) tree: Option<SumTree>,
+    human: CountTree,
 }
 
 impl Replay {
@@ -318,6 +326,7 @@ impl Replay {
             flags: vec![0; n],
             takeover_cost: vec![0.0; n],
             tree: cfg.priority.as_ref().map(|_| SumTree::new(n)),
+            human: CountTree::new(n),
             cfg,
         })
     }
@@ -407,6 +416,7 @@ impl Replay {
                 self.takeover_cost[i] = 0.0;
             }
         }
+        self.human.set(i, TransitionFlags::from_bits(self.flags[i]).takeover);
         if let Some(tree) = self.tree.as_mut() {
             let p =
                 self.cfg.priority.as_ref().map(|c| priority(c, self.max_td, self.irs[i], self.flags[i])).unwrap_or(1.0);
@@ -453,7 +463,58 @@ impl Replay {
                 batch.weights.fill(1.0);
             }
         }
+        self.fill(batch);
+        self.batches_sampled += 1;
+        Ok(())
+    }
+
+    /// Rows where the human drove.
+    pub fn human_len(&self) -> usize {
+        self.human.ones()
+    }
+
+    /// Fill `batch` with `size` rows: `min(max_human, human rows)` drawn uniformly from
+    /// the human's rows, the rest uniformly from the agent's (from the human's when there
+    /// are none), all with weight 1; see the module docs.
+    pub fn sample_balanced<R: Rng + ?Sized>(
+        &mut self,
+        size: usize,
+        max_human: usize,
+        batch: &mut Batch,
+        rng: &mut R,
+    ) -> Result<(), ReplayError> {
+        if self.len == 0 || size == 0 {
+            return Err(ReplayError::NotEnough { want: size, have: self.len });
+        }
+        let (human, agent) = (self.human.ones(), self.len - self.human.ones());
+        let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
+        batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
         for k in 0..size {
+            let (tree_k, from_human) =
+                if k < n_human { (rng.random_range(0..human), true) } else { (rng.random_range(0..agent), false) };
+            let slot = if from_human { self.human.kth_one(tree_k) } else { self.human.kth_zero(tree_k) };
+            batch.indices[k] = slot.unwrap_or(0);
+        }
+        batch.weights.fill(1.0);
+        self.fill(batch);
+        self.batches_sampled += 1;
+        Ok(())
+    }
+
+    /// Rebuild the human-row index from the stored flags (after the columns were
+    /// written directly, as loading a checkpoint does).
+    pub(crate) fn rebuild_human_index(&mut self) {
+        let mut h = CountTree::new(self.cfg.capacity);
+        for i in 0..self.len {
+            h.set(i, TransitionFlags::from_bits(self.flags[i]).takeover);
+        }
+        self.human = h;
+    }
+
+    /// Copy the rows `batch.indices` names into the batch's columns.
+    fn fill(&self, batch: &mut Batch) {
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        for k in 0..batch.size {
             let i = batch.indices[k];
             batch.obs[k * od..(k + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
             batch.next_obs[k * od..(k + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
@@ -467,8 +528,6 @@ impl Replay {
             batch.takeover_start[k] = if flags.takeover_start { 1.0 } else { 0.0 };
             batch.takeover_cost[k] = self.takeover_cost[i];
         }
-        self.batches_sampled += 1;
-        Ok(())
     }
 
     /// Feed back the |TD errors| SAC reported for a sampled batch (`Sac::update`'s
@@ -654,6 +713,49 @@ mod tests {
         }
         assert!(b.takeover.contains(&1.0) && b.takeover.contains(&0.0));
         assert_eq!(b.human_rows(), b.takeover.iter().filter(|&&d| d == 1.0).count());
+    }
+
+    #[test]
+    fn balanced_batches_hold_min_of_cap_and_human_rows_and_draw_each_class_uniformly() {
+        let mut r = Replay::new(cfg(10, true)).unwrap();
+        let human: Vec<bool> = (0..14).map(|i| i % 4 == 1).collect();
+        for &h in &human {
+            push_risky(&mut r, 0.0, h);
+        }
+        // The ring kept pushes 4..14: slots 0..4 hold pushes 10..14.
+        let is_human = |slot: usize| human[if slot < 4 { slot + 10 } else { slot }];
+        let n_human = (0..10).filter(|&s| is_human(s)).count();
+        assert_eq!(r.human_len(), n_human);
+        let (mut b, mut rng) = (Batch::default(), rng_for(11, 0));
+        let mut counts = [0usize; 10];
+        for _ in 0..2000 {
+            r.sample_balanced(8, 2, &mut b, &mut rng).unwrap();
+            assert_eq!(b.human_rows(), 2, "min(cap 2, {n_human} human rows)");
+            for k in 0..8 {
+                assert_eq!(b.takeover[k] > 0.0, is_human(b.indices[k]));
+                assert_eq!(b.takeover[k] > 0.0, k < 2, "human rows first");
+                counts[b.indices[k]] += 1;
+            }
+            assert!(b.weights.iter().all(|&w| w == 1.0));
+        }
+        // Uniform within each class: 2 draws per batch over the human slots, 6 over the
+        // agent slots.
+        for (s, &c) in counts.iter().enumerate() {
+            let want = if is_human(s) { 2000.0 * 2.0 / n_human as f64 } else { 2000.0 * 6.0 / (10 - n_human) as f64 };
+            assert!((c as f64 - want).abs() < 0.15 * want, "slot {s}: {c} vs {want}");
+        }
+        // Fewer human rows than the cap: all the batch gets is what there is per draw.
+        r.sample_balanced(8, 100, &mut b, &mut rng).unwrap();
+        assert_eq!(b.human_rows(), n_human.min(8));
+        // No agent rows: the batch is all human.
+        let mut h = Replay::new(cfg(3, false)).unwrap();
+        push_risky(&mut h, 0.0, true);
+        h.sample_balanced(4, 1, &mut b, &mut rng).unwrap();
+        assert_eq!(b.human_rows(), 4);
+        // The index is a function of the flags: rebuilt, it is the same.
+        let before = r.clone();
+        r.rebuild_human_index();
+        assert_eq!(r, before);
     }
 
     #[test]
