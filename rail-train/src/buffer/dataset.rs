@@ -262,9 +262,9 @@ mod tests {
         DatasetRow {
             obs: vec![v, 0.1 * v],
             action: vec![-0.01 * v],
-            agent_action: (i % 2 == 0).then(|| vec![0.3]),
+            agent_action: i.is_multiple_of(2).then(|| vec![0.3]),
             reward: 1.0 / (1.0 + v),
-            cost: (i % 3 == 0) as u8 as f32,
+            cost: i.is_multiple_of(3) as u8 as f32,
             next_obs: vec![v + 1.0, f32::MIN_POSITIVE],
             terminated: i == 4,
             truncated: i == 2,

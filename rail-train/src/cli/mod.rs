@@ -32,7 +32,7 @@ pub enum Command {
     Pendulum(pendulum::PendulumArgs),
     /// Train a RAIL agent (SAC + rail-core safety layer + simulated human) on rail-sim
     /// into a run directory, or resume one with --resume.
-    Train(train::TrainArgs),
+    Train(Box<train::TrainArgs>),
     /// Evaluate a run's last checkpoint on held-out test scenes, nominal and under
     /// attack; writes eval.json.
     Eval(eval::EvalArgs),

@@ -294,7 +294,7 @@ mod tests {
     fn args(extra: &[&str]) -> TrainArgs {
         let argv = ["rail", "train"].iter().chain(extra).copied();
         match Cli::try_parse_from(argv).unwrap().command {
-            Command::Train(a) => a,
+            Command::Train(a) => *a,
             other => panic!("parsed {other:?}"),
         }
     }

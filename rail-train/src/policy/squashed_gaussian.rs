@@ -87,7 +87,7 @@ pub struct SquashedGaussian {
 impl SquashedGaussian {
     /// The policy of an actor network whose output is `[mean | log_std]` (an even width).
     pub fn new(net: Mlp) -> Self {
-        assert!(net.out_dim() % 2 == 0 && net.out_dim() > 0, "actor output must be [mean | log_std]");
+        assert!(net.out_dim().is_multiple_of(2) && net.out_dim() > 0, "actor output must be [mean | log_std]");
         Self { net, tape: Tape::default() }
     }
 
