@@ -30,9 +30,10 @@ fn cues<const N: usize>() -> CueInputs<N> {
     cues
 }
 
-/// The control loop of one instantiation: `step`, `feedback` and `reset`, with the
-/// human taking over now and then, so the engaged, takeover and feedback paths are all
-/// linked for this `N`, `K` and ring size `D`.
+/// The control loop of one instantiation: `step`, `propose` + `commit` (a stale commit
+/// too), `feedback`, `begin_episode` and `reset`, with the human taking over now and then,
+/// so the engaged, takeover and feedback paths are all linked for this `N`, `K` and ring
+/// size `D`.
 fn drive<const N: usize, const K: usize, const D: usize>(rail: &mut Rail<N, K, StandardShields, D>) -> f32 {
     let cues = cues::<N>();
     let mut acc = 0.0f32;
@@ -42,10 +43,26 @@ fn drive<const N: usize, const K: usize, const D: usize>(rail: &mut Rail<N, K, S
             action: Action::new(black_box(0.1), black_box(0.3)),
             human: black_box(if i % 7 == 0 { Some(Action::new(0.0, -1.0)) } else { None }),
         });
-        let out = rail.step(&input);
+        let out = if black_box(i % 2 == 0) {
+            rail.step(&input)
+        } else {
+            // The two-phase tick, and a stale commit (refused, not a panic).
+            let proposal = rail.propose(&input.cues, input.action);
+            acc += proposal.executed().accel;
+            let Ok(out) = rail.commit(proposal, input.human) else {
+                return -6.0;
+            };
+            if rail.commit(black_box(proposal), None).is_ok() {
+                return -7.0;
+            }
+            out
+        };
         acc += out.executed.steer + out.audit.irs;
         let report = rail.feedback(black_box(i % 11 == 0));
         acc += f32::from(report.successes);
+        if black_box(i == 50) {
+            acc += f32::from(rail.begin_episode());
+        }
     }
     rail.reset();
     acc

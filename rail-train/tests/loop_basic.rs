@@ -1,7 +1,8 @@
 //! The RAIL loop end to end on tiny networks: annotations, counters, determinism and
 //! resume from a checkpoint.
 
-use rail_train::rail_loop::{LoopConfig, RailTrainer, SimSettings};
+use rail_sim::SimConfig;
+use rail_train::rail_loop::{LoopConfig, RailTrainer};
 use rail_train::run_dir::RunDir;
 
 fn tiny(steps: u64) -> LoopConfig {
@@ -16,7 +17,7 @@ fn tiny(steps: u64) -> LoopConfig {
         checkpoint_every: 0,
         ood_calibration_scenes: 2,
         // Short episodes, so a few hundred steps cross several episode boundaries.
-        sim: SimSettings { horizon: 60, ..SimSettings::default() },
+        sim: SimConfig { horizon: 60, ..SimConfig::haco() },
         ..LoopConfig::default()
     }
 }
@@ -119,20 +120,20 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     let ck = dir.save_checkpoint(&first).unwrap();
     assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
     let saved_actor = first.agent.actor().clone();
-    let saved_theta = first.world.rail.state().bandit().theta();
+    let saved_theta = first.world.rail().state().bandit().theta();
     drop(first);
 
     let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
     assert_eq!(resumed.agent.actor(), &saved_actor, "weights come back");
-    assert_eq!(resumed.world.rail.state().bandit().theta(), saved_theta, "bandit comes back");
-    assert_eq!(resumed.world.rail.state().tick() as u64, boundary);
+    assert_eq!(resumed.world.rail().state().bandit().theta(), saved_theta, "bandit comes back");
+    assert_eq!(resumed.world.rail().state().tick() as u64, boundary);
     resumed.run_until(total, |_| true, |_, _| {}).unwrap();
 
     assert_eq!(resumed.counters(), full.counters());
     assert_eq!(resumed.agent.actor(), full.agent.actor(), "resumed learning equals uninterrupted learning");
     assert_eq!(resumed.agent.config(), full.agent.config());
-    assert_eq!(resumed.world.rail.state().bandit().theta(), full.world.rail.state().bandit().theta());
+    assert_eq!(resumed.world.rail().state().bandit().theta(), full.world.rail().state().bandit().theta());
     assert_eq!(resumed.rail_log(), full.rail_log());
     let _ = std::fs::remove_dir_all(dir.path());
 }

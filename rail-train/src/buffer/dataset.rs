@@ -170,7 +170,7 @@ impl Dataset {
         for r in &self.rows {
             push_json(&mut out, r).map_err(io)?;
         }
-        crate::run_dir::write_atomic(path, &out).map_err(|e| io(e.to_string()))
+        rail_std::fsutil::write_atomic(path, &out).map_err(|e| io(e.to_string()))
     }
 
     /// Read a dataset written by [`Dataset::save`].

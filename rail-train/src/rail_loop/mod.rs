@@ -1,26 +1,14 @@
 //! The RAIL human-in-the-loop training loop over rail-sim.
 //!
-//! One control tick ([`World::tick`]), in this order:
-//! 1. the policy proposes `a_t` (SAC actor, stochastic in training, `tanh(mean)` in
-//!    evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does);
-//! 2. a CAN injection attack acting *before the safety layer* replaces it by
-//!    `sat(a_t + eta_t)`;
-//! 3. the cue inputs come from the environment (a LiDAR spoof has already tampered the
-//!    scan and the perceived objects, at the end of the previous step);
-//! 4. [`rail_core::Rail::step`] fuses the cues, picks a shield and blends: `u_t`;
-//! 5. the simulated human sees the state and `u_t` and may take over with `u_h`; the
-//!    controller is then stepped with the human's action so its audit record carries the
-//!    override (the first, human-less evaluation is a clone, dropped on a takeover, so
-//!    the controller advances exactly once per tick);
-//! 6. a CAN injection *at the actuator* (if so configured) biases the executed action;
-//! 7. the environment steps; attacks tamper the new sensors and the observation is
-//!    rewritten from them;
-//! 8. [`rail_core::Rail::feedback`] gets this tick's takeover flag (the bandit's delayed
-//!    success signal);
-//! 9. in training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with
-//!    its annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates
-//!    from the risk-prioritized replay after `learning_starts` (SAC by default, any
-//!    [`crate::algo::OffPolicy`] learner through [`RailTrainer`]'s type parameter).
+//! One control tick is rail-sim's closed loop ([`rail_sim::closed_loop`], whose docs give
+//! the order: policy, CAN injection before the layer, [`rail_core::Rail`], human, CAN
+//! injection at the actuator, simulator, sensor tampering, bandit feedback), driven by
+//! [`World::tick`]. The policy is the SAC actor (stochastic in training, `tanh(mean)` in
+//! evaluation; uniform random before `learning_starts`, as Stable-Baselines3 does). In
+//! training, the transition `(s, u_exec, r_dual, s', terminated)` is stored with its
+//! annotations (`a`, `a~`, IRS, `c`, `i*`, arm, `alpha`, flags) and SAC updates from the
+//! risk-prioritized replay after `learning_starts` (SAC by default, any
+//! [`crate::algo::OffPolicy`] learner through [`RailTrainer`]'s type parameter).
 //!
 //! The controller is not reset between episodes: its bandit keeps learning over the
 //! whole run, which is the point of an online shield selector. (Its IRS EMA and pending
@@ -94,89 +82,6 @@ pub enum LoopError {
     Metrics(#[from] crate::metrics::MetricsConfigError),
 }
 
-/// The simulator settings a run can change (the rest is [`SimConfig::haco`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SimSettings {
-    /// Traffic vehicles per 10 m of lane (HACO 0.06).
-    pub traffic_density: f64,
-    /// Probability of an accident scene per block.
-    pub accident_prob: f64,
-    /// Sampled blocks after the first straight.
-    pub map_blocks: usize,
-    /// Ego top speed, km/h (HACO 40).
-    pub ego_max_speed_kmh: f64,
-    /// Episode length limit, ticks.
-    pub horizon: u32,
-}
-
-impl Default for SimSettings {
-    fn default() -> Self {
-        let h = SimConfig::haco();
-        Self {
-            traffic_density: h.traffic_density,
-            accident_prob: h.accident_prob,
-            map_blocks: h.map_blocks,
-            ego_max_speed_kmh: h.ego_max_speed_kmh,
-            horizon: h.horizon,
-        }
-    }
-}
-
-impl SimSettings {
-    /// The full simulator config.
-    pub fn sim_config(&self) -> SimConfig {
-        SimConfig {
-            traffic_density: self.traffic_density,
-            accident_prob: self.accident_prob,
-            map_blocks: self.map_blocks,
-            ego_max_speed_kmh: self.ego_max_speed_kmh,
-            horizon: self.horizon,
-            ..SimConfig::haco()
-        }
-    }
-}
-
-/// The simulated human's settings a run can change (the rest is [`HumanConfig`]'s
-/// default).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct HumanSettings {
-    /// A simulated human supervises training (evaluation decides for itself, see
-    /// [`crate::eval::EvalConfig::human`]).
-    pub in_training: bool,
-    /// Look-ahead of its danger check, ticks.
-    pub danger_horizon_steps: u32,
-    /// Deviation from the expert that counts as dangerous driving.
-    pub deviation_threshold: f32,
-    /// Minimum length of a takeover, ticks.
-    pub min_takeover_steps: u32,
-}
-
-impl Default for HumanSettings {
-    fn default() -> Self {
-        let h = HumanConfig::default();
-        Self {
-            in_training: true,
-            danger_horizon_steps: h.danger_horizon_steps,
-            deviation_threshold: h.deviation_threshold,
-            min_takeover_steps: h.min_takeover_steps,
-        }
-    }
-}
-
-impl HumanSettings {
-    /// The full human config.
-    pub fn human_config(&self) -> HumanConfig {
-        HumanConfig {
-            danger_horizon_steps: self.danger_horizon_steps,
-            deviation_threshold: self.deviation_threshold,
-            min_takeover_steps: self.min_takeover_steps,
-            ..HumanConfig::default()
-        }
-    }
-}
-
 /// Everything that defines a RAIL training run; saved as the run's `config.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -210,10 +115,14 @@ pub struct LoopConfig {
     pub attack: String,
     /// Put CAN injection at the actuator instead of before the safety layer.
     pub can_at_actuator: bool,
-    /// Simulator settings.
-    pub sim: SimSettings,
-    /// Simulated-human settings.
-    pub human: HumanSettings,
+    /// The simulator (default [`SimConfig::haco`]; a partial object fills its missing
+    /// keys from [`SimConfig::default`], so write it in full).
+    pub sim: SimConfig,
+    /// The simulated human's parameters.
+    pub human: HumanConfig,
+    /// A simulated human supervises training (evaluation decides for itself, see
+    /// [`crate::eval::EvalConfig::human`]).
+    pub human_in_training: bool,
     /// Metrics settings (DR comfort bound, ASR window).
     pub metrics: MetricsConfig,
     /// Save a checkpoint at the first episode end after every this many steps (0: only
@@ -257,8 +166,9 @@ impl Default for LoopConfig {
             reward: DualRewardConfig::default(),
             attack: "none".to_string(),
             can_at_actuator: false,
-            sim: SimSettings::default(),
-            human: HumanSettings::default(),
+            sim: SimConfig::haco(),
+            human: HumanConfig::default(),
+            human_in_training: true,
             metrics: MetricsConfig::default(),
             checkpoint_every: 5_000,
             ood_calibration_scenes: 6,

@@ -14,7 +14,7 @@ use super::{
 };
 use crate::algo::{settings, Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
 use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
-use crate::metrics::{EpisodeAccumulator, EpisodeStats, TrainingCounters};
+use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rail_core::{Action, Rail};
@@ -94,10 +94,10 @@ impl<A: OffPolicy> RailTrainer<A> {
     /// must be the learner `cfg.algo` names.
     pub fn build(cfg: LoopConfig) -> Result<Self, LoopError> {
         cfg.validate()?;
-        let rail_cfg = calibrated_rail_config(&cfg.sim.sim_config(), cfg.ood_calibration_scenes, cfg.seed)?;
+        let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let mut world =
-            build_world(&cfg, rail, cfg.human.in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
+            build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
         world.log = Some(RailLog::default());
         if cfg.algo != A::NAME {
             return Err(LoopError::Algo(
@@ -105,7 +105,7 @@ impl<A: OffPolicy> RailTrainer<A> {
             ));
         }
         let norm = if cfg.obs_norm {
-            Some(observation_norm(&cfg.sim.sim_config(), cfg.ood_calibration_scenes)?)
+            Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?)
         } else {
             None
         };
@@ -146,7 +146,7 @@ impl<A: OffPolicy> RailTrainer<A> {
         let mut t = Self::build(cfg)?;
         let mut log = log;
         log.truncate(state.rail_ticks as usize);
-        log.replay_into(&mut t.world.rail);
+        log.replay_into(t.world.rail_mut());
         t.world.log = Some(log);
         let mut agent = agent;
         attach_run_losses(&t.cfg, &mut agent)?;
@@ -221,7 +221,7 @@ impl<A: OffPolicy> RailTrainer<A> {
         c.takeover_ticks += u64::from(tick.human.takeover);
         c.takeovers += u64::from(tick.human.first_step);
         c.shield_ticks += u64::from(tick.audit.alpha > 0.0);
-        self.ep.push(&tick.record());
+        self.ep.push(&TickRecord::from(&tick));
         self.ep_dual += f64::from(terms.total());
         if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {
