@@ -937,6 +937,86 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_policy_view_matches_the_frozen_folded_actor() {
+        use crate::policy::{Policy, SquashedGaussian};
+        let norm = ObsNorm { shift: vec![0.5, -0.2, 0.1], scale: vec![0.1, 2.0, 0.5] };
+        let mut s = Sac::new(SacConfig { obs_norm: Some(norm), ..small_cfg() }).unwrap();
+        s.update(&batch(16, 3, 2, 1));
+        let mut frozen = SquashedGaussian::new(s.policy_net());
+        assert_eq!((Policy::obs_dim(&s), Policy::act_dim(&s)), (3, 2));
+        let mut r = rng_for(0, 1);
+        for obs in [[0.52f32, 0.0, 0.1], [0.3, 1.0, 0.13], [0.9, -0.5, 0.0]] {
+            let (mut a, mut f) = ([0.0f32; 2], [0.0f32; 2]);
+            Policy::act(&mut s, &obs, true, &mut r, &mut a);
+            frozen.act(&obs, true, &mut r, &mut f);
+            for j in 0..2 {
+                assert!((a[j] - f[j]).abs() < 1e-5, "{a:?} vs {f:?}");
+            }
+            Policy::act(&mut s, &obs, false, &mut r, &mut a);
+            let (lp, lf) = (Policy::log_prob(&mut s, &obs, &a), frozen.log_prob(&obs, &a));
+            assert!(lp.is_finite() && (lp - lf).abs() < 1e-3 * lp.abs().max(1.0), "{lp} vs {lf}");
+        }
+        assert!(Policy::deterministic_net(&s).is_some());
+    }
+
+    #[test]
+    fn save_and_load_through_the_trait_continue_the_same_updates() {
+        use crate::algo::{Algorithm, UpdateStats};
+        let dir = std::env::temp_dir().join(format!("rail-sac-trait-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("sac.safetensors");
+        let b = batch(16, 3, 2, 2);
+        let mut a = <Sac as Algorithm>::build(small_cfg()).unwrap();
+        a.update(&b);
+        Algorithm::add_actor_loss(&mut a, Box::new(crate::algo::BehaviourCloning::new(1.0).unwrap())).unwrap();
+        Algorithm::save(&a, &p).unwrap();
+        let mut l = <Sac as Algorithm>::load(&p).unwrap();
+        assert_eq!(Algorithm::config(&l), Algorithm::config(&a));
+        // The auxiliary loss is the run's: it is not in the file.
+        assert!(l.actor_losses().is_empty());
+        a.aux.clear();
+        assert_eq!(a.update(&b), l.update(&b));
+        let st = l.update(&b);
+        let names: Vec<&str> = st.scalars().iter().map(|p| p.0).collect();
+        assert_eq!(names, ["critic_loss", "actor_loss", "alpha", "alpha_loss", "mean_q", "entropy"]);
+        assert_eq!(UpdateStats::td_abs(&st).len(), 16);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_base_config_takes_the_shared_settings() {
+        use crate::algo::{Algorithm, LearnerContext};
+        let ctx = LearnerContext {
+            obs_dim: 7,
+            act_dim: 2,
+            hidden: vec![4, 4],
+            lr: 0.5,
+            gamma: 0.9,
+            tau: 0.1,
+            threads: 2,
+            seed: 9,
+            obs_norm: None,
+        };
+        let c = Sac::base_config(&ctx);
+        assert_eq!((c.obs_dim, c.act_dim, c.hidden.clone(), c.seed, c.threads), (7, 2, vec![4, 4], 9, 2));
+        assert_eq!((c.actor_lr, c.critic_lr, c.alpha_lr, c.gamma, c.tau), (0.5, 0.5, 0.5, 0.9, 0.1));
+        assert_eq!(
+            SacConfig { obs_dim: 3, act_dim: 1, hidden: vec![256, 256], ..c.clone() },
+            SacConfig {
+                actor_lr: 0.5,
+                critic_lr: 0.5,
+                alpha_lr: 0.5,
+                gamma: 0.9,
+                tau: 0.1,
+                threads: 2,
+                seed: 9,
+                ..SacConfig::default()
+            },
+            "everything else is SB3's default"
+        );
+    }
+
+    #[test]
     fn critic_learns_a_constant_reward() {
         // Terminal transitions with reward 1: Q must approach 1 and the TD errors shrink.
         let mut s = Sac::new(SacConfig { hidden: vec![32, 32], ..small_cfg() }).unwrap();
