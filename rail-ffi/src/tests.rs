@@ -213,3 +213,26 @@ fn header_is_up_to_date() {
         "rail-ffi/include/rail.h is out of date: run `RAIL_FFI_BLESS=1 cargo test -p rail-ffi header` and commit it"
     );
 }
+
+#[test]
+fn the_c_flag_bits_are_rail_cores() {
+    // The header needs literal values; they must be the audit flags' bits.
+    let c = [
+        (RAIL_FLAG_CURV_INPUT_FAULT, Flags::CURV_INPUT_FAULT),
+        (RAIL_FLAG_TTC_INPUT_FAULT, Flags::TTC_INPUT_FAULT),
+        (RAIL_FLAG_OOD_INPUT_FAULT, Flags::OOD_INPUT_FAULT),
+        (RAIL_FLAG_ACTION_NON_FINITE, Flags::ACTION_NON_FINITE),
+        (RAIL_FLAG_ACTION_OUT_OF_RANGE, Flags::ACTION_OUT_OF_RANGE),
+        (RAIL_FLAG_ABOVE_THRESHOLD, Flags::ABOVE_THRESHOLD),
+        (RAIL_FLAG_SHIELD_ACTIVE, Flags::SHIELD_ACTIVE),
+        (RAIL_FLAG_RATE_LIMITED, Flags::RATE_LIMITED),
+        (RAIL_FLAG_HUMAN_OVERRIDE, Flags::HUMAN_OVERRIDE),
+        (RAIL_FLAG_HUMAN_NON_FINITE, Flags::HUMAN_NON_FINITE),
+        (RAIL_FLAG_HUMAN_OUT_OF_RANGE, Flags::HUMAN_OUT_OF_RANGE),
+        (RAIL_FLAG_FEEDBACK_OVERFLOW, Flags::FEEDBACK_OVERFLOW),
+    ];
+    for (bits, flag) in c {
+        assert_eq!(bits, flag.bits(), "{flag:?}");
+    }
+    assert_eq!(c.iter().fold(0, |all, (bits, _)| all | bits), Flags::all().bits(), "every flag has its C name");
+}
