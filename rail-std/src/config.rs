@@ -51,7 +51,7 @@
 use crate::fsutil::write_atomic;
 use crate::model_file::{self, ModelFileError};
 use rail_core::{ConfigError, ConfigField, OodModel, Rail, RailConfig, StandardShields};
-use serde::de::{DeserializeSeed, IntoDeserializer, MapAccess, Visitor};
+use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -338,7 +338,11 @@ impl<'de, A: MapAccess<'de>> MapAccess<'de> for Rest<'_, A> {
                 "beams" => self.keys.beams = Some(self.map.next_value()?),
                 "ood" => self.keys.ood = Some(self.map.next_value()?),
                 "shields" => self.keys.shields = Some(self.map.next_value()?),
-                _ => return seed.deserialize(key.into_deserializer()).map(Some),
+                _ => {
+                    return seed.deserialize(key.into_deserializer()).map(Some).map_err(|e: A::Error| {
+                        de::Error::custom(format!("{e}, or one of the file's `version`, `beams`, `ood`, `shields`"))
+                    })
+                }
             }
         }
         Ok(None)

@@ -190,7 +190,9 @@ fn malformed_files_say_where() {
     assert_eq!(e.key(), Some("bandit.seed"), "{e}");
     // Missing file.
     let e = err("ema_betta = 0.5\n");
-    assert!(e.to_string().contains("rail.toml:1") && e.to_string().contains("ema_betta"), "{e}");
+    let s = e.to_string();
+    assert!(s.contains("rail.toml:1") && s.contains("ema_betta") && s.contains("`ema_beta`"), "{s}");
+    assert!(s.contains("`shields`"), "the file's own keys are offered too: {s}");
     let e = err("[weights]\nlidar = 0.5\n");
     assert!(e.to_string().contains("rail.toml:2") && e.to_string().contains("lidar"), "{e}");
     let e = config::load("/nonexistent/rail.toml").unwrap_err();
