@@ -106,7 +106,7 @@ fn config_errors_name_the_field() {
         (|c| c.weights = [0.5, 0.5, 0.5], F::Weights, K::NotOnSimplex, -1),
         (|c| c.bandit.horizon = 0, F::BanditHorizon, K::OutOfRange, -1),
         (|c| c.bandit.arms[4].gain = 2.0, F::BanditArmsGain, K::OutOfRange, 4),
-        (|c| c.ood.whitening[3][3] = 0.0, F::OodWhitening, K::NotPositive, -1),
+        (|c| c.ood.whitening[3][3] = 0.0, F::OodWhitening, K::NotPositive, 3),
         (|c| c.ood.range_tolerance = 0.9, F::OodRangeTolerance, K::OutOfRange, -1),
         (|c| c.shields.speed_cap.k_p = f32::NAN, F::ShieldsSpeedCapKP, K::NotPositive, -1),
     ];

@@ -232,3 +232,34 @@ fn a_failed_save_keeps_the_existing_file() {
     assert!(e.to_string().contains("rail.toml/x.toml"), "{e}");
     assert_eq!(std::fs::read(&p).unwrap(), before);
 }
+
+/// Dotted paths of every leaf of a JSON value (array elements are leaves).
+fn leaves(v: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
+    match v.as_object() {
+        Some(map) => {
+            for (k, v) in map {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                leaves(v, &key, out);
+            }
+        }
+        None => out.push(prefix.to_string()),
+    }
+}
+
+#[test]
+fn the_file_is_rail_cores_serde_form_plus_the_files_own_keys() {
+    // Every key of the default file is a field of rail-core's types (or one of the
+    // file's four), and every field of rail-core's form is in the file: a field added
+    // to rail-core appears in the file with no edit here.
+    let text = ConfigFile::default().to_toml().unwrap();
+    let file: toml::Table = toml::from_str(&text).unwrap();
+    let mut in_file = Vec::new();
+    leaves(&serde_json::to_value(&file).unwrap(), "", &mut in_file);
+    let mut want = Vec::new();
+    leaves(&serde_json::to_value(RailConfig::<72>::default()).unwrap(), "", &mut want);
+    leaves(&serde_json::json!({ "shields": StandardShields::default() }), "", &mut want);
+    want.extend(["version", "beams", "ood.isotropic.mean", "ood.isotropic.std"].map(String::from));
+    in_file.sort();
+    want.sort();
+    assert_eq!(in_file, want);
+}

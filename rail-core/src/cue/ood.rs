@@ -741,9 +741,9 @@ fn check_parts<const N: usize>(
     for (i, row) in whitening.iter().enumerate() {
         for (j, w) in row.iter().enumerate().take(i + 1) {
             if !w.is_finite() {
-                return Err(ConfigError::new(ConfigField::OodWhitening, ConfigErrorKind::NonFinite));
+                return Err(ConfigError::at(ConfigField::OodWhitening, i, ConfigErrorKind::NonFinite));
             } else if j == i && *w <= 0.0 {
-                return Err(ConfigError::new(ConfigField::OodWhitening, ConfigErrorKind::NotPositive));
+                return Err(ConfigError::at(ConfigField::OodWhitening, i, ConfigErrorKind::NotPositive));
             }
         }
     }

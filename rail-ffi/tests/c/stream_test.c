@@ -95,7 +95,7 @@ static void check_errors(void) {
     CHECK(rail_config_default(&cfg) == RAIL_OK);
     cfg.ood.whitening[7][7] = 0.0f;
     CHECK(rail_init(&ctrl, &cfg, &err) == RAIL_ERR_INVALID_CONFIG);
-    CHECK(err.field == RAIL_CONFIG_FIELD_OOD_WHITENING);
+    CHECK(err.field == RAIL_CONFIG_FIELD_OOD_WHITENING && err.index == 7);
 
     CHECK(rail_config_default(&cfg) == RAIL_OK);
     cfg.bandit.arms[4].shield = 7;
