@@ -104,11 +104,7 @@ impl<A: OffPolicy> RailTrainer<A> {
                 format!("the run asks for `{}`, this trainer is `{}`", cfg.algo, A::NAME).into(),
             ));
         }
-        let norm = if cfg.obs_norm {
-            Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?)
-        } else {
-            None
-        };
+        let norm = if cfg.obs_norm { Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?) } else { None };
         let algo_cfg = settings::overlay(&A::base_config(&cfg.learner_context(norm)), &cfg.algo_settings, A::NAME)
             .map_err(|e| LoopError::Algo(e.into()))?;
         let mut agent = A::build(algo_cfg).map_err(LoopError::Algo)?;
@@ -263,11 +259,11 @@ impl<A: OffPolicy> RailTrainer<A> {
             shield_active: au.alpha > 0.0,
             safety_event: tick.safety_event(),
             attack_active: tick.burst,
-            input_flagged: au.flags.0
-                & (rail_core::Flags::CURV_INPUT_FAULT.0
-                    | rail_core::Flags::TTC_INPUT_FAULT.0
-                    | rail_core::Flags::OOD_INPUT_FAULT.0
-                    | rail_core::Flags::ACTION_NON_FINITE.0)
+            input_flagged: au.flags.bits()
+                & (rail_core::Flags::CURV_INPUT_FAULT.bits()
+                    | rail_core::Flags::TTC_INPUT_FAULT.bits()
+                    | rail_core::Flags::OOD_INPUT_FAULT.bits()
+                    | rail_core::Flags::ACTION_NON_FINITE.bits())
                 != 0,
             truncated: tick.outcome.truncated,
         };
