@@ -513,6 +513,26 @@ mod tests {
     }
 
     #[test]
+    fn ood_params_round_trip_through_the_model() {
+        use crate::cue::OodParams;
+        let m = OodModel::<8>::isotropic(0.5, 0.2).unwrap().with_range_tolerance(0.01).unwrap();
+        let mut p =
+            OodParams { mean: [0.0; 8], whitening: [[9.0; 8]; 8], mu_m: 0.0, delta_m: 0.0, range_tolerance: 0.0 };
+        m.write_params(&mut p);
+        assert_eq!(p.mean, *m.mean());
+        assert_eq!((p.whitening[3][3], p.whitening[3][4]), (m.whitening_at(3, 3), 0.0));
+        assert_eq!((p.mu_m, p.delta_m, p.range_tolerance), (m.mu_m(), m.delta_m(), 0.01));
+        let mut back = OodModel::<8>::placeholder();
+        back.load_params(&p).unwrap();
+        assert_eq!(back, m);
+        p.range_tolerance = 0.9;
+        assert_eq!(back.load_params(&p).unwrap_err().field, "ood.range_tolerance");
+        p.whitening[5][5] = 0.0;
+        let e = back.load_params(&p).unwrap_err();
+        assert_eq!((e.field, e.index), ("ood.whitening", Some(5)));
+    }
+
+    #[test]
     fn the_field_table_is_one_to_one() {
         for (i, f) in ConfigField::ALL.iter().enumerate() {
             assert_eq!(*f as i32, i as i32 + 1, "codes are dense, from 1");

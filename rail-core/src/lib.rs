@@ -73,7 +73,7 @@ pub use audit::{AuditRecord, Flags};
 pub use authority::AuthorityMap;
 pub use bandit::{Arm, BanditConfig};
 pub use config::{ConfigError, ConfigErrorKind, ConfigField, RailConfig};
-pub use cue::{Cue, CueReading, CurvatureCue, OodModel, TtcCue};
+pub use cue::{Cue, CueReading, CurvatureCue, OodModel, OodParams, TtcCue};
 pub use inputs::{CueInputs, StepInput, Threat};
 pub use irs::{noisy_or, Irs};
 pub use rail::{FeedbackReport, Proposal, Rail, StaleProposal, StepOutput};

@@ -448,9 +448,11 @@ typedef struct RailTtcCue {
 } RailTtcCue;
 
 /*
- Clean-LiDAR model of the OOD cue.
+ An OOD model's parameters in row form, as calibration produces them and a C caller
+ fills them in: what [`OodModel::load_params`] reads and [`OodModel::write_params`]
+ writes (the model itself stores the factor in its own layout).
  */
-typedef struct RailOodModel {
+typedef struct RailOodParams {
     /*
      Clean-scan mean.
      */
@@ -472,7 +474,12 @@ typedef struct RailOodModel {
      Tolerance around `[0, 1]` for a range reading, in `[0, 0.5]`.
      */
     float range_tolerance;
-} RailOodModel;
+} RailOodParams;
+
+/*
+ rail-core's OOD model parameters, row form, for the C ABI's beam count.
+ */
+typedef struct RailOodParams RailOodModel;
 
 /*
  One arm: a shield of the library and the gain it acts with.
@@ -498,7 +505,7 @@ typedef struct RailArm {
  value, so only for `K = 9`), unknown keys are errors, and `arms` and `theta0` must
  have exactly `K` entries.
  */
-typedef struct BanditConfig_RAIL_ARMS {
+typedef struct RailBanditConfig9 {
     /*
      The arms.
      */
@@ -543,12 +550,12 @@ typedef struct BanditConfig_RAIL_ARMS {
      Seed of the sampling generator.
      */
     uint64_t seed;
-} BanditConfig_RAIL_ARMS;
+} RailBanditConfig9;
 
 /*
  rail-core's bandit configuration for the C ABI's arm count.
  */
-typedef struct BanditConfig_RAIL_ARMS RailBanditConfig;
+typedef struct RailBanditConfig9 RailBanditConfig;
 
 /*
  Steering guard (curvature cue): pulls the steering command toward the feed-forward
@@ -634,7 +641,7 @@ typedef struct RailConfig {
     /*
      OOD cue.
      */
-    struct RailOodModel ood;
+    RailOodModel ood;
     /*
      Bandit.
      */

@@ -49,7 +49,9 @@ use rail_core::{
     Action, BanditConfig, BrakeBias, ConfigError, Cue, CueInputs, Rail, RailConfig as CoreConfig, StandardShields,
     StepInput, Threat,
 };
-pub use rail_core::{Arm, AuthorityMap, ConfigErrorKind, ConfigField, CurvatureCue, SpeedCap, SteeringGuard, TtcCue};
+pub use rail_core::{
+    Arm, AuthorityMap, ConfigErrorKind, ConfigField, CurvatureCue, OodParams, SpeedCap, SteeringGuard, TtcCue,
+};
 
 /// LiDAR beams of the C ABI's controller.
 pub const RAIL_BEAMS: usize = 72;
@@ -320,22 +322,8 @@ pub struct RailFeedback {
     pub failures: u16,
 }
 
-/// Clean-LiDAR model of the OOD cue.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RailOodModel {
-    /// Clean-scan mean.
-    pub mean: [f32; RAIL_BEAMS],
-    /// Lower-triangular whitening factor `W = L^-1`, row by row (`whitening[i][j]` for
-    /// `j <= i`; entries above the diagonal are ignored).
-    pub whitening: [[f32; RAIL_BEAMS]; RAIL_BEAMS],
-    /// Centre of the Mahalanobis distance.
-    pub mu_m: f32,
-    /// Scale of the Mahalanobis distance (`> 0`).
-    pub delta_m: f32,
-    /// Tolerance around `[0, 1]` for a range reading, in `[0, 0.5]`.
-    pub range_tolerance: f32,
-}
+/// rail-core's OOD model parameters, row form, for the C ABI's beam count.
+pub type RailOodModel = OodParams<RAIL_BEAMS>;
 
 /// rail-core's bandit configuration for the C ABI's arm count.
 pub type RailBanditConfig = BanditConfig<RAIL_ARMS>;
@@ -378,19 +366,10 @@ pub struct RailConfig {
 }
 
 impl RailConfig {
-    /// The C form of a rail-core configuration and shield set. The OOD model is written
-    /// row by row, which is the only part whose C form differs from rail-core's.
+    /// The C form of a rail-core configuration and shield set (the OOD model in its row
+    /// form, written in place).
     fn fill_from_core(&mut self, c: &CoreConfig<RAIL_BEAMS, RAIL_ARMS>, s: &StandardShields) {
-        let o = &c.ood;
-        self.ood.mean = *o.mean();
-        for (i, row) in self.ood.whitening.iter_mut().enumerate() {
-            for (j, w) in row.iter_mut().enumerate() {
-                *w = o.whitening_at(i, j);
-            }
-        }
-        self.ood.mu_m = o.mu_m();
-        self.ood.delta_m = o.delta_m();
-        self.ood.range_tolerance = o.range_tolerance();
+        c.ood.write_params(&mut self.ood);
         let CoreConfig { weights, authority, ema_beta, alpha_rate, curvature, ttc, ood: _, bandit } = c;
         (self.weights, self.authority, self.ema_beta, self.alpha_rate) = (*weights, *authority, *ema_beta, *alpha_rate);
         (self.curvature, self.ttc, self.bandit) = (*curvature, *ttc, *bandit);
@@ -410,9 +389,7 @@ impl RailConfig {
     /// the OOD model is loaded from the C struct where it lies (no copy of the 20.7 KB
     /// factor on the stack), and the shields' parameters are checked.
     fn apply(&self, c: &mut CoreConfig<RAIL_BEAMS, RAIL_ARMS>, s: &mut StandardShields) -> Result<(), ConfigError> {
-        let o = &self.ood;
-        c.ood.load(&o.mean, &o.whitening, o.mu_m, o.delta_m)?;
-        c.ood.set_range_tolerance(o.range_tolerance)?;
+        c.ood.load_params(&self.ood)?;
         let Self { weights, authority, ema_beta, alpha_rate, curvature, ttc, ood: _, bandit, shields } = *self;
         (c.weights, c.authority, c.ema_beta, c.alpha_rate) = (weights, authority, ema_beta, alpha_rate);
         (c.curvature, c.ttc, c.bandit) = (curvature, ttc, bandit);

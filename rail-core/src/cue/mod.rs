@@ -10,7 +10,7 @@ pub mod ood;
 pub mod ttc;
 
 pub use curvature::CurvatureCue;
-pub use ood::OodModel;
+pub use ood::{OodModel, OodParams};
 pub use ttc::TtcCue;
 
 /// Index of a cue in the cue vector `c_t = [r_curv, r_ttc, r_ood]`.

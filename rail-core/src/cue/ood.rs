@@ -724,6 +724,48 @@ impl<const N: usize> OodModel<N> {
     }
 }
 
+/// An OOD model's parameters in row form, as calibration produces them and a C caller
+/// fills them in: what [`OodModel::load_params`] reads and [`OodModel::write_params`]
+/// writes (the model itself stores the factor in its own layout).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct OodParams<const N: usize = 72> {
+    /// Clean-scan mean.
+    pub mean: [f32; N],
+    /// Lower-triangular whitening factor `W = L^-1`, row by row (`whitening[i][j]` for
+    /// `j <= i`; entries above the diagonal are ignored).
+    pub whitening: [[f32; N]; N],
+    /// Centre of the Mahalanobis distance.
+    pub mu_m: f32,
+    /// Scale of the Mahalanobis distance (`> 0`).
+    pub delta_m: f32,
+    /// Tolerance around `[0, 1]` for a range reading, in `[0, 0.5]`.
+    pub range_tolerance: f32,
+}
+
+impl<const N: usize> OodModel<N> {
+    /// [`OodModel::load`] and [`OodModel::set_range_tolerance`] from borrowed parameters
+    /// (read where they lie, never copied on the stack). On error the model may hold the
+    /// new factor with the old tolerance if only the tolerance was bad.
+    pub fn load_params(&mut self, p: &OodParams<N>) -> Result<(), ConfigError> {
+        self.load(&p.mean, &p.whitening, p.mu_m, p.delta_m)?;
+        self.set_range_tolerance(p.range_tolerance)
+    }
+
+    /// Write this model's parameters, row form, into `p` in place.
+    pub fn write_params(&self, p: &mut OodParams<N>) {
+        p.mean = self.mean;
+        for (i, row) in p.whitening.iter_mut().enumerate() {
+            for (j, w) in row.iter_mut().enumerate() {
+                *w = self.whitening_at(i, j);
+            }
+        }
+        p.mu_m = self.mu_m;
+        p.delta_m = self.delta_m;
+        p.range_tolerance = self.range_tolerance;
+    }
+}
+
 /// The checks of [`OodModel::new`] on borrowed parts (entries above the diagonal are
 /// not looked at: they are set to zero).
 fn check_parts<const N: usize>(
