@@ -1,40 +1,38 @@
-//! A small seeded PRNG (xoshiro256** seeded through SplitMix64).
+//! The project's seeded generator family on the std side: ChaCha8 (`rand_chacha`).
 //!
-//! Hand-written rather than taken from `rand` so the stream is fixed by this crate, not by
-//! a dependency's version: a scene seed must give the same map and traffic forever.
+//! Scenes, traffic, attacks (here), training (rail-train) and synthetic data (rail-std)
+//! all draw from ChaCha8 keyed by `seed_from_u64(seed)`, with a ChaCha stream id per
+//! independent use, so adding a draw in one place does not shift another. ChaCha8 is a
+//! fixed, specified algorithm whose output `rand_chacha` keeps value-stable, so a scene
+//! seed gives the same map and traffic across dependency versions; its position is
+//! cheap to save. rail-core keeps its own PCG32: it must run allocation-free in a few
+//! instructions per draw on a microcontroller.
 
-/// Deterministic pseudo-random generator.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Rng {
-    s: [u64; 4],
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+pub use rand_chacha::ChaCha8Rng as Generator;
+
+/// The generator for `seed` on stream `stream`: the one construction every crate uses.
+pub fn generator(seed: u64, stream: u64) -> Generator {
+    let mut g = Generator::seed_from_u64(seed);
+    g.set_stream(stream);
+    g
 }
 
-fn splitmix(x: &mut u64) -> u64 {
-    *x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *x;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+/// The simulator's generator: [`Generator`] with the draws the simulator needs.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Rng {
+    g: Generator,
 }
 
 impl Rng {
     /// A generator for `seed`; `stream` separates independent uses of one seed
     /// (map, traffic, objects) so adding a draw to one does not shift the others.
     pub fn new(seed: u64, stream: u64) -> Self {
-        let mut x = seed ^ stream.wrapping_mul(0xD6E8_FEB8_6659_FD93);
-        Self { s: [splitmix(&mut x), splitmix(&mut x), splitmix(&mut x), splitmix(&mut x)] }
+        Self { g: generator(seed, stream) }
     }
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        let r = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        r
+        self.g.next_u64()
     }
     /// Uniform in [0, 1).
     pub fn unit(&mut self) -> f64 {
@@ -63,5 +61,46 @@ impl Rng {
             u -= w;
         }
         weights.iter().rposition(|w| *w > 0.0).unwrap_or(0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_and_stream_same_draws_other_stream_other_draws() {
+        let draw = |seed, stream| {
+            let mut r = Rng::new(seed, stream);
+            [r.next_u64(), r.next_u64(), r.next_u64()]
+        };
+        assert_eq!(draw(7, 1), draw(7, 1));
+        assert_ne!(draw(7, 1), draw(7, 2));
+        assert_ne!(draw(7, 1), draw(8, 1));
+    }
+
+    #[test]
+    fn stream_zero_is_the_plain_seeded_chacha8() {
+        let mut a = generator(42, 0);
+        let mut b = Generator::seed_from_u64(42);
+        for _ in 0..100 {
+            assert_eq!(a.next_u64(), b.next_u64());
+        }
+    }
+
+    #[test]
+    fn draws_stay_in_their_ranges() {
+        let mut r = Rng::new(3, 9);
+        let mut seen = [0u32; 5];
+        for _ in 0..10_000 {
+            let u = r.unit();
+            assert!((0.0..1.0).contains(&u));
+            let x = r.uniform(-2.0, 3.0);
+            assert!((-2.0..3.0).contains(&x));
+            seen[r.below(5)] += 1;
+        }
+        // 2,000 expected per bin; a broken `below` (e.g. always 0) fails this.
+        assert!(seen.iter().all(|&n| (1_700..2_300).contains(&n)), "{seen:?}");
+        assert_eq!(r.weighted(&[0.0, 1.0, 0.0]), 1);
     }
 }

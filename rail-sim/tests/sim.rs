@@ -118,9 +118,12 @@ fn mobil_changes_lane_only_when_the_new_follower_is_safe() {
     env.reset(3, &mut obs);
     let l0 = route_lane(&env, 1, 0);
     let l1 = route_lane(&env, 1, 1);
-    // A is stuck behind a standing (dormant) car in lane 0; lane 1 is free ahead.
+    // A is stuck 25 m behind a standing (dormant) car in lane 0; lane 1 is free ahead.
+    // Both stand on block 1, whatever its drawn length, so the incentive does not depend
+    // on the scene's geometry.
+    assert!(env.map().lane(l0).length() > 50.0, "block 1 is long enough for the setup");
     let a = vehicle(&env, l0, 20.0, 5.0, 8.33, false);
-    let wall = vehicle(&env, route_lane(&env, 2, 0), 5.0, 0.0, 8.33, true);
+    let wall = vehicle(&env, l0, 45.0, 0.0, 8.33, true);
     let fast_follower = vehicle(&env, l1, 12.0, 12.0, 12.0, false);
     env.set_traffic(vec![a, wall, fast_follower]);
     let m = *env.traffic_model();

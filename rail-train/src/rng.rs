@@ -1,6 +1,7 @@
-//! The project's seeded random number generator and its saveable state.
+//! Training's seeded generator and its saveable state.
 //!
-//! Every random draw in training (initial weights, exploration and reparameterisation
+//! The generator is the project's one std-side family, [`rail_sim::rng::Generator`]
+//! (ChaCha8), built the one way [`rail_sim::rng::generator`] builds it. Every random draw in training (initial weights, exploration and reparameterisation
 //! noise, replay sampling, environment resets) comes from a [`TrainRng`] built from a
 //! seed, so the same seed gives the same run, and its exact position can be written into
 //! a checkpoint so a resumed run draws the same numbers it would have drawn.
@@ -9,20 +10,19 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// The RNG used everywhere in rail-train: ChaCha8, portable and cheap to snapshot.
-pub type TrainRng = ChaCha8Rng;
+/// The RNG used everywhere in rail-train: the project's ChaCha8, portable and cheap to
+/// snapshot.
+pub type TrainRng = rail_sim::rng::Generator;
 
-/// A fresh generator for `seed`.
+/// A fresh generator for `seed` (stream 0).
 pub fn rng_from_seed(seed: u64) -> TrainRng {
-    ChaCha8Rng::seed_from_u64(seed)
+    rail_sim::rng::generator(seed, 0)
 }
 
 /// A derived generator for a named purpose, so that adding draws in one place does not
 /// shift the numbers drawn in another (e.g. network init vs. replay sampling).
 pub fn rng_for(seed: u64, stream: u64) -> TrainRng {
-    let mut r = ChaCha8Rng::seed_from_u64(seed);
-    r.set_stream(stream);
-    r
+    rail_sim::rng::generator(seed, stream)
 }
 
 /// The exact position of a [`TrainRng`]: key, stream and word position.
