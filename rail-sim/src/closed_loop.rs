@@ -23,9 +23,11 @@
 //! A safety layer is built once per run (a training run, an evaluation setting, a row
 //! of the attack matrix) and kept across its episodes: RAIL's bandit is an online shield
 //! selector and keeps learning over the whole run. [`ClosedLoop::begin_episode`] calls
-//! [`SafetyLayer::begin_episode`] at every episode start; RAIL's controller resets
-//! nothing there (its smoothed risk and pending feedback carry a few ticks across the
-//! boundary). Every caller of the loop gets this one policy.
+//! [`SafetyLayer::begin_episode`] at every episode start, which for RAIL's controller is
+//! [`Rail::begin_episode`]: the episode's transients (smoothed IRS, authority, takeover
+//! latch) are cleared and the decisions still waiting for feedback are dropped unscored
+//! (their horizon reaches into an episode that has ended); the bandit's parameters,
+//! temperature and generator are kept. Every caller of the loop gets this one policy.
 
 use crate::attack::{AttackModel, InjectionPoint};
 use crate::driving::{DrivingEnv, StepInfo};
@@ -119,6 +121,10 @@ impl<const K: usize, S: ShieldSet, const D: usize> SafetyLayer for Rail<LIDAR_BE
 
     fn feedback(&mut self, takeover: bool) {
         Rail::feedback(self, takeover);
+    }
+
+    fn begin_episode(&mut self) {
+        Rail::begin_episode(self);
     }
 }
 

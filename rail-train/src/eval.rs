@@ -1,14 +1,15 @@
 //! Evaluation of a trained RAIL agent on held-out test scenes, nominal and under attack.
 //!
 //! Every setting starts from the same trained controller (a copy of its state at the end
-//! of training, bandit included) and runs the *deterministic* actor (`tanh(mean)`) with
+//! of training, bandit included; it goes on learning over the setting's episodes, each
+//! begun with [`rail_core::Rail::begin_episode`]) and runs the *deterministic* actor (`tanh(mean)`) with
 //! RAIL's safety layer on, on the first `scenes` scenes of rail-sim's test split (seeds
 //! from 1000, never seen in training). With [`EvalConfig::human`] the simulated human
 //! supervises as in training: that is what DRA measures, and TSR/TR then describe the
 //! supervised system (the takeover rate in each block says how much the human drove).
 //! With [`EvalConfig::agent_alone`] the nominal setting is run once more with no human,
-//! as `agent-alone`. Settings are independent, so they run in parallel (one thread each, up to the rayon
-//! pool's size).
+//! as `agent-alone`. Settings are independent, so they run in parallel (one thread each,
+//! up to the rayon pool's size).
 
 use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
 use crate::nn::gemm::Par;

@@ -115,12 +115,11 @@ pub fn run_matrix(
                 *env = lp.env;
             }
             Driver::ExpertRailHuman => {
-                let fresh = || rail_core::Rail::new(rail_core::RailConfig::default()).map_err(MatrixError::Rail);
-                let mut lp: ClosedLoop<rail_core::Rail, _> = ClosedLoop::new(env.clone(), fresh()?, human, attack);
-                for seed in seeds.clone() {
-                    lp.layer = fresh()?;
-                    rows(run_episode(&mut lp, seed, &mut expert));
-                }
+                // One controller per row, its bandit learning over the row's episodes.
+                let rail: rail_core::Rail =
+                    rail_core::Rail::new(rail_core::RailConfig::default()).map_err(MatrixError::Rail)?;
+                let mut lp = ClosedLoop::new(env.clone(), rail, human, attack);
+                seeds.clone().for_each(|seed| rows(run_episode(&mut lp, seed, &mut expert)));
                 *env = lp.env;
             }
         }

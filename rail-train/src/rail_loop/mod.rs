@@ -10,10 +10,10 @@
 //! risk-prioritized replay after `learning_starts` (SAC by default, any
 //! [`crate::algo::OffPolicy`] learner through [`RailTrainer`]'s type parameter).
 //!
-//! The controller is not reset between episodes: its bandit keeps learning over the
-//! whole run, which is the point of an online shield selector. (Its IRS EMA and pending
-//! feedback therefore carry a few ticks across an episode boundary; rail-core has no
-//! per-episode reset that would keep the bandit.)
+//! One controller serves the whole run and every episode begins with
+//! [`rail_core::Rail::begin_episode`] (the closed loop's one episode-start policy): the
+//! bandit keeps learning over the whole run, which is the point of an online shield
+//! selector, while the IRS EMA, the authority and the pending feedback start afresh.
 //!
 //! Every input the controller saw is appended to a [`RailLog`], so a checkpoint can
 //! rebuild the controller's exact state (bandit parameters, temperature, generator,

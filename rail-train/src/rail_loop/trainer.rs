@@ -104,11 +104,7 @@ impl<A: OffPolicy> RailTrainer<A> {
                 format!("the run asks for `{}`, this trainer is `{}`", cfg.algo, A::NAME).into(),
             ));
         }
-        let norm = if cfg.obs_norm {
-            Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?)
-        } else {
-            None
-        };
+        let norm = if cfg.obs_norm { Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?) } else { None };
         let algo_cfg = settings::overlay(&A::base_config(&cfg.learner_context(norm)), &cfg.algo_settings, A::NAME)
             .map_err(|e| LoopError::Algo(e.into()))?;
         let mut agent = A::build(algo_cfg).map_err(LoopError::Algo)?;
