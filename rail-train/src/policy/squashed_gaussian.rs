@@ -75,9 +75,9 @@ pub fn act_from<R: Rng + ?Sized>(out: &[f32], deterministic: bool, rng: &mut R, 
     }
 }
 
-/// A frozen squashed-Gaussian actor on raw observations (e.g. [`crate::algo::Sac::policy`]:
-/// the trained actor with its observation standardisation folded in), for evaluation
-/// and export.
+/// A frozen squashed-Gaussian actor on raw observations (e.g. of
+/// [`crate::algo::Sac::policy_net`]: the trained actor with its observation
+/// standardisation folded in), for evaluation and export.
 #[derive(Clone, Debug)]
 pub struct SquashedGaussian {
     net: Mlp,

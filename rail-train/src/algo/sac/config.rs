@@ -1,0 +1,145 @@
+//! [`SacConfig`]: SAC's hyperparameters, validated once, and [`SacError`].
+
+use crate::policy::ObsNorm;
+use serde::{Deserialize, Serialize};
+
+/// Hyperparameters of [`super::Sac`]; validated once by [`super::Sac::new`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacConfig {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Action length (actions live in `[-1, 1]^act_dim`).
+    pub act_dim: usize,
+    /// Hidden layer widths of the actor and of each critic.
+    pub hidden: Vec<usize>,
+    /// Actor learning rate.
+    pub actor_lr: f32,
+    /// Critic learning rate.
+    pub critic_lr: f32,
+    /// Learning rate of the log-entropy coefficient.
+    pub alpha_lr: f32,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Polyak coefficient of the target critics.
+    pub tau: f32,
+    /// Initial entropy coefficient (SB3: 1.0 with `ent_coef="auto"`).
+    pub init_alpha: f32,
+    /// Tune the entropy coefficient toward `target_entropy` (otherwise it stays fixed).
+    pub auto_alpha: bool,
+    /// Target entropy; `None` means `-act_dim` (SB3's default).
+    pub target_entropy: Option<f32>,
+    /// Update the target critics every this many gradient steps.
+    pub target_update_interval: u64,
+    /// Compute threads: 1 runs on the calling thread, 2 runs the twin critics side by
+    /// side and splits the actor's products.
+    pub threads: usize,
+    /// Seed of network initialisation and of the update noise.
+    pub seed: u64,
+    /// Standardise observations with fixed statistics before the networks (see the
+    /// module docs); `None` feeds them raw.
+    #[serde(default)]
+    pub obs_norm: Option<ObsNorm>,
+}
+
+impl Default for SacConfig {
+    /// Stable-Baselines3's SAC defaults (rl-zoo's Pendulum learning rate 1e-3), for a
+    /// 3-dimensional observation and 1-dimensional action.
+    fn default() -> Self {
+        Self {
+            obs_dim: 3,
+            act_dim: 1,
+            hidden: vec![256, 256],
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            alpha_lr: 1e-3,
+            gamma: 0.99,
+            tau: 0.005,
+            init_alpha: 1.0,
+            auto_alpha: true,
+            target_entropy: None,
+            target_update_interval: 1,
+            threads: 1,
+            seed: 0,
+            obs_norm: None,
+        }
+    }
+}
+
+/// Why a [`SacConfig`] was refused, or a checkpoint could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SacError {
+    /// A hyperparameter is out of its valid range.
+    #[error("invalid SAC config: {field} = {value} ({why})")]
+    Config {
+        /// The offending field.
+        field: &'static str,
+        /// Its value, printed.
+        value: String,
+        /// What is required of it.
+        why: &'static str,
+    },
+    /// The compute thread pool could not be started.
+    #[error("cannot start the SAC thread pool: {0}")]
+    ThreadPool(String),
+    /// A checkpoint could not be read or written.
+    #[error("checkpoint {path}: {why}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        why: String,
+    },
+}
+
+impl SacConfig {
+    /// Check every field once; the update loop then trusts them.
+    pub fn validate(&self) -> Result<(), SacError> {
+        fn bad(field: &'static str, value: impl core::fmt::Display, why: &'static str) -> Result<(), SacError> {
+            Err(SacError::Config { field, value: value.to_string(), why })
+        }
+        if self.obs_dim == 0 {
+            return bad("obs_dim", self.obs_dim, "must be positive");
+        }
+        if self.act_dim == 0 {
+            return bad("act_dim", self.act_dim, "must be positive");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden", format!("{:?}", self.hidden), "needs at least one layer, all widths positive");
+        }
+        for (f, v) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr), ("alpha_lr", self.alpha_lr)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(f, v, "must be finite and positive");
+            }
+        }
+        if !(self.gamma.is_finite() && (0.0..=1.0).contains(&self.gamma)) {
+            return bad("gamma", self.gamma, "must be in [0, 1]");
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", self.tau, "must be in (0, 1]");
+        }
+        if !(self.init_alpha.is_finite() && self.init_alpha > 0.0) {
+            return bad("init_alpha", self.init_alpha, "must be finite and positive");
+        }
+        if let Some(t) = self.target_entropy {
+            if !t.is_finite() {
+                return bad("target_entropy", t, "must be finite");
+            }
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval", 0, "must be at least 1");
+        }
+        if let Some(n) = &self.obs_norm {
+            if let Err(why) = n.check(self.obs_dim) {
+                return bad("obs_norm", why, "needs obs_dim columns, shift finite, scale finite and > 0");
+            }
+        }
+        if !(1..=64).contains(&self.threads) {
+            return bad("threads", self.threads, "must be in 1..=64");
+        }
+        Ok(())
+    }
+
+    pub(super) fn target_entropy(&self) -> f32 {
+        self.target_entropy.unwrap_or(-(self.act_dim as f32))
+    }
+}

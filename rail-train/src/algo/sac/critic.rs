@@ -1,0 +1,119 @@
+//! One critic of SAC's twin pair with its target network, optimiser and buffers.
+
+use crate::nn::gemm::Par;
+use crate::nn::{Adam, Mlp, Tape};
+
+/// One critic with its target, optimiser and buffers, so the twin critics can run on two
+/// threads without sharing anything mutable.
+#[derive(Clone, Debug)]
+pub(crate) struct CriticSlot {
+    pub(crate) net: Mlp,
+    pub(crate) target: Mlp,
+    pub(crate) opt: Adam,
+    pub(crate) tape: Tape,
+    pub(crate) target_tape: Tape,
+    pub(crate) grads: Mlp,
+    pub(crate) q: Vec<f32>,
+    pub(crate) qt: Vec<f32>,
+    pub(crate) dq: Vec<f32>,
+    pub(crate) da: Vec<f32>,
+    pub(crate) sel: Vec<usize>,
+    pub(crate) sub_in: Vec<f32>,
+    pub(crate) sub_tape: Tape,
+    pub(crate) sub_da: Vec<f32>,
+}
+
+impl CriticSlot {
+    pub(crate) fn new(net: Mlp, lr: f32) -> Self {
+        Self {
+            target: net.clone(),
+            opt: Adam::new(&net, lr),
+            tape: Tape::default(),
+            target_tape: Tape::default(),
+            grads: net.zeros_like(),
+            q: Vec::new(),
+            qt: Vec::new(),
+            dq: Vec::new(),
+            da: Vec::new(),
+            sel: Vec::new(),
+            sub_in: Vec::new(),
+            sub_tape: Tape::default(),
+            sub_da: Vec::new(),
+            net,
+        }
+    }
+
+    pub(crate) fn target_q(&mut self, input: &[f32], rows: usize, par: Par) {
+        let q = self.target.forward(input, rows, &mut self.target_tape, par);
+        self.qt.clear();
+        self.qt.extend_from_slice(q);
+    }
+
+    /// Forward on `(s, a)`, gradient of the weighted TD loss, one Adam step. Leaves
+    /// `Q - y` in `self.q`.
+    pub(crate) fn td_step(&mut self, input: &[f32], rows: usize, y: &[f32], w: &[f32], par: Par) -> f32 {
+        let q = self.net.forward(input, rows, &mut self.tape, par);
+        self.dq.resize(rows, 0.0);
+        self.q.resize(rows, 0.0);
+        let inv_b = 1.0 / rows as f32;
+        let mut loss = 0.0f64;
+        for ((((&q, &y), &w), dq), td) in q.iter().zip(y).zip(w).zip(self.dq.iter_mut()).zip(self.q.iter_mut()) {
+            let d = q - y;
+            *td = d;
+            *dq = w * d * inv_b;
+            loss += (w * d * d) as f64;
+        }
+        self.net.backward(input, rows, &mut self.tape, &self.dq, Some(&mut self.grads), None, par);
+        self.opt.step(&mut self.net, &self.grads);
+        (0.5 * loss / rows as f64) as f32
+    }
+
+    pub(crate) fn pi_q(&mut self, input: &[f32], rows: usize, par: Par) {
+        let q = self.net.forward(input, rows, &mut self.tape, par);
+        self.q.clear();
+        self.q.extend_from_slice(q);
+    }
+
+    /// `dL/da` (action columns only) through this critic for the rows `sel` where it is
+    /// the smaller of the two, each with `dL/dQ = dq`; the other rows get 0. Back-
+    /// propagating only the selected rows halves the cost of this pass over both critics.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn pi_grad(
+        &mut self,
+        input: &[f32],
+        rows: usize,
+        sel: &[usize],
+        dq: f32,
+        obs_dim: usize,
+        act_dim: usize,
+        par: Par,
+    ) {
+        self.da.clear();
+        self.da.resize(rows * act_dim, 0.0);
+        let n = sel.len();
+        if n == 0 {
+            return;
+        }
+        let cd = obs_dim + act_dim;
+        self.sub_in.resize(n * cd, 0.0);
+        for (k, &i) in sel.iter().enumerate() {
+            self.sub_in[k * cd..(k + 1) * cd].copy_from_slice(&input[i * cd..(i + 1) * cd]);
+        }
+        self.tape.gather_rows(&self.net, sel, &mut self.sub_tape);
+        self.dq.clear();
+        self.dq.resize(n, dq);
+        self.sub_da.resize(n * act_dim, 0.0);
+        self.net.backward(
+            &self.sub_in,
+            n,
+            &mut self.sub_tape,
+            &self.dq,
+            None,
+            Some((&mut self.sub_da, obs_dim..cd)),
+            par,
+        );
+        for (k, &i) in sel.iter().enumerate() {
+            self.da[i * act_dim..(i + 1) * act_dim].copy_from_slice(&self.sub_da[k * act_dim..(k + 1) * act_dim]);
+        }
+    }
+}
