@@ -69,11 +69,12 @@ pub struct DemoArgs {
 impl DemoArgs {
     /// The training config of the demo.
     pub fn loop_config(&self) -> LoopConfig {
-        let mut human = rail_sim::human::HumanConfig::default();
-        human.min_takeover_steps = self.human_min_takeover;
-        if let Some(v) = self.human_deviation {
-            human.deviation_threshold = v;
-        }
+        let base = rail_sim::human::HumanConfig::default();
+        let human = rail_sim::human::HumanConfig {
+            min_takeover_steps: self.human_min_takeover,
+            deviation_threshold: self.human_deviation.unwrap_or(base.deviation_threshold),
+            ..base
+        };
         LoopConfig {
             human,
             seed: self.seed,
