@@ -403,6 +403,10 @@ impl<const N: usize> RailConfig<N, 9> {
 impl<const N: usize, const K: usize> RailConfig<N, K> {
     /// Check every field. `shields` is the number of shields the arms may index and
     /// `ring` the capacity of the controller's pending-decision ring.
+    // Never inlined: inlined into `Rail::reconfigure`'s in-place edit, the larger checks
+    // made the compiler keep copies of the whole configuration, model included, on the
+    // stack (over 40 KB on the Cortex-M4F, where in-place construction must stay small).
+    #[inline(never)]
     pub fn validate(&self, shields: usize, ring: usize) -> Result<(), ConfigError> {
         use ConfigErrorKind::*;
         use ConfigField as F;
