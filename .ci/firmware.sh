@@ -14,8 +14,9 @@
 #
 # Exit status non-zero on any mismatch or failure. Idempotent; a warm run takes well
 # under a minute. FIRMWARE_ENFORCE_BUDGET=1 also fails when the worst M4F step exceeds
-# 15,000 instructions; FIRMWARE_SKIP_HEADER=1 skips the header test (when the caller
-# runs `cargo test -p rail-ffi` anyway).
+# 15,000 instructions or the in-place construction needs more than 8 KB of stack;
+# FIRMWARE_SKIP_HEADER=1 skips the header test (when the caller runs `cargo test -p
+# rail-ffi` anyway).
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -24,6 +25,9 @@ TARGET_DIR=${CARGO_TARGET_DIR:-$ROOT/target}
 OUT=$TARGET_DIR/firmware-ci
 mkdir -p "$OUT"
 BUDGET=15000
+# Stack for building the controller in place (Rail::default_in + reconfigure). A copy of
+# the ~21 KB model on the stack, which the in-place path exists to avoid, exceeds it.
+STACK_BUDGET=8192
 LEN_EXPECTED=480
 
 say() { printf '\n== %s\n' "$*"; }
@@ -125,5 +129,13 @@ if [ "$worst" -le "$BUDGET" ]; then
 else
     echo "worst Cortex-M4F step: $worst instructions, OVER the $BUDGET budget"
     [ "${FIRMWARE_ENFORCE_BUDGET:-0}" != 1 ] || die "instruction budget exceeded"
+fi
+stack=$(sed -n 's/.*stack high-water [0-9]*: construction \([0-9]*\),.*/\1/p' "$OUT/m4f.txt")
+[ -n "$stack" ] || die "no construction stack figure in the Cortex-M4F output"
+if [ "$stack" -le "$STACK_BUDGET" ]; then
+    echo "Cortex-M4F construction stack: $stack B, within the $STACK_BUDGET B budget"
+else
+    echo "Cortex-M4F construction stack: $stack B, OVER the $STACK_BUDGET B budget"
+    [ "${FIRMWARE_ENFORCE_BUDGET:-0}" != 1 ] || die "construction stack budget exceeded"
 fi
 say "firmware checks passed"
