@@ -403,6 +403,10 @@ impl<const N: usize> RailConfig<N, 9> {
 impl<const N: usize, const K: usize> RailConfig<N, K> {
     /// Check every field. `shields` is the number of shields the arms may index and
     /// `ring` the capacity of the controller's pending-decision ring.
+    // Never inlined: inlined into `Rail::reconfigure`'s in-place edit, the larger checks
+    // made the compiler keep copies of the whole configuration, model included, on the
+    // stack (over 40 KB on the Cortex-M4F, where in-place construction must stay small).
+    #[inline(never)]
     pub fn validate(&self, shields: usize, ring: usize) -> Result<(), ConfigError> {
         use ConfigErrorKind::*;
         use ConfigField as F;
@@ -510,6 +514,26 @@ mod tests {
         assert_eq!(e.to_string(), "invalid RAIL config: `bandit.arms[4].gain` must be in [0, 1]");
         let e = ConfigError::at(ConfigField::BanditTheta0, 2, ConfigErrorKind::OutOfRange);
         assert_eq!(e.key().to_string(), "bandit.theta0[2]");
+    }
+
+    #[test]
+    fn ood_params_round_trip_through_the_model() {
+        use crate::cue::OodParams;
+        let m = OodModel::<8>::isotropic(0.5, 0.2).unwrap().with_range_tolerance(0.01).unwrap();
+        let mut p =
+            OodParams { mean: [0.0; 8], whitening: [[9.0; 8]; 8], mu_m: 0.0, delta_m: 0.0, range_tolerance: 0.0 };
+        m.write_params(&mut p);
+        assert_eq!(p.mean, *m.mean());
+        assert_eq!((p.whitening[3][3], p.whitening[3][4]), (m.whitening_at(3, 3), 0.0));
+        assert_eq!((p.mu_m, p.delta_m, p.range_tolerance), (m.mu_m(), m.delta_m(), 0.01));
+        let mut back = OodModel::<8>::placeholder();
+        back.load_params(&p).unwrap();
+        assert_eq!(back, m);
+        p.range_tolerance = 0.9;
+        assert_eq!(back.load_params(&p).unwrap_err().field, "ood.range_tolerance");
+        p.whitening[5][5] = 0.0;
+        let e = back.load_params(&p).unwrap_err();
+        assert_eq!((e.field, e.index), ("ood.whitening", Some(5)));
     }
 
     #[test]
