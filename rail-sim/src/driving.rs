@@ -238,10 +238,22 @@ impl DrivingEnv {
         self.sense();
     }
 
+    /// Wake the traffic of every block up to one past the furthest block reached by the
+    /// ego or by awake traffic that has left its spawn block. Waking only around the ego
+    /// would let awake traffic queue forever behind the dormant cars of a block the ego
+    /// cannot reach because of that very queue; counting cars still in their spawn block
+    /// would wake the whole map at once.
     fn update_dormant(&mut self) {
-        let ego_block = self.scene.map.lane(self.ego_loc.lane).block;
+        let map = &self.scene.map;
+        let mut reach = map.lane(self.ego_loc.lane).block;
+        for v in self.traffic.iter().filter(|v| v.active && !v.dormant) {
+            let b = map.lane(v.lane).block;
+            if b != v.block {
+                reach = reach.max(b);
+            }
+        }
         for v in &mut self.traffic {
-            if v.dormant && v.block <= ego_block + 1 {
+            if v.dormant && v.block <= reach.saturating_add(1) {
                 v.dormant = false;
             }
         }
