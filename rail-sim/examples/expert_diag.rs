@@ -47,6 +47,32 @@ fn describe(env: &DrivingEnv, what: &str) {
             t.dormant
         );
     }
+    for (k, o) in env.objects().iter().enumerate() {
+        let rel = ego.pose.to_local(o.pose.pos);
+        if rel.norm() < 35.0 {
+            let (so, lo) = map.lane(o.lane).geom.frenet(o.pose.pos);
+            println!(
+                "    object {k} {:?}: rel ({:+.1}, {:+.1}) lane {} s {so:.1} l {lo:+.2} half {:?}; ego heading err {:+.3}",
+                o.kind,
+                rel.x,
+                rel.y,
+                o.lane,
+                o.obb.half,
+                rail_sim::math::wrap(ego.pose.heading - lane.geom.heading(loc.s))
+            );
+        }
+    }
+    let e = rail_sim::expert::Expert::default();
+    let cruise = e.cruise;
+    let (target, here) = e.target_lane(env, cruise);
+    println!(
+        "    expert: target lane {target} score here {here:.1}; lanes of the road: {:?}",
+        map.roads[lane.road as usize]
+            .lanes
+            .iter()
+            .map(|&l| (l, e.lane_prospect(env, l, cruise), e.gap_ok(env, l)))
+            .collect::<Vec<_>>()
+    );
     // Follow the chain of leaders from the ego to whoever heads the queue.
     let index = env.lane_index();
     let mut who = index
@@ -113,7 +139,16 @@ fn main() {
             }
             if out.done() {
                 let i = out.info;
-                describe(&env, if i.crash() { "crash" } else if i.success { "success" } else { "end" });
+                describe(
+                    &env,
+                    if i.crash() {
+                        "crash"
+                    } else if i.success {
+                        "success"
+                    } else {
+                        "end"
+                    },
+                );
                 break;
             }
         }

@@ -241,6 +241,19 @@ impl LaneIndex {
         exclude: Occ,
         max_dist: f64,
         with_overlaps: bool,
+        next: impl FnMut(LaneId) -> Option<LaneId>,
+    ) -> Option<Neighbour> {
+        self.leader_where(map, lane, s, max_dist, |o| o.who != exclude && (with_overlaps || !o.overlap), next)
+    }
+
+    /// The first occupant ahead of `s` that `accept` admits, searched as [`Self::leader`].
+    pub fn leader_where(
+        &self,
+        map: &Map,
+        lane: LaneId,
+        s: f64,
+        max_dist: f64,
+        accept: impl Fn(&Occupant) -> bool,
         mut next: impl FnMut(LaneId) -> Option<LaneId>,
     ) -> Option<Neighbour> {
         let mut lane = lane;
@@ -248,7 +261,7 @@ impl LaneIndex {
         let mut first = true;
         loop {
             for o in self.lane(lane) {
-                if o.who != exclude && (!first || o.s > s) && (with_overlaps || !o.overlap) {
+                if (!first || o.s > s) && accept(o) {
                     return Some(Neighbour { dist: base + o.s - o.half_len, speed: o.speed, who: Some(o.who) });
                 }
             }
@@ -387,8 +400,18 @@ impl TrafficModel {
     /// IDM acceleration of vehicle `i` given the index.
     fn accel(&self, map: &Map, veh: &[TrafficVehicle], index: &LaneIndex, i: usize) -> f64 {
         let v = &veh[i];
+        let me = Occ::Traffic(i as u16);
+        let dir = v.pose.dir();
+        // A vehicle mid lane change is indexed on both lanes, and on lanes of different
+        // curvature the projected positions disagree: two vehicles could each find the
+        // other ahead and wait for each other forever. Only a vehicle whose centre is
+        // really ahead along our heading counts as our leader.
+        let ahead = |o: &Occupant| match o.who {
+            Occ::Traffic(j) if o.who != me => (veh[j as usize].pose.pos - v.pose.pos).dot(dir) > 0.0,
+            w => w != me,
+        };
         let mut hop = 0;
-        let leader = index.leader(map, v.lane, v.s, Occ::Traffic(i as u16), LOOKAHEAD, |l| {
+        let leader = index.leader_where(map, v.lane, v.s, LOOKAHEAD, ahead, |l| {
             hop += 1;
             if hop == 1 && l == v.lane {
                 v.next
