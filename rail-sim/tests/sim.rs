@@ -57,10 +57,13 @@ fn idm_follower_stops_behind_a_stopped_leader_without_touching() {
     let mut env = DrivingEnv::new(SimConfig { lanes: 1, ..straight_cfg(6) }).unwrap();
     let mut obs = vec![0.0; OBS_DIM];
     env.reset(1, &mut obs);
-    // The leader stands in block 3 (still dormant: the ego waits in block 0), the
+    // The leader stands in block 3 (kept dormant), the
     // follower starts in block 1 at traffic speed.
     let follower = vehicle(&env, route_lane(&env, 1, 0), 5.0, 8.33, 8.33, false);
-    let leader = vehicle(&env, route_lane(&env, 3, 0), 10.0, 0.0, 8.33, true);
+    let mut leader = vehicle(&env, route_lane(&env, 3, 0), 10.0, 0.0, 8.33, true);
+    // Awake traffic entering block 2 wakes block 3; a block number no one reaches keeps
+    // the leader dormant, a standing car.
+    leader.block = 99;
     env.set_traffic(vec![follower, leader]);
     let mut min_gap = f64::INFINITY;
     for _ in 0..900 {
