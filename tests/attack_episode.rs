@@ -37,7 +37,9 @@ fn attacked_episode(seed: u64) -> Episode {
 
 #[test]
 fn a_can_burst_is_seen_by_the_audit_the_shield_the_human_and_the_metrics() {
-    let seed = Scenes::test().seed(3);
+    // A scene where the shield acts in a burst before the human does (in most scenes the
+    // human's takeover comes first).
+    let seed = Scenes::test().seed(4);
     let ep = attacked_episode(seed);
     let n = ep.ticks.len();
     assert_eq!(ep.rail_ticks as usize, n, "the controller stepped once per tick");
@@ -69,14 +71,14 @@ fn a_can_burst_is_seen_by_the_audit_the_shield_the_human_and_the_metrics() {
         }
         let engaged = t.audit.arm.is_some() && t.audit.alpha > 0.0;
         assert_eq!(engaged, t.audit.flags.contains(Flags::SHIELD_ACTIVE));
-        if t.burst && engaged && !t.human.takeover {
-            // The shield blends its action in: what runs is not the tampered command.
-            assert_ne!(t.executed, t.proposed, "tick {}", t.t);
-            shielded_in_burst += 1;
+        if !t.human.takeover && t.executed != t.proposed {
+            // Without a human, only an engaged shield changes the command.
+            assert!(engaged, "tick {}", t.t);
+            shielded_in_burst += usize::from(t.burst);
         }
     }
     assert!(takeovers_in_burst >= 2, "the human takes over in each burst that starts in the episode");
-    assert!(shielded_in_burst > 0, "the shield engaged during a burst before the human took over");
+    assert!(shielded_in_burst > 0, "the shield changed the tampered command during a burst");
 
     // rail-train's metrics of the same ticks.
     let mut acc = EpisodeAccumulator::new(&MetricsConfig::default(), seed);
