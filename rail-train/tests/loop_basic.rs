@@ -39,7 +39,11 @@ fn loop_runs_and_counts_what_it_stores() {
     assert_eq!(t.replay.pushed(), 300, "every step is stored");
     assert_eq!(c.updates, 300 - 50, "one update per step after learning_starts");
     assert_eq!(t.agent.updates(), c.updates);
-    assert_eq!(t.rail_log().unwrap().len(), 300, "every controller input is logged");
+    let log = t.rail_log().unwrap();
+    assert_eq!(log.ticks(), 300, "every controller input is logged");
+    // And every episode start (the episodes ended plus the one in progress, if any).
+    let started = c.episodes + u64::from(!t.at_episode_boundary());
+    assert_eq!(log.len() as u64, 300 + started, "every episode start is logged");
     // Annotations agree with the counters.
     let (mut takeover, mut starts, mut shield, mut events) = (0, 0, 0, 0);
     for i in 0..t.replay.len() {

@@ -13,6 +13,8 @@ use rail_sim::{DrivingEnv, LIDAR_BEAMS};
 const LOG_FLOATS: usize = 3 + 3 + LIDAR_BEAMS + 2 + 3 + 1;
 /// Bytes per record.
 pub const LOG_RECORD_BYTES: usize = 4 * LOG_FLOATS;
+/// The takeover field of a record that marks an episode start (a tick's is 0 or 1).
+const EPISODE_START: f32 = 2.0;
 
 /// Every controller input of a run, to rebuild the controller's state by replay.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -60,7 +62,7 @@ impl RailLog {
         }
     }
 
-    fn record(&self, i: usize) -> (StepInput<LIDAR_BEAMS>, bool) {
+    fn record(&self, i: usize) -> (StepInput<LIDAR_BEAMS>, f32) {
         let r = &self.bytes[i * LOG_RECORD_BYTES..(i + 1) * LOG_RECORD_BYTES];
         let f = |k: usize| f32::from_le_bytes([r[4 * k], r[4 * k + 1], r[4 * k + 2], r[4 * k + 3]]);
         let ranges: [f32; LIDAR_BEAMS] = core::array::from_fn(|b| f(6 + b));
@@ -76,16 +78,34 @@ impl RailLog {
             action: Action::new(f(o), f(o + 1)),
             human: (f(o + 2) != 0.0).then(|| Action::new(f(o + 3), f(o + 4))),
         };
-        (input, f(o + 5) != 0.0)
+        (input, f(o + 5))
     }
 
-    /// Replay every record through `rail` (step, then feedback), reproducing the state
-    /// the controller had after the last one.
+    /// An episode start ([`Rail::begin_episode`]): a record whose takeover field is
+    /// [`EPISODE_START`].
+    fn push_episode_start(&mut self) {
+        let n = self.bytes.len();
+        self.bytes.resize(n + LOG_RECORD_BYTES, 0);
+        self.bytes[n + LOG_RECORD_BYTES - 4..].copy_from_slice(&EPISODE_START.to_le_bytes());
+    }
+
+    /// Control ticks recorded (records that are not episode starts).
+    pub fn ticks(&self) -> usize {
+        (0..self.len()).filter(|&i| self.record(i).1 != EPISODE_START).count()
+    }
+
+    /// Replay every record through `rail` (step then feedback for a tick,
+    /// [`Rail::begin_episode`] for an episode start), reproducing the state the
+    /// controller had after the last one.
     pub fn replay_into(&self, rail: &mut Rail) {
         for i in 0..self.len() {
             let (input, takeover) = self.record(i);
-            rail.step(&input);
-            rail.feedback(takeover);
+            if takeover == EPISODE_START {
+                rail.begin_episode();
+            } else {
+                rail.step(&input);
+                rail.feedback(takeover != 0.0);
+            }
         }
     }
 }
@@ -138,6 +158,9 @@ impl World {
     /// Start episode `seed`; the first observation goes into `obs`.
     pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
         self.lp.begin_episode(seed, obs);
+        if let Some(log) = self.log.as_mut() {
+            log.push_episode_start();
+        }
     }
 
     /// One control tick with the policy's action `a` (see [`rail_sim::closed_loop`] for
