@@ -7,7 +7,7 @@
 //!   eval.json            the EvalReport of `rail eval` / `rail demo`
 //!   checkpoints/
 //!     latest             name of the newest complete checkpoint (e.g. `step-00005012`)
-//!     step-00005012/     sac.safetensors  replay.safetensors  rail_log.bin  loop.json
+//!     step-00005012/     sac.safetensors  replay.safetensors  rail_state.json  loop.json
 //! ```
 //!
 //! A checkpoint is written into `step-N.tmp/` (every file through
@@ -18,15 +18,20 @@
 //!
 //! Checkpoints are taken at episode boundaries (the simulator's mid-episode state is not
 //! saved), so resuming continues exactly where the saved run was: same networks, Adam
-//! moments, replay contents and priorities, RNG positions, counters, and a controller
-//! rebuilt bit for bit by replaying its input log. Progress lines written after the
+//! moments, replay contents and priorities, RNG positions, counters, and the
+//! controller's whole state (`rail_state.json`, rail-core's `RailState` with every float
+//! bit for bit), put back with `Rail::restore_state`. Progress lines written after the
 //! checkpoint are dropped on resume, since the resumed run writes them again.
 
 use crate::algo::Sac;
 use crate::buffer::Replay;
-use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailLog, RailTrainer};
+use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailTrainer};
+use rail_core::state::RailState;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// The checkpoint file holding the controller's state.
+pub const RAIL_STATE_FILE: &str = "rail_state.json";
 
 /// A run-directory operation that failed: what, on which path, and why.
 #[derive(Debug, thiserror::Error)]
@@ -171,8 +176,9 @@ impl RunDir {
         std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
         t.agent.save(&tmp.join("sac.safetensors")).map_err(|e| ferr(&tmp, e))?;
         t.replay.save(&tmp.join("replay.safetensors")).map_err(|e| ferr(&tmp, e))?;
-        let log = t.rail_log().map(RailLog::as_bytes).unwrap_or(&[]);
-        write_atomic(&tmp.join("rail_log.bin"), log)?;
+        let rs = tmp.join(RAIL_STATE_FILE);
+        let js = serde_json::to_string_pretty(t.world.rail().state()).map_err(|e| ferr(&rs, e))?;
+        write_atomic(&rs, js.as_bytes())?;
         let js = serde_json::to_string_pretty(&state).map_err(|e| ferr(&tmp, e))?;
         write_atomic(&tmp.join("loop.json"), js.as_bytes())?;
         if dir.exists() {
@@ -207,11 +213,24 @@ impl RunDir {
         Sac::load(&dir.join("sac.safetensors")).map_err(|e| ferr(dir, e))
     }
 
-    /// Load the controller input log of checkpoint `dir`.
-    pub fn load_rail_log(dir: &Path) -> Result<RailLog, RunDirError> {
-        let p = dir.join("rail_log.bin");
-        let b = std::fs::read(&p).map_err(|e| ferr(&p, format!("read: {e}")))?;
-        Ok(RailLog::from_bytes(b))
+    /// Load the controller state of checkpoint `dir` (for `Rail::restore_state`). A
+    /// checkpoint without one (written before the controller's state was saved) cannot
+    /// be resumed or evaluated: a fresh controller would silently forget what its bandit
+    /// learnt.
+    pub fn load_rail_state(dir: &Path) -> Result<RailState, RunDirError> {
+        let p = dir.join(RAIL_STATE_FILE);
+        let s = match std::fs::read_to_string(&p) {
+            Ok(s) => s,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(ferr(
+                    &p,
+                    "missing: the checkpoint has no saved controller state (a checkpoint from before \
+                     it was saved?); it cannot be resumed or evaluated, train a new run",
+                ))
+            }
+            Err(e) => return Err(ferr(&p, format!("read: {e}"))),
+        };
+        serde_json::from_str(&s).map_err(|e| ferr(&p, format!("parse: {e}")))
     }
 
     /// Load the loop state of checkpoint `dir`.
@@ -226,9 +245,9 @@ impl RunDir {
     pub fn resume(&self, cfg: LoopConfig, dir: &Path) -> Result<RailTrainer, RunDirError> {
         let sac = Self::load_sac(dir)?;
         let replay = Replay::load(&dir.join("replay.safetensors")).map_err(|e| ferr(dir, e))?;
-        let log = Self::load_rail_log(dir)?;
+        let rail = Self::load_rail_state(dir)?;
         let state = Self::load_state(dir)?;
         self.truncate_progress(state.counters.env_steps)?;
-        Ok(RailTrainer::restore(cfg, sac, replay, log, &state)?)
+        Ok(RailTrainer::restore(cfg, sac, replay, rail, &state)?)
     }
 }

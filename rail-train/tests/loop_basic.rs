@@ -39,11 +39,7 @@ fn loop_runs_and_counts_what_it_stores() {
     assert_eq!(t.replay.pushed(), 300, "every step is stored");
     assert_eq!(c.updates, 300 - 50, "one update per step after learning_starts");
     assert_eq!(t.agent.updates(), c.updates);
-    let log = t.rail_log().unwrap();
-    assert_eq!(log.ticks(), 300, "every controller input is logged");
-    // And every episode start (the episodes ended plus the one in progress, if any).
-    let started = c.episodes + u64::from(!t.at_episode_boundary());
-    assert_eq!(log.len() as u64, 300 + started, "every episode start is logged");
+    assert_eq!(t.world.rail().state().tick(), 300, "the controller stepped once per tick");
     // Annotations agree with the counters.
     let (mut takeover, mut starts, mut shield, mut events) = (0, 0, 0, 0);
     for i in 0..t.replay.len() {
@@ -72,7 +68,7 @@ fn same_seed_same_run() {
     b.run_until(120, |_| true, |_, _| {}).unwrap();
     assert_eq!(a.counters(), b.counters());
     assert_eq!(a.agent.actor(), b.agent.actor());
-    assert_eq!(a.rail_log(), b.rail_log());
+    assert_eq!(format!("{:?}", a.world.rail().state()), format!("{:?}", b.world.rail().state()));
 }
 
 #[test]
@@ -125,6 +121,7 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     assert_eq!(dir.latest_checkpoint().unwrap(), Some(ck.clone()));
     let saved_actor = first.agent.actor().clone();
     let saved_theta = first.world.rail().state().bandit().theta();
+    let saved_rail = format!("{:?}", first.world.rail().state());
     drop(first);
 
     let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
@@ -132,13 +129,47 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     assert_eq!(resumed.agent.actor(), &saved_actor, "weights come back");
     assert_eq!(resumed.world.rail().state().bandit().theta(), saved_theta, "bandit comes back");
     assert_eq!(resumed.world.rail().state().tick() as u64, boundary);
+    assert_eq!(format!("{:?}", resumed.world.rail().state()), saved_rail, "the whole controller state comes back");
     resumed.run_until(total, |_| true, |_, _| {}).unwrap();
 
     assert_eq!(resumed.counters(), full.counters());
     assert_eq!(resumed.agent.actor(), full.agent.actor(), "resumed learning equals uninterrupted learning");
     assert_eq!(resumed.agent.config(), full.agent.config());
     assert_eq!(resumed.world.rail().state().bandit().theta(), full.world.rail().state().bandit().theta());
-    assert_eq!(resumed.rail_log(), full.rail_log());
+    assert_eq!(format!("{:?}", resumed.world.rail().state()), format!("{:?}", full.world.rail().state()));
+    let _ = std::fs::remove_dir_all(dir.path());
+}
+
+/// A checkpoint without the controller's state (as written before it was saved) is
+/// refused by resume and by evaluation, naming the missing file, rather than going on
+/// with a fresh controller; a state that does not fit the run's controller is refused
+/// with the field at fault.
+#[test]
+fn a_checkpoint_without_a_valid_controller_state_is_refused() {
+    let cfg = tiny(80);
+    let dir = RunDir::create(tmpdir("no-rail-state")).unwrap();
+    dir.write_config(&cfg).unwrap();
+    let mut t = RailTrainer::new(cfg.clone()).unwrap();
+    t.run_until(80, |t| !t.at_episode_boundary() || t.counters().episodes == 0, |_, _| {}).unwrap();
+    assert!(t.at_episode_boundary());
+    let ck = dir.save_checkpoint(&t).unwrap();
+    let file = ck.join(rail_train::run_dir::RAIL_STATE_FILE);
+    let saved = std::fs::read_to_string(&file).unwrap();
+    assert!(dir.resume(cfg.clone(), &ck).is_ok(), "the complete checkpoint resumes");
+
+    std::fs::remove_file(&file).unwrap();
+    let e = dir.resume(cfg.clone(), &ck).unwrap_err().to_string();
+    assert!(e.contains("rail_state.json") && e.contains("missing"), "{e}");
+    let ecfg = rail_train::eval::EvalConfig { scenes: 1, attacks: vec!["none".into()], ..Default::default() };
+    let e = rail_train::cli::eval::eval_in(&dir, &ecfg, true).unwrap_err().to_string();
+    assert!(e.contains("rail_state.json") && e.contains("missing"), "{e}");
+
+    // Authority above 1: no controller is ever in that state.
+    let mut v: serde_json::Value = serde_json::from_str(&saved).unwrap();
+    v["alpha"] = serde_json::json!(1.5);
+    std::fs::write(&file, v.to_string()).unwrap();
+    let e = dir.resume(cfg, &ck).unwrap_err().to_string();
+    assert!(e.contains("saved controller state") && e.contains("alpha"), "{e}");
     let _ = std::fs::remove_dir_all(dir.path());
 }
 

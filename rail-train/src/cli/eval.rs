@@ -64,11 +64,11 @@ pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalRepor
     let ck = dir.latest_checkpoint()?.ok_or_else(|| format!("{}: no checkpoint to evaluate", dir.path().display()))?;
     let sac = RunDir::load_sac(&ck)?;
     let state = RunDir::load_state(&ck)?;
-    let mut log = RunDir::load_rail_log(&ck)?;
-    log.truncate(state.rail_ticks as usize);
+    let saved = RunDir::load_rail_state(&ck)?;
     let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
-    log.replay_into(&mut rail);
+    let rs = ck.join(crate::run_dir::RAIL_STATE_FILE);
+    rail.restore_state(saved).map_err(|e| format!("{}: {e}", rs.display()))?;
     let n = ecfg.scenes * (ecfg.attacks.len() as u64 + u64::from(ecfg.agent_alone && ecfg.human));
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(n) };
     bar.set_style(

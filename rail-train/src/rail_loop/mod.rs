@@ -15,11 +15,10 @@
 //! bandit keeps learning over the whole run, which is the point of an online shield
 //! selector, while the IRS EMA, the authority and the pending feedback start afresh.
 //!
-//! Every input the controller saw is appended to a [`RailLog`], so a checkpoint can
-//! rebuild the controller's exact state (bandit parameters, temperature, generator,
-//! EMA, pending ring) by replaying it: rail-core's state is deliberately not
-//! serialisable, and replaying ~300 bytes per tick through `step` is cheap next to the
-//! training it resumes.
+//! A checkpoint keeps the controller's whole state ([`rail_core::state::RailState`]:
+//! bandit parameters, temperature, generator, tick, EMA, authority, pending ring) as
+//! data, and a resumed run or an evaluation puts it back with
+//! [`rail_core::Rail::restore_state`] into a controller built from the run's config.
 
 use crate::algo::settings::Overrides;
 use crate::algo::LearnerContext;
@@ -38,7 +37,7 @@ mod world;
 pub use attacks::{make_attack, parse_attack};
 pub use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
 pub use trainer::{LoopState, RailTrainer, TrainProgress};
-pub use world::{build_world, RailLog, Tick, World, LOG_RECORD_BYTES};
+pub use world::{build_world, Tick, World};
 
 /// Errors of building or running the loop: what, and why.
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +58,9 @@ pub enum LoopError {
     /// rail-core refused its config.
     #[error("rail-core config: {0:?}")]
     Core(rail_core::ConfigError),
+    /// The controller refused a saved state (it does not fit the run's config).
+    #[error("saved controller state: {0}")]
+    RailState(rail_core::state::StateError),
     /// The simulated human refused its config.
     #[error("simulated human: {0}")]
     Human(String),

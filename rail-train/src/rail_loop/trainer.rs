@@ -7,7 +7,7 @@
 //! ([`LoopConfig::bc_weight`]) is attached as an auxiliary actor loss, by the run, so a
 //! resumed learner gets it again.
 
-use super::world::{build_world, RailLog, Tick, World};
+use super::world::{build_world, Tick, World};
 use super::{
     calibrated_rail_config, observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK,
     STREAM_POLICY, STREAM_REPLAY,
@@ -17,6 +17,7 @@ use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
 use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
+use rail_core::state::RailState;
 use rail_core::{Action, Rail};
 use rail_sim::OBS_DIM;
 use rand::Rng;
@@ -44,7 +45,8 @@ pub struct TrainProgress {
     pub learner: std::collections::BTreeMap<String, f32>,
 }
 
-/// The loop's own resumable state (everything except networks, replay and controller).
+/// The loop's own resumable state (everything except networks, replay and controller,
+/// whose [`RailState`] a checkpoint keeps beside it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LoopState {
     /// Counters.
@@ -53,8 +55,6 @@ pub struct LoopState {
     pub policy_rng: RngState,
     /// Replay-sampling RNG.
     pub replay_rng: RngState,
-    /// Ticks in the controller's log.
-    pub rail_ticks: u64,
 }
 
 /// The RAIL trainer: a [`World`] plus an off-policy learner `A`, replay and the dual
@@ -96,9 +96,8 @@ impl<A: OffPolicy> RailTrainer<A> {
         cfg.validate()?;
         let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
-        let mut world =
+        let world =
             build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
-        world.log = Some(RailLog::default());
         if cfg.algo != A::NAME {
             return Err(LoopError::Algo(
                 format!("the run asks for `{}`, this trainer is `{}`", cfg.algo, A::NAME).into(),
@@ -130,20 +129,18 @@ impl<A: OffPolicy> RailTrainer<A> {
         })
     }
 
-    /// Rebuild a trainer from saved parts: the controller is replayed from `log`; the
-    /// run's auxiliary actor losses are attached to `agent` again.
+    /// Rebuild a trainer from saved parts: the controller built for `cfg` takes back
+    /// `rail` ([`Rail::restore_state`], which refuses a state this configuration could
+    /// not produce); the run's auxiliary actor losses are attached to `agent` again.
     pub fn restore(
         cfg: LoopConfig,
         agent: A,
         replay: Replay,
-        log: RailLog,
+        rail: RailState,
         state: &LoopState,
     ) -> Result<Self, LoopError> {
         let mut t = Self::build(cfg)?;
-        let mut log = log;
-        log.truncate(state.rail_ticks as usize);
-        log.replay_into(t.world.rail_mut());
-        t.world.log = Some(log);
+        t.world.rail_mut().restore_state(rail).map_err(LoopError::RailState)?;
         let mut agent = agent;
         attach_run_losses(&t.cfg, &mut agent)?;
         t.agent = agent;
@@ -171,18 +168,12 @@ impl<A: OffPolicy> RailTrainer<A> {
             counters: self.counters,
             policy_rng: RngState::of(&self.policy_rng),
             replay_rng: RngState::of(&self.replay_rng),
-            rail_ticks: self.world.log.as_ref().map_or(0, |l| l.len() as u64),
         }
     }
 
     /// No episode is in progress (a checkpoint taken now resumes exactly).
     pub fn at_episode_boundary(&self) -> bool {
         self.need_reset
-    }
-
-    /// The controller's input log.
-    pub fn rail_log(&self) -> Option<&RailLog> {
-        self.world.log.as_ref()
     }
 
     /// One environment step (and its SAC updates). Returns the progress report when an
