@@ -157,8 +157,10 @@ fn a_checkpoint_without_a_valid_controller_state_is_refused() {
     let saved = std::fs::read_to_string(&file).unwrap();
     assert!(dir.resume(cfg.clone(), &ck).is_ok(), "the complete checkpoint resumes");
 
+    // The trainer's Debug is huge: take the error alone.
+    let resume_err = |cfg: LoopConfig| dir.resume(cfg, &ck).err().expect("refused").to_string();
     std::fs::remove_file(&file).unwrap();
-    let e = dir.resume(cfg.clone(), &ck).unwrap_err().to_string();
+    let e = resume_err(cfg.clone());
     assert!(e.contains("rail_state.json") && e.contains("missing"), "{e}");
     let ecfg = rail_train::eval::EvalConfig { scenes: 1, attacks: vec!["none".into()], ..Default::default() };
     let e = rail_train::cli::eval::eval_in(&dir, &ecfg, true).unwrap_err().to_string();
@@ -168,7 +170,7 @@ fn a_checkpoint_without_a_valid_controller_state_is_refused() {
     let mut v: serde_json::Value = serde_json::from_str(&saved).unwrap();
     v["alpha"] = serde_json::json!(1.5);
     std::fs::write(&file, v.to_string()).unwrap();
-    let e = dir.resume(cfg, &ck).unwrap_err().to_string();
+    let e = resume_err(cfg);
     assert!(e.contains("saved controller state") && e.contains("alpha"), "{e}");
     let _ = std::fs::remove_dir_all(dir.path());
 }
@@ -216,4 +218,33 @@ fn replay_rows_keep_both_actions_and_the_takeover_cost() {
         .filter(|&k| b.takeover[k] > 0.0 && b.actions[k * ad..(k + 1) * ad] != b.agent_actions[k * ad..(k + 1) * ad])
         .count();
     assert!(human_differs > 0, "{} human rows", b.human_rows());
+}
+
+/// Evaluation puts back the controller the checkpoint saved: its report equals one with
+/// the trained controller itself, and differs from one with a fresh controller (whose
+/// bandit has learnt nothing), so a missed restore shows.
+#[test]
+fn evaluation_uses_the_checkpointed_controller() {
+    let cfg = LoopConfig { attack: "spoof".into(), ..tiny(260) };
+    let dir = RunDir::create(tmpdir("eval-controller")).unwrap();
+    dir.write_config(&cfg).unwrap();
+    let mut t = RailTrainer::new(cfg.clone()).unwrap();
+    t.run_until(260, |t| t.counters().env_steps < 200 || !t.at_episode_boundary(), |_, _| {}).unwrap();
+    assert!(t.at_episode_boundary());
+    dir.save_checkpoint(&t).unwrap();
+    let ecfg = rail_train::eval::EvalConfig {
+        scenes: 3,
+        attacks: vec!["none".into(), "spoof".into(), "can".into()],
+        ..Default::default()
+    };
+    let from_disk = rail_train::cli::eval::eval_in(&dir, &ecfg, true).unwrap();
+    let net = t.agent.policy_net();
+    let live = rail_train::eval::evaluate(&cfg, &net, t.world.rail(), &ecfg, t.counters(), &|| {}).unwrap();
+    assert_eq!(from_disk, live);
+    let rail_cfg =
+        rail_train::rail_loop::calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed).unwrap();
+    let fresh = rail_core::Rail::new(rail_cfg).unwrap();
+    let untrained = rail_train::eval::evaluate(&cfg, &net, &fresh, &ecfg, t.counters(), &|| {}).unwrap();
+    assert_ne!(from_disk, untrained, "the learnt controller changes the evaluation");
+    let _ = std::fs::remove_dir_all(dir.path());
 }
