@@ -86,7 +86,7 @@ fn a_can_burst_is_seen_by_the_audit_the_shield_the_human_and_the_metrics() {
     let stats = acc.finish();
     assert_eq!((stats.steps as usize, stats.burst_ticks, stats.takeover_ticks), (n, burst_ticks, takeover_ticks));
     assert!(stats.attacked() && stats.disengaged());
-    let report = SettingReport::from_episodes("can", &[stats.clone()]);
+    let report = SettingReport::from_episodes("can", &[stats]);
     assert_eq!(report.dra, Some(1.0), "the attacked episode was disengaged");
     assert_eq!(report.takeover_rate, f64::from(takeover_ticks) / n as f64);
     assert_eq!(report.asr, Some(if stats.attack_succeeded { 1.0 } else { 0.0 }));

@@ -294,7 +294,9 @@ fn profile(out: &mut Out, rail: &Rail, overhead: u32, ipc: u32) {
         core::hint::black_box(cfg.curvature.evaluate(c.kappa_plan, c.yaw_rate, c.speed));
     });
     let p_ttc = measure(&mut || {
-        core::hint::black_box(cfg.ttc.evaluate(core::hint::black_box(Some(&rail_core::Threat { gap: 5.0, closing_speed: 8.0 }))));
+        core::hint::black_box(
+            cfg.ttc.evaluate(core::hint::black_box(Some(&rail_core::Threat { gap: 5.0, closing_speed: 8.0 }))),
+        );
     });
     let mut bandit = *rail.state().bandit();
     let ctx = core::hint::black_box([0.2f32, 0.5, 0.9]);
@@ -339,7 +341,8 @@ fn profile(out: &mut Out, rail: &Rail, overhead: u32, ipc: u32) {
     let v_blk8 = measure(&mut || {
         core::hint::black_box(variants::blocked_axpy::<{ rail_stream::N }, 8>(cols, &e));
     });
-    let same = variants::axpy_y(cols, &e).map(f32::to_bits) == variants::blocked_axpy_y::<{ rail_stream::N }, 16>(cols, &e).map(f32::to_bits);
+    let same = variants::axpy_y(cols, &e).map(f32::to_bits)
+        == variants::blocked_axpy_y::<{ rail_stream::N }, 16>(cols, &e).map(f32::to_bits);
     let v_axpy = measure(&mut || {
         core::hint::black_box(variants::axpy_columns(cols, &e));
     });
@@ -353,7 +356,6 @@ fn profile(out: &mut Out, rail: &Rail, overhead: u32, ipc: u32) {
         "# profile (insns): ood.evaluate {p_ood} (one 72-long dot {p_dot}); curvature {p_curv}; ttc {p_ttc}; \
          bandit scores {p_scores}, sample {p_sample}"
     );
-
 }
 
 #[panic_handler]

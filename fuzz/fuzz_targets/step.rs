@@ -52,7 +52,11 @@ fuzz_target!(|run: Run| {
             threat: t.threat.map(|(gap, closing_speed)| Threat { gap, closing_speed }),
             ranges,
         };
-        let input = StepInput { cues, action: Action::new(t.action.0, t.action.1), human: t.human.map(|h| Action::new(h.0, h.1)) };
+        let input = StepInput {
+            cues,
+            action: Action::new(t.action.0, t.action.1),
+            human: t.human.map(|h| Action::new(h.0, h.1)),
+        };
         let prev_alpha = rail.state().alpha();
         let out = rail.step(&input);
         let a = &out.audit;

@@ -14,8 +14,7 @@ mod scene;
 use scene::{dense_model, inputs};
 
 fn bench(c: &mut Criterion) {
-    let mut cfg = RailConfig::<72>::default();
-    cfg.ood = dense_model();
+    let cfg = RailConfig::<72> { ood: dense_model(), ..RailConfig::default() };
     let mut g = c.benchmark_group("step");
     for (name, risky) in [("nominal", false), ("engaged", true)] {
         let mut rail: Box<Rail> = Box::new(Rail::new(cfg.clone()).unwrap());

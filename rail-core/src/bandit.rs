@@ -532,8 +532,8 @@ mod tests {
         }
         // p(brake arm) = e^2 / (3 e^2 + 6) for each of the three
         let p = libm::expf(2.0) / (3.0 * libm::expf(2.0) + 6.0); // libm: the oracle
-        for k in 3..6 {
-            let f = counts[k] as f32 / n as f32;
+        for (k, &count) in counts.iter().enumerate().take(6).skip(3) {
+            let f = count as f32 / n as f32;
             assert!((f - p).abs() < 0.015, "arm {k}: {f} vs {p}");
         }
     }

@@ -481,6 +481,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::type_complexity)] // a table of (edit, expected field) cases
     fn rejects_each_bad_field() {
         let ok = RailConfig::<8>::default();
         let cases: [(fn(&mut RailConfig<8>), &str); 10] = [
@@ -549,6 +550,7 @@ mod tests {
 
     #[cfg(feature = "serde")]
     #[test]
+    #[allow(clippy::field_reassign_with_default)] // nested fields, set one by one
     fn serde_form_round_trips_and_rejects_unknown_keys() {
         extern crate std;
         use std::string::ToString;

@@ -24,6 +24,7 @@ proptest! {
         let want = (e.transpose() * sigma.try_inverse().unwrap() * &e)[(0, 0)].sqrt();
         let got = model.distance(&z).unwrap() as f64;
         prop_assert!((got - want).abs() <= 1e-3 * want.max(1.0), "{got} vs {want}");
+        #[allow(clippy::needless_range_loop)] // (i, j) is the matrix position checked
         for i in 0..N { for j in 0..N {
             let expect = if j <= i { rows[i][j] } else { 0.0 };
             prop_assert_eq!(model.whitening_at(i, j), expect);

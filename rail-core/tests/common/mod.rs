@@ -73,8 +73,10 @@ pub fn step_input(
 pub type TestRail = rail_core::Rail<N, 9>;
 
 pub fn rail() -> TestRail {
-    let mut cfg = rail_core::RailConfig::<N>::default();
     // A sharper OOD model than the default so ranges move the cue in tests.
-    cfg.ood = rail_core::OodModel::isotropic(0.8, 0.2).unwrap();
+    let cfg = rail_core::RailConfig::<N> {
+        ood: rail_core::OodModel::isotropic(0.8, 0.2).unwrap(),
+        ..rail_core::RailConfig::default()
+    };
     rail_core::Rail::new(cfg).unwrap()
 }
