@@ -158,7 +158,10 @@ fn a_checkpoint_without_a_valid_controller_state_is_refused() {
     assert!(dir.resume(cfg.clone(), &ck).is_ok(), "the complete checkpoint resumes");
 
     // The trainer's Debug is huge: take the error alone.
-    let resume_err = |cfg: LoopConfig| dir.resume(cfg, &ck).err().expect("refused").to_string();
+    let resume_err = |cfg: LoopConfig| match dir.resume(cfg, &ck) {
+        Ok(_) => panic!("resumed a checkpoint that should be refused"),
+        Err(e) => e.to_string(),
+    };
     std::fs::remove_file(&file).unwrap();
     let e = resume_err(cfg.clone());
     assert!(e.contains("rail_state.json") && e.contains("missing"), "{e}");
