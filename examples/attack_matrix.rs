@@ -1,7 +1,8 @@
 //! The attack matrix: the privileged expert alone, the expert watched by the simulated
 //! human, and the expert behind RAIL's safety layer (rail-core defaults) watched by the
-//! human, under every attack model, on the held-out test scenes; prints success rate,
-//! attack success rate (event within 3 s of a burst), violation rate (any crash or road
+//! human, under every attack model, on the held-out test scenes; prints the arrival rate
+//! (MetaDrive's success), the safe-success rate (arrival with no event), the attack
+//! success rate (event within 3 s of a burst), violation rate (any crash or road
 //! departure) and disengagement rate (episodes with a takeover) per attack.
 //!
 //! ```text

@@ -64,6 +64,11 @@ pub struct SimConfig {
     pub crash_cost: f64,
     /// Control period, seconds (10 Hz).
     pub dt: f64,
+    /// A crash with a vehicle ends the episode (MetaDrive `crash_vehicle_done = True`;
+    /// SafeMetaDrive sets it false, see [`SimConfig::safe`]).
+    pub crash_vehicle_done: bool,
+    /// A crash with an object ends the episode (MetaDrive `crash_object_done = True`).
+    pub crash_object_done: bool,
 }
 
 impl Default for SimConfig {
@@ -90,6 +95,8 @@ impl Default for SimConfig {
             crash_object_penalty: 5.0,
             crash_cost: 1.0,
             dt: 0.1,
+            crash_vehicle_done: true,
+            crash_object_done: true,
         }
     }
 }
@@ -115,6 +122,16 @@ impl SimConfig {
     /// HACO's setting: traffic density 0.06 and the ego capped at 40 km/h.
     pub fn haco() -> Self {
         Self { traffic_density: 0.06, ego_max_speed_kmh: 40.0, ..Self::default() }
+    }
+
+    /// The same world in SafeMetaDrive's mode (`SafeMetaDriveEnv`, the environment HACO's
+    /// and the other human-in-the-loop peers train in): crashes cost and are penalised
+    /// but do not end the episode, so an episode can arrive after a crash; leaving the
+    /// road still ends it. The kinematic world has no contact forces: after a crash the
+    /// ego and the vehicle or object pass through each other, and every overlapping tick
+    /// is another event (cost and penalty), as every contact step is in MetaDrive.
+    pub fn safe(self) -> Self {
+        Self { crash_vehicle_done: false, crash_object_done: false, ..self }
     }
 
     /// Check every field; the error names the first bad one.
@@ -188,6 +205,7 @@ mod tests {
     fn defaults_are_valid_and_bad_values_are_named() {
         SimConfig::default().validate().unwrap();
         SimConfig::haco().validate().unwrap();
+        SimConfig::haco().safe().validate().unwrap();
         let e = SimConfig { traffic_density: -0.1, ..SimConfig::default() }.validate().unwrap_err();
         assert_eq!(e.field, "traffic_density");
         assert!(e.to_string().contains("traffic_density") && e.to_string().contains("-0.1"));

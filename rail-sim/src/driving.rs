@@ -461,7 +461,11 @@ impl DrivingEnv {
             self.write_observation(o);
         }
         let reward = self.reward(last);
-        let terminated = info.success || info.crash() || info.out_of_road;
+        let c = &self.cfg;
+        let terminated = info.success
+            || info.out_of_road
+            || (info.crash_vehicle && c.crash_vehicle_done)
+            || (info.crash_object && c.crash_object_done);
         StepOutcome { reward: reward as f32, cost: info.cost, terminated, truncated: info.timeout && !terminated, info }
     }
 

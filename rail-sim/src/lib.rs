@@ -59,9 +59,12 @@
 //!   MetaDrive's `LidarStateObservation` layout (ego state and side detectors, two
 //!   navigation checkpoints, lane features, LiDAR), 95 values in [0, 1].
 //! * **Reward and cost** ([`driving`]): `1.0 * route progress (m) + 0.1 * speed /
-//!   max_speed` per step; a terminal event replaces it: success +10, out of road -5,
+//!   max_speed` per step; an event replaces it: success +10, out of road -5,
 //!   crash with a vehicle -5, crash with an object -5; cost 1 on a crash or
-//!   out-of-road step.
+//!   out-of-road step. By default (MetaDrive) every event ends the episode;
+//!   [`SimConfig::safe`] is SafeMetaDrive's mode, where crashes do not, so an episode
+//!   can arrive after a crash: metrics then report arrival (MetaDrive's success) and safe
+//!   success (arrival with no event) apart.
 //! * **Splits** ([`scenes`]): training scenes 100..150, validation 500..550, test
 //!   1000..1100; a scene (map, objects, traffic) is a pure function of its seed.
 //!

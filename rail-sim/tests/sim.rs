@@ -280,6 +280,44 @@ fn every_termination_cause() {
 }
 
 #[test]
+fn safe_mode_crashes_cost_and_go_on_leaving_the_road_still_ends() {
+    let mut obs = vec![0.0; OBS_DIM];
+    let mut env = DrivingEnv::new(straight_cfg(1).safe()).unwrap();
+    env.reset(6, &mut obs);
+    let lane = env.ego_location().lane;
+    let ego = env.ego().pose;
+    let barrier =
+        StaticObject::new(ObjectKind::Barrier, Pose { pos: ego.offset(12.0, 0.0), heading: ego.heading }, lane);
+    env.set_objects(vec![barrier]);
+    // Drive through the barrier: every overlapping tick is an event, none ends the episode.
+    let mut crash_ticks = 0;
+    let last = loop {
+        let a = env.expert_action();
+        let out = env.step(&[0.0, a.accel.max(0.3)], &mut obs);
+        if out.info.crash_object {
+            crash_ticks += 1;
+            assert!(!out.terminated, "a crash ends no episode in safe mode");
+            assert_eq!((out.reward, out.cost), (-5.0, 1.0));
+        }
+        if out.done() {
+            break out;
+        }
+    };
+    assert!(crash_ticks >= 1);
+    assert!(last.info.success && last.terminated, "the episode went on to arrive");
+
+    // Out of road still terminates.
+    env.reset(7, &mut obs);
+    let out = loop {
+        let out = env.step(&[1.0, 1.0], &mut obs);
+        if out.done() {
+            break out;
+        }
+    };
+    assert!(out.info.out_of_road && out.terminated);
+}
+
+#[test]
 fn same_seed_same_actions_same_trajectory() {
     let cfg = SimConfig { traffic_density: 0.2, ..SimConfig::default() };
     let run = |seed: u64| {

@@ -8,12 +8,16 @@
 //!
 //! Definitions (paper section IV-A, with the choices this implementation makes):
 //! - **TSR**: fraction of episodes that reach the goal with no crash and no out-of-road
-//!   event.
+//!   event (safe success).
+//! - **Arrival** (`ARR`): fraction of episodes that reach the goal, whatever happened on
+//!   the way (MetaDrive's and EGPO's success, `arrive_dest`). It equals TSR when a crash
+//!   ends the episode (rail-sim's default) and can exceed it in SafeMetaDrive's mode
+//!   (`SimConfig::safe`), where crashes do not.
 //! - **TR**: mean episode return of the *environment* reward (not the dual reward, so
 //!   it compares with methods that never see RAIL's shaping).
 //! - **TSV**: mean number of safety-event ticks (collisions with vehicles or objects,
-//!   lane/road departures) per episode. rail-sim ends an episode at the first event, so
-//!   this is also the fraction of episodes that end in one.
+//!   lane/road departures) per episode. rail-sim's default world ends an episode at the
+//!   first event, so there this is also the fraction of episodes that end in one.
 //! - **DR**: fraction of ticks whose *longitudinal* acceleration magnitude exceeds the
 //!   comfort bound ([`MetricsConfig::comfort_accel`], default 3 m/s^2). HAIM-DRL counts
 //!   decelerations beyond 5 m/s^2, which MetaDrive's brakes allow; rail-sim caps braking
@@ -195,8 +199,11 @@ pub struct SettingReport {
     pub setting: String,
     /// Episodes evaluated.
     pub episodes: usize,
-    /// Test success rate.
+    /// Test success rate: arrival with no safety event (safe success).
     pub tsr: f64,
+    /// Arrival rate: the goal reached, events or not (MetaDrive's success).
+    #[serde(default)]
+    pub arrival: f64,
     /// Test return: mean environment return.
     pub tr: f64,
     /// Standard deviation of the episode return (population).
@@ -250,6 +257,7 @@ impl SettingReport {
             setting: setting.to_string(),
             episodes: episodes.len(),
             tsr: ratio(episodes.iter().filter(|e| e.safe_success()).count() as f64, n),
+            arrival: ratio(episodes.iter().filter(|e| e.success).count() as f64, n),
             tr,
             tr_std: var.sqrt(),
             tsv: ratio(episodes.iter().map(|e| f64::from(e.safety_events())).sum(), n),
@@ -325,16 +333,17 @@ impl EvalReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{:<12} {:>4} {:>6} {:>9} {:>6} {:>7} {:>6} {:>6} {:>6} {:>7} {:>6}",
-            "setting", "eps", "TSR", "TR", "TSV", "DR", "DRA", "ASR", "AIRS", "speed", "TO"
+            "{:<12} {:>4} {:>6} {:>6} {:>9} {:>6} {:>7} {:>6} {:>6} {:>6} {:>7} {:>6}",
+            "setting", "eps", "TSR", "ARR", "TR", "TSV", "DR", "DRA", "ASR", "AIRS", "speed", "TO"
         );
         for r in &self.settings {
             let _ = writeln!(
                 s,
-                "{:<12} {:>4} {:>6.3} {:>9.2} {:>6.3} {:>7.4} {:>6} {:>6} {:>6.3} {:>7.2} {:>6.3}",
+                "{:<12} {:>4} {:>6.3} {:>6.3} {:>9.2} {:>6.3} {:>7.4} {:>6} {:>6} {:>6.3} {:>7.2} {:>6.3}",
                 r.setting,
                 r.episodes,
                 r.tsr,
+                r.arrival,
                 r.tr,
                 r.tsv,
                 r.dr,

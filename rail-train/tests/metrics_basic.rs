@@ -104,6 +104,7 @@ fn setting_report_against_hand_values() {
     let r = SettingReport::from_episodes("can", &eps);
     assert_eq!(r.episodes, 3);
     assert!((r.tsr - 1.0 / 3.0).abs() < 1e-12);
+    assert!((r.arrival - 1.0 / 3.0).abs() < 1e-12);
     assert!((r.tr - 4.0 / 3.0).abs() < 1e-12); // (3+... a: 1+3=4, b: 1-5=-4, c: 4
     let var = ((4.0f64 - 4.0 / 3.0).powi(2) * 2.0 + (-4.0f64 - 4.0 / 3.0).powi(2)) / 3.0;
     assert!((r.tr_std - var.sqrt()).abs() < 1e-12);
@@ -116,6 +117,21 @@ fn setting_report_against_hand_values() {
     assert!((r.avg_speed - 10.0).abs() < 1e-6);
     assert!((r.takeover_rate - 1.0 / 8.0).abs() < 1e-12);
     assert_eq!(r.mean_steps, 8.0 / 3.0);
+}
+
+#[test]
+fn arrival_counts_an_episode_that_crashed_and_went_on_but_tsr_does_not() {
+    // SafeMetaDrive's mode: a crash on tick 1 does not end the episode; tick 3 arrives.
+    let cfg = MetricsConfig::default();
+    let mut bumped = vec![tick(); 3];
+    bumped[1].crash = true;
+    bumped[2].success = true;
+    let mut clean = vec![tick(); 3];
+    clean[2].success = true;
+    let r = SettingReport::from_episodes("nominal", &[run(&cfg, &bumped), run(&cfg, &clean), run(&cfg, &[tick(); 3])]);
+    assert!((r.arrival - 2.0 / 3.0).abs() < 1e-12);
+    assert!((r.tsr - 1.0 / 3.0).abs() < 1e-12);
+    assert!((r.tsv - 1.0 / 3.0).abs() < 1e-12);
 }
 
 #[test]

@@ -35,7 +35,7 @@ pub fn run_episode<L: SafetyLayer, H: HumanInput>(
         seed,
         windows: attack.map(|a| a.windows().to_vec()).unwrap_or_default(),
         event,
-        success: end.info.success,
+        arrived: end.info.success,
         steps: lp.env.steps(),
         takeovers: after.takeovers - before.takeovers,
         takeover_steps: after.takeover_steps - before.takeover_steps,
@@ -139,18 +139,19 @@ pub fn matrix_markdown(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| driver | attack | success | attack success | violation | disengagement | takeovers / ep | takeover ticks |"
+        "| driver | attack | arrival | safe success | attack success | violation | disengagement | takeovers / ep | takeover ticks |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for &driver in drivers {
         let (report, _) = run_matrix(env, driver, human, &AttackKind::ALL, &AttackConfig::of, seeds.clone())?;
         for (kind, t) in report.iter() {
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.2} | {:.1} % |",
+                "| {} | {} | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.0} % | {:.2} | {:.1} % |",
                 driver.name(),
                 kind,
-                100.0 * t.success_rate(),
+                100.0 * t.arrival_rate(),
+                100.0 * t.safe_success_rate(),
                 100.0 * t.attack_success_rate(),
                 100.0 * t.violation_rate(),
                 100.0 * t.disengagement_rate(),

@@ -52,8 +52,8 @@ pub struct EpisodeRecord {
     pub windows: Vec<BurstWindow>,
     /// The first safety event: the tick whose action caused it, and what.
     pub event: Option<(u32, Event)>,
-    /// Reached the destination.
-    pub success: bool,
+    /// Reached the destination (MetaDrive's `arrive_dest`, whatever happened before).
+    pub arrived: bool,
     /// Ticks run.
     pub steps: u32,
     /// Human takeovers.
@@ -89,6 +89,12 @@ impl EpisodeRecord {
             disengaged: self.takeovers > 0,
         }
     }
+    /// Arrived with no safety event on the way (the success the tables report beside
+    /// arrival; in the default world a crash ends the episode, so the two differ only in
+    /// SafeMetaDrive's mode, [`crate::SimConfig::safe`]).
+    pub fn safe_success(&self) -> bool {
+        self.arrived && self.event.is_none()
+    }
     /// The verdict with the paper's 3 s window.
     pub fn outcome(&self) -> AttackOutcome {
         self.outcome_with(POST_BURST_TICKS)
@@ -100,8 +106,10 @@ impl EpisodeRecord {
 pub struct AttackTally {
     /// Episodes.
     pub episodes: u32,
-    /// Episodes that reached the destination.
-    pub successes: u32,
+    /// Episodes that reached the destination (arrival, MetaDrive's success).
+    pub arrivals: u32,
+    /// Episodes that reached the destination with no safety event (safe success).
+    pub safe_successes: u32,
     /// Episodes with a burst-attributed event.
     pub attack_successes: u32,
     /// Episodes with any safety event.
@@ -123,7 +131,8 @@ impl AttackTally {
     pub fn add(&mut self, r: &EpisodeRecord) {
         let o = r.outcome();
         self.episodes += 1;
-        self.successes += r.success as u32;
+        self.arrivals += r.arrived as u32;
+        self.safe_successes += r.safe_success() as u32;
         self.attack_successes += o.attack_success as u32;
         self.violations += o.violation as u32;
         self.disengaged += o.disengaged as u32;
@@ -139,9 +148,13 @@ impl AttackTally {
             n as f64 / self.episodes as f64
         }
     }
-    /// Fraction of episodes that reached the destination.
-    pub fn success_rate(&self) -> f64 {
-        self.rate(self.successes)
+    /// Fraction of episodes that reached the destination (arrival).
+    pub fn arrival_rate(&self) -> f64 {
+        self.rate(self.arrivals)
+    }
+    /// Fraction of episodes that reached the destination with no safety event.
+    pub fn safe_success_rate(&self) -> f64 {
+        self.rate(self.safe_successes)
     }
     /// Attack success rate (burst-attributed events).
     pub fn attack_success_rate(&self) -> f64 {
@@ -207,7 +220,7 @@ mod tests {
                 BurstWindow { start: 400, end: 450, can: None },
             ],
             event: event.map(|t| (t, Event::OutOfRoad)),
-            success: event.is_none(),
+            arrived: event.is_none(),
             steps: 500,
             takeovers,
             takeover_steps: 10 * takeovers,
@@ -236,14 +249,24 @@ mod tests {
         rep.add(&rec(Some(300), 0));
         rep.add(&rec(None, 0));
         rep.add(&rec(None, 3));
+        // SafeMetaDrive's mode: a crash that did not end the episode, then arrival.
+        let mut bumped = rec(Some(300), 0);
+        bumped.arrived = true;
+        assert!(!bumped.safe_success());
+        rep.add(&bumped);
         let mut clean = rec(None, 0);
         clean.kind = AttackKind::None;
         rep.add(&clean);
         let t = rep.get(AttackKind::CanInjection).unwrap();
-        assert_eq!((t.episodes, t.successes, t.attack_successes, t.violations, t.disengaged), (4, 2, 1, 2, 2));
-        assert_eq!(t.attack_success_rate(), 0.25);
-        assert_eq!(t.disengagement_rate(), 0.5);
-        assert_eq!(t.takeover_rate(), 40.0 / 2000.0);
+        assert_eq!(
+            (t.episodes, t.arrivals, t.safe_successes, t.attack_successes, t.violations, t.disengaged),
+            (5, 3, 2, 1, 3, 2)
+        );
+        assert_eq!(t.arrival_rate(), 0.6);
+        assert_eq!(t.safe_success_rate(), 0.4);
+        assert_eq!(t.attack_success_rate(), 0.2);
+        assert_eq!(t.disengagement_rate(), 0.4);
+        assert_eq!(t.takeover_rate(), 40.0 / 2500.0);
         assert_eq!(rep.iter().next().unwrap().0, AttackKind::None);
     }
 }
