@@ -90,6 +90,9 @@ pub struct TrainArgs {
     /// Traffic density (vehicles per 10 m of lane).
     #[arg(long)]
     pub density: Option<f64>,
+    /// SafeMetaDrive's mode: crashes cost and are penalised but do not end the episode.
+    #[arg(long)]
+    pub safe_env: bool,
     /// SAC compute threads.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -177,6 +180,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.density {
             c.sim.traffic_density = v;
+        }
+        if self.safe_env {
+            c.sim = c.sim.safe();
         }
         if let Some(v) = self.threads {
             c.threads = v;
@@ -327,6 +333,9 @@ mod tests {
         // Existing flags keep working beside them.
         let c = args(&["--steps", "7", "--bc-weight", "3"]).apply(LoopConfig::default()).unwrap();
         assert_eq!((c.steps, c.bc_weight, c.algo.as_str()), (7, 3.0, "sac"));
+        assert!(c.sim.crash_vehicle_done && c.sim.crash_object_done);
+        let c = args(&["--safe-env"]).apply(LoopConfig::default()).unwrap();
+        assert!(!c.sim.crash_vehicle_done && !c.sim.crash_object_done);
         std::fs::remove_dir_all(&dir).ok();
     }
 
