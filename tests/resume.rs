@@ -4,6 +4,7 @@
 //! and its final checkpoint evaluates to the same report.
 
 use rail::sim::SimConfig;
+use rail::train::algo::Sac;
 use rail::train::cli::eval::eval_in;
 use rail::train::eval::EvalConfig;
 use rail::train::rail_loop::{LoopConfig, RailTrainer};
@@ -64,7 +65,7 @@ fn a_resumed_run_equals_the_uninterrupted_one() {
     drop(first);
 
     // Resumed from disk: the controller comes back as it was, then the run goes on.
-    let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
+    let mut resumed = dir.resume::<Sac>(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
     assert_eq!(format!("{:?}", resumed.world.rail().state()), rail_at_stop, "controller state restored");
     resumed.run_until(TOTAL, |_| true, |_, _| {}).unwrap();

@@ -11,7 +11,7 @@ use rail_train::run_dir::RunDir;
 
 fn main() {
     let ck = std::path::PathBuf::from(std::env::args().nth(1).expect("checkpoint dir"));
-    let sac = RunDir::load_sac(&ck).unwrap();
+    let sac = RunDir::load_learner::<rail_train::algo::Sac>(&ck).unwrap();
     let mut pi = GreedyActor::new(sac.policy_net());
     let rp = rail_train::buffer::Replay::load(&ck.join("replay.safetensors")).unwrap();
     let mut b = rail_train::Batch::default();

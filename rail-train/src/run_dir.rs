@@ -7,7 +7,7 @@
 //!   eval.json            the EvalReport of `rail eval` / `rail demo`
 //!   checkpoints/
 //!     latest             name of the newest complete checkpoint (e.g. `step-00005012`)
-//!     step-00005012/     sac.safetensors  replay.safetensors  rail_state.json  loop.json
+//!     step-00005012/     learner.safetensors  replay.safetensors  rail_state.json  loop.json
 //! ```
 //!
 //! A checkpoint is written into `step-N.tmp/` (every file through
@@ -23,7 +23,7 @@
 //! bit for bit), put back with `Rail::restore_state`. Progress lines written after the
 //! checkpoint are dropped on resume, since the resumed run writes them again.
 
-use crate::algo::Sac;
+use crate::algo::{Algorithm, OffPolicy};
 use crate::buffer::Replay;
 use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailTrainer};
 use rail_core::state::RailState;
@@ -32,6 +32,9 @@ use std::path::{Path, PathBuf};
 
 /// The checkpoint file holding the controller's state.
 pub const RAIL_STATE_FILE: &str = "rail_state.json";
+/// The checkpoint file holding the learner ([`Algorithm::save`]); which learner it is,
+/// the run's config says (`algo`).
+pub const LEARNER_FILE: &str = "learner.safetensors";
 
 /// A run-directory operation that failed: what, on which path, and why.
 #[derive(Debug, thiserror::Error)]
@@ -164,7 +167,7 @@ impl RunDir {
     }
 
     /// Save a checkpoint of `t` (call at an episode boundary).
-    pub fn save_checkpoint(&self, t: &RailTrainer) -> Result<PathBuf, RunDirError> {
+    pub fn save_checkpoint<A: OffPolicy>(&self, t: &RailTrainer<A>) -> Result<PathBuf, RunDirError> {
         let state = t.state();
         let ck = self.root.join("checkpoints");
         let name = format!("step-{:08}", state.counters.env_steps);
@@ -174,7 +177,7 @@ impl RunDir {
             std::fs::remove_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("remove stale: {e}")))?;
         }
         std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
-        t.agent.save(&tmp.join("sac.safetensors")).map_err(|e| ferr(&tmp, e))?;
+        t.agent.save(&tmp.join(LEARNER_FILE)).map_err(|e| ferr(&tmp, e))?;
         t.replay.save(&tmp.join("replay.safetensors")).map_err(|e| ferr(&tmp, e))?;
         let rs = tmp.join(RAIL_STATE_FILE);
         let js = serde_json::to_string_pretty(t.world.rail().state()).map_err(|e| ferr(&rs, e))?;
@@ -208,9 +211,11 @@ impl RunDir {
         Ok(())
     }
 
-    /// Load the agent of checkpoint `dir` (the actor evaluation needs).
-    pub fn load_sac(dir: &Path) -> Result<Sac, RunDirError> {
-        Sac::load(&dir.join("sac.safetensors")).map_err(|e| ferr(dir, e))
+    /// Load the learner of checkpoint `dir` (for a resume, or the actor evaluation
+    /// needs); `A` must be the run's learner (`LoopConfig::algo`).
+    pub fn load_learner<A: Algorithm>(dir: &Path) -> Result<A, RunDirError> {
+        let p = dir.join(LEARNER_FILE);
+        A::load(&p).map_err(|e| ferr(&p, format!("load {}: {e}", A::NAME)))
     }
 
     /// Load the controller state of checkpoint `dir` (for `Rail::restore_state`). A
@@ -242,12 +247,12 @@ impl RunDir {
 
     /// Rebuild the trainer of checkpoint `dir` under `cfg` (the run's config, possibly
     /// with a larger `steps`).
-    pub fn resume(&self, cfg: LoopConfig, dir: &Path) -> Result<RailTrainer, RunDirError> {
-        let sac = Self::load_sac(dir)?;
+    pub fn resume<A: OffPolicy>(&self, cfg: LoopConfig, dir: &Path) -> Result<RailTrainer<A>, RunDirError> {
+        let agent = Self::load_learner::<A>(dir)?;
         let replay = Replay::load(&dir.join("replay.safetensors")).map_err(|e| ferr(dir, e))?;
         let rail = Self::load_rail_state(dir)?;
         let state = Self::load_state(dir)?;
         self.truncate_progress(state.counters.env_steps)?;
-        Ok(RailTrainer::restore(cfg, sac, replay, rail, &state)?)
+        Ok(RailTrainer::restore(cfg, agent, replay, rail, &state)?)
     }
 }

@@ -2,6 +2,7 @@
 //! resume from a checkpoint.
 
 use rail_sim::SimConfig;
+use rail_train::algo::Sac;
 use rail_train::rail_loop::{LoopConfig, RailTrainer};
 use rail_train::run_dir::RunDir;
 
@@ -124,7 +125,7 @@ fn resume_case(name: &str, cfg: LoopConfig) {
     let saved_rail = format!("{:?}", first.world.rail().state());
     drop(first);
 
-    let mut resumed = dir.resume(dir.read_config().unwrap(), &ck).unwrap();
+    let mut resumed = dir.resume::<Sac>(dir.read_config().unwrap(), &ck).unwrap();
     assert_eq!(resumed.counters().env_steps, boundary);
     assert_eq!(resumed.agent.actor(), &saved_actor, "weights come back");
     assert_eq!(resumed.world.rail().state().bandit().theta(), saved_theta, "bandit comes back");
@@ -155,10 +156,10 @@ fn a_checkpoint_without_a_valid_controller_state_is_refused() {
     let ck = dir.save_checkpoint(&t).unwrap();
     let file = ck.join(rail_train::run_dir::RAIL_STATE_FILE);
     let saved = std::fs::read_to_string(&file).unwrap();
-    assert!(dir.resume(cfg.clone(), &ck).is_ok(), "the complete checkpoint resumes");
+    assert!(dir.resume::<Sac>(cfg.clone(), &ck).is_ok(), "the complete checkpoint resumes");
 
     // The trainer's Debug is huge: take the error alone.
-    let resume_err = |cfg: LoopConfig| match dir.resume(cfg, &ck) {
+    let resume_err = |cfg: LoopConfig| match dir.resume::<Sac>(cfg, &ck) {
         Ok(_) => panic!("resumed a checkpoint that should be refused"),
         Err(e) => e.to_string(),
     };

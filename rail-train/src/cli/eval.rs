@@ -1,6 +1,7 @@
 //! `rail eval`: evaluate a run's last checkpoint on held-out test scenes.
 
 use super::CliError;
+use crate::algo::Sac;
 use crate::eval::{evaluate, EvalConfig};
 use crate::metrics::EvalReport;
 use crate::rail_loop::calibrated_rail_config;
@@ -62,7 +63,7 @@ impl EvalArgs {
 pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalReport, CliError> {
     let cfg = dir.read_config()?;
     let ck = dir.latest_checkpoint()?.ok_or_else(|| format!("{}: no checkpoint to evaluate", dir.path().display()))?;
-    let sac = RunDir::load_sac(&ck)?;
+    let sac = RunDir::load_learner::<Sac>(&ck)?;
     let state = RunDir::load_state(&ck)?;
     let saved = RunDir::load_rail_state(&ck)?;
     let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
