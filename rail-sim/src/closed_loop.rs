@@ -239,8 +239,8 @@ impl<L: SafetyLayer, H: HumanInput> ClosedLoop<L, H> {
         mut policy: impl FnMut(&DrivingEnv, &[f32]) -> Action,
         mut on_tick: impl FnMut(&Tick<L::Audit>),
     ) -> StepOutcome<StepInfo> {
-        let mut obs = [0.0f32; crate::observation::OBS_DIM];
-        let mut next = obs;
+        let mut obs = vec![0.0f32; self.env.config().obs_dim()];
+        let mut next = obs.clone();
         self.begin_episode(seed, &mut obs);
         loop {
             let a = policy(&self.env, &obs);

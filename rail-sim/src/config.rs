@@ -1,6 +1,7 @@
 //! Simulator configuration (MetaDrive defaults) and its validation.
 
 use crate::map::{MapConfig, METADRIVE_BLOCK_WEIGHTS};
+use crate::observation::ObsVersion;
 
 /// A configuration value that cannot be used, naming the field and why.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -42,8 +43,16 @@ pub struct SimConfig {
     pub slow_mover_speed_kmh: f64,
     /// Episode length limit in steps (MetaDrive `horizon = 1000`).
     pub horizon: u32,
-    /// LiDAR range, metres (the beam count is fixed at [`crate::LIDAR_BEAMS`]).
-    pub lidar_range: f64,
+    /// Observation layout ([`crate::observation`]); v1, the layout of every run before v2,
+    /// by default. Serialised with the config, so a run's config records it.
+    pub observation: ObsVersion,
+    /// LiDAR beams over 360 degrees; `None`: the version's default (v1 72, v2 240, as
+    /// MetaDrive). v1 needs 72; v2 takes 72..=1440 (each 5-degree sector of rail-core's
+    /// 72-beam cue scan must hold a beam). Read it through [`SimConfig::beams`].
+    pub lidar_beams: Option<usize>,
+    /// LiDAR range, metres; `None`: the version's default (v1 60, v2 50 as MetaDrive).
+    /// Read it through [`SimConfig::lidar_range_m`].
+    pub lidar_range: Option<f64>,
     /// Ego top speed, km/h (MetaDrive's vehicles 80; HACO caps at 40).
     pub ego_max_speed_kmh: f64,
     /// Speed that normalises the speed reward and observation, km/h.
@@ -79,7 +88,9 @@ impl Default for SimConfig {
             traffic_speed_kmh: 30.0,
             slow_mover_speed_kmh: 10.0,
             horizon: 1000,
-            lidar_range: 60.0,
+            observation: ObsVersion::V1,
+            lidar_beams: None,
+            lidar_range: None,
             ego_max_speed_kmh: 80.0,
             max_speed_kmh: 80.0,
             driving_reward: 1.0,
@@ -145,7 +156,20 @@ impl SimConfig {
             "must be in [1, 150]",
         )?;
         check(self.horizon >= 1, "horizon", self.horizon, "must be at least 1 step")?;
-        check(finite_in(self.lidar_range, 1.0, 500.0), "lidar_range", self.lidar_range, "must be in [1, 500] m")?;
+        if let Some(r) = self.lidar_range {
+            check(finite_in(r, 1.0, 500.0), "lidar_range", r, "must be in [1, 500] m")?;
+        }
+        if let Some(b) = self.lidar_beams {
+            match self.observation {
+                ObsVersion::V1 => check(b == crate::LIDAR_BEAMS, "lidar_beams", b, "observation v1 has 72 beams")?,
+                ObsVersion::V2 => check(
+                    (crate::LIDAR_BEAMS..=1440).contains(&b),
+                    "lidar_beams",
+                    b,
+                    "must be in 72..=1440 (every 5-degree cue sector needs a beam)",
+                )?,
+            }
+        }
         check(
             finite_in(self.ego_max_speed_kmh, 1.0, 250.0),
             "ego_max_speed_kmh",
@@ -166,6 +190,26 @@ impl SimConfig {
         }
         check(finite_in(self.dt, 0.001, 1.0), "dt", self.dt, "must be in [0.001, 1] s")?;
         Ok(())
+    }
+
+    /// The LiDAR's beam count (the version's default unless set).
+    pub fn beams(&self) -> usize {
+        self.lidar_beams.unwrap_or(self.observation.default_beams())
+    }
+
+    /// The LiDAR's range, metres (the version's default unless set).
+    pub fn lidar_range_m(&self) -> f64 {
+        self.lidar_range.unwrap_or(self.observation.default_range())
+    }
+
+    /// Length of the observation ([`crate::observation`]).
+    pub fn obs_dim(&self) -> usize {
+        self.observation.dim(self.beams())
+    }
+
+    /// This config with observation v2 and its MetaDrive LiDAR (240 beams, 50 m).
+    pub fn with_obs_v2(self) -> Self {
+        Self { observation: ObsVersion::V2, lidar_beams: None, lidar_range: None, ..self }
     }
 
     /// The map generator's part of the config.
@@ -197,5 +241,26 @@ mod tests {
         assert_eq!(e.field, "block_weights");
         let e = SimConfig { horizon: 0, ..SimConfig::default() }.validate().unwrap_err();
         assert_eq!(e.field, "horizon");
+        let e = SimConfig { lidar_beams: Some(240), ..SimConfig::default() }.validate().unwrap_err();
+        assert_eq!((e.field, e.value.as_str()), ("lidar_beams", "240"));
+        let v2 = SimConfig::default().with_obs_v2();
+        v2.validate().unwrap();
+        let e = SimConfig { lidar_beams: Some(71), ..v2.clone() }.validate().unwrap_err();
+        assert_eq!(e.field, "lidar_beams");
+        SimConfig { lidar_beams: Some(72), ..v2.clone() }.validate().unwrap();
+        let e = SimConfig { lidar_range: Some(0.5), ..v2 }.validate().unwrap_err();
+        assert_eq!(e.field, "lidar_range");
+    }
+
+    #[test]
+    fn lengths_and_lidar_follow_the_version() {
+        let v1 = SimConfig::default();
+        assert_eq!((v1.beams(), v1.lidar_range_m(), v1.obs_dim()), (72, 60.0, crate::OBS_DIM));
+        assert_eq!(crate::OBS_DIM, 95);
+        let v2 = SimConfig::haco().with_obs_v2();
+        assert_eq!((v2.beams(), v2.lidar_range_m(), v2.obs_dim()), (240, 50.0, 23 + 20 + 480));
+        assert_eq!(v2.traffic_density, 0.06);
+        let v2b = SimConfig { lidar_beams: Some(120), lidar_range: Some(80.0), ..v2 };
+        assert_eq!((v2b.beams(), v2b.lidar_range_m(), v2b.obs_dim()), (120, 80.0, 23 + 20 + 240));
     }
 }

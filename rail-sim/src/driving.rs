@@ -8,11 +8,11 @@ use crate::config::{ConfigError, SimConfig};
 use crate::env::{Env, StepOutcome};
 use crate::expert::Expert;
 use crate::geometry::Reference;
-use crate::lidar::{Lidar, Scan, LIDAR_BEAMS};
+use crate::lidar::{downsample, sector_of, Lidar, Scan, LIDAR_BEAMS};
 use crate::map::{generate, LaneKind, Located, Map};
 use crate::math::{wrap, Pose, V2};
 use crate::objects::{place_objects, StaticObject};
-use crate::observation::{self as ob, signed01, unit01, OBS_DIM};
+use crate::observation::{self as ob, signed01, unit01, ObsVersion};
 use crate::perception::{most_threatening, PerceivedClass, PerceivedObject};
 use crate::rng::Rng;
 use crate::traffic::{spawn_traffic, LaneIndex, Occ, Occupant, TrafficModel, TrafficVehicle};
@@ -176,7 +176,13 @@ pub struct DrivingEnv {
     accel_buf: Vec<f64>,
     rng: Rng,
     steps: u32,
+    /// The cue scan (possibly tampered) and its clean value, `downsample(full)`.
     scan: Scan,
+    clean_scan: Scan,
+    /// The configured LiDAR's scan, and the observed one of the previous frame (range rates).
+    full: Vec<f32>,
+    prev: Vec<f32>,
+    phantom_buf: Vec<f32>,
     perceived: Vec<PerceivedObject>,
     sensing: bool,
     info: StepInfo,
@@ -189,7 +195,7 @@ impl DrivingEnv {
         let scene = Arc::new(Scene::generate(&cfg, 0));
         let lanes = scene.map.lanes.len();
         let mut env = DrivingEnv {
-            lidar: Lidar::new(cfg.lidar_range),
+            lidar: Lidar::with_beams(cfg.beams(), cfg.lidar_range_m()),
             params: VehicleParams::default(),
             model: TrafficModel::default(),
             expert: Expert::default(),
@@ -203,6 +209,10 @@ impl DrivingEnv {
             rng: Rng::new(0, 1),
             steps: 0,
             scan: [1.0; LIDAR_BEAMS],
+            clean_scan: [1.0; LIDAR_BEAMS],
+            full: vec![1.0; cfg.beams()],
+            prev: vec![1.0; cfg.beams()],
+            phantom_buf: vec![1.0; cfg.beams()],
             perceived: Vec::with_capacity(128),
             sensing: true,
             info: StepInfo::default(),
@@ -236,6 +246,8 @@ impl DrivingEnv {
         self.update_dormant();
         self.rebuild_index();
         self.sense();
+        // No motion before the first frame: range rates start at 0.
+        self.prev.copy_from_slice(&self.full);
     }
 
     /// Wake the traffic of every block up to one past the furthest block reached by the
@@ -333,15 +345,20 @@ impl DrivingEnv {
         if !self.sensing {
             return;
         }
-        Lidar::clear(&mut self.scan);
+        if self.cfg.observation == ObsVersion::V2 {
+            for k in 0..self.full.len() {
+                self.prev[k] = self.observed_range(k);
+            }
+        }
+        Lidar::clear(&mut self.full);
         self.perceived.clear();
         let pose = self.ego.pose;
         let cs = (libm::cos(pose.heading), libm::sin(pose.heading));
-        let range = self.cfg.lidar_range;
+        let range = self.lidar.range;
         for v in self.traffic.iter().filter(|v| v.active) {
             let obb = v.obb();
             if (obb.center - pose.pos).norm() - obb.radius() < range {
-                self.lidar.cast(&pose, cs, &obb, &mut self.scan);
+                self.lidar.cast(&pose, cs, &obb, &mut self.full);
                 self.perceived.push(PerceivedObject {
                     class: PerceivedClass::Vehicle,
                     pose: v.pose,
@@ -352,7 +369,7 @@ impl DrivingEnv {
         }
         for o in &self.scene.objects {
             if (o.obb.center - pose.pos).norm() - o.obb.radius() < range {
-                self.lidar.cast(&pose, cs, &o.obb, &mut self.scan);
+                self.lidar.cast(&pose, cs, &o.obb, &mut self.full);
                 self.perceived.push(PerceivedObject {
                     class: PerceivedClass::Object(o.kind),
                     pose: o.pose,
@@ -360,6 +377,20 @@ impl DrivingEnv {
                     vel: V2::default(),
                 });
             }
+        }
+        downsample(&self.full, &mut self.clean_scan);
+        self.scan = self.clean_scan;
+    }
+
+    /// Range of beam `k` of the configured LiDAR as observed: the cue scan's value where a
+    /// tamper changed its 5-degree sector, the scan's own elsewhere.
+    #[inline]
+    fn observed_range(&self, k: usize) -> f32 {
+        let j = sector_of(k, self.full.len());
+        if self.scan[j] != self.clean_scan[j] {
+            self.scan[j]
+        } else {
+            self.full[k]
         }
     }
 
@@ -466,9 +497,10 @@ impl DrivingEnv {
     }
 
     /// Write the observation of the current state (and current, possibly tampered,
-    /// sensors) into `obs` (`obs.len() == OBS_DIM`).
+    /// sensors) into `obs` (`obs.len() == self.config().obs_dim()`; layout in
+    /// [`crate::observation`]).
     pub fn write_observation(&self, obs: &mut [f32]) {
-        assert_eq!(obs.len(), OBS_DIM, "observation buffer has the wrong length");
+        assert_eq!(obs.len(), self.cfg.obs_dim(), "observation buffer has the wrong length");
         let map = &self.scene.map;
         let loc = self.ego_loc;
         let lane = map.lane(loc.lane);
@@ -516,7 +548,54 @@ impl DrivingEnv {
         let on_route = map.route_successor(loc.lane).is_some() || self.route_k + 1 == map.route.roads.len();
         obs[ob::LANE + 2] = if on_route { 1.0 } else { 0.0 };
         obs[ob::LANE + 3] = unit01((lane.length() - loc.s) / 100.0);
-        obs[ob::LIDAR..].copy_from_slice(&self.scan);
+        match self.cfg.observation {
+            ObsVersion::V1 => obs[ob::LIDAR..].copy_from_slice(&self.scan),
+            ObsVersion::V2 => self.write_v2(obs),
+        }
+    }
+
+    /// The v2 entries after the state: nearest objects, ranges, range rates.
+    fn write_v2(&self, obs: &mut [f32]) {
+        let pose = self.ego.pose;
+        let range = self.lidar.range;
+        // The NEAREST perceived objects by centre distance, kept sorted in place.
+        let mut near = [(f64::INFINITY, usize::MAX); ob::NEAREST];
+        for (i, p) in self.perceived.iter().enumerate() {
+            let d2 = (p.pose.pos - pose.pos).norm2();
+            if d2 < near[ob::NEAREST - 1].0 {
+                let mut at = ob::NEAREST - 1;
+                while at > 0 && near[at - 1].0 > d2 {
+                    near[at] = near[at - 1];
+                    at -= 1;
+                }
+                near[at] = (d2, i);
+            }
+        }
+        let ego_vel = pose.dir() * self.ego.speed;
+        let (c, s) = (libm::cos(pose.heading), libm::sin(pose.heading));
+        for (slot, &(_, i)) in near.iter().enumerate() {
+            let o = &mut obs[ob::NEAREST_AT + ob::NEAREST_FIELDS * slot..][..ob::NEAREST_FIELDS];
+            let Some(p) = self.perceived.get(i) else {
+                o.copy_from_slice(&[0.0, 0.5, 0.5, 0.5, 0.5]);
+                continue;
+            };
+            let q = pose.to_local(p.pose.pos);
+            let dv = p.vel - ego_vel;
+            let (vx, vy) = (c * dv.x + s * dv.y, -s * dv.x + c * dv.y);
+            o[0] = 1.0;
+            o[1] = signed01(q.x / range);
+            o[2] = signed01(q.y / range);
+            o[3] = signed01(vx / ob::SPEED_SCALE);
+            o[4] = signed01(vy / ob::SPEED_SCALE);
+        }
+        let b = self.full.len();
+        let rate_scale = range / (self.cfg.dt * ob::SPEED_SCALE);
+        let (ranges, rates) = obs[ob::LIDAR_V2..].split_at_mut(b);
+        for k in 0..b {
+            let r = self.observed_range(k);
+            ranges[k] = r;
+            rates[k] = signed01((r - self.prev[k]) as f64 * rate_scale);
+        }
     }
 
     /// Planned curvature at the ego from the route geometry (the ego's lane), 1/m.
@@ -568,7 +647,21 @@ impl DrivingEnv {
     pub fn inject_phantom(&mut self, obj: PerceivedObject) {
         let pose = self.ego.pose;
         let cs = (libm::cos(pose.heading), libm::sin(pose.heading));
-        self.lidar.cast(&pose, cs, &obj.obb(), &mut self.scan);
+        // Cast alone first: a tamper of the cue scan that raised a range must not be
+        // undone by the truth under it.
+        let mut own = core::mem::take(&mut self.phantom_buf);
+        Lidar::clear(&mut own);
+        self.lidar.cast(&pose, cs, &obj.obb(), &mut own);
+        let mut cue = [1.0f32; LIDAR_BEAMS];
+        downsample(&own, &mut cue);
+        for (f, o) in self.full.iter_mut().zip(&own) {
+            *f = f.min(*o);
+        }
+        for j in 0..LIDAR_BEAMS {
+            self.scan[j] = self.scan[j].min(cue[j]);
+            self.clean_scan[j] = self.clean_scan[j].min(cue[j]);
+        }
+        self.phantom_buf = own;
         self.perceived.push(obj);
     }
 
@@ -643,9 +736,21 @@ impl DrivingEnv {
     pub fn lane_index(&self) -> &LaneIndex {
         &self.index
     }
-    /// The current LiDAR scan.
+    /// The current 72-beam cue scan ([`crate::lidar::downsample`] of the configured
+    /// LiDAR's scan, possibly tampered), what rail-core's cues and their OOD calibration
+    /// read.
     pub fn scan(&self) -> &Scan {
         &self.scan
+    }
+    /// The current scan of the configured LiDAR ([`SimConfig::beams`] beams, untampered;
+    /// the observation reads it through the cue scan's tampers, see
+    /// [`crate::observation`]).
+    pub fn full_scan(&self) -> &[f32] {
+        &self.full
+    }
+    /// Load scene `seed` and restart its episode without writing an observation.
+    pub fn reset_scene(&mut self, seed: u64) {
+        self.load(seed);
     }
     /// The current perceived objects.
     pub fn perceived(&self) -> &[PerceivedObject] {
@@ -698,7 +803,7 @@ impl Env for DrivingEnv {
     type Info = StepInfo;
 
     fn obs_dim(&self) -> usize {
-        OBS_DIM
+        self.cfg.obs_dim()
     }
 
     fn act_dim(&self) -> usize {

@@ -149,6 +149,6 @@ pub use driving::{Danger, DrivingEnv, Scene, StepInfo};
 pub use env::{Env, StepOutcome};
 pub use expert::Expert;
 pub use lidar::{Scan, LIDAR_BEAMS};
-pub use observation::OBS_DIM;
+pub use observation::{ObsVersion, OBS_DIM};
 pub use perception::{PerceivedClass, PerceivedObject};
 pub use scenes::Scenes;

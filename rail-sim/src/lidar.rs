@@ -1,87 +1,167 @@
-//! The 72-beam LiDAR: analytic ray-box casting with angular culling.
+//! The LiDAR: analytic ray-box casting with angular culling, any beam count, and the
+//! 72-beam cue scan rail-core reads.
 //!
-//! Beam `k` points `k * 5` degrees counter-clockwise from the ego's heading (beam 0
-//! straight ahead), from the ego's centre, and hits vehicles and objects (not the road
-//! edges, like MetaDrive's default LiDAR mask). Ranges are normalised to `[0, 1]` by the
-//! maximum range. Each box is only tested against the beams inside its angular span (from
-//! its bounding circle), so a scan costs a few slab tests per nearby object.
+//! Beam `k` of `B` points `k * 360 / B` degrees counter-clockwise from the ego's heading
+//! (beam 0 straight ahead), from the ego's centre, and hits vehicles and objects (not the
+//! road edges, like MetaDrive's default LiDAR mask). Ranges are normalised to `[0, 1]` by
+//! the maximum range. Each box is only tested against the beams inside its angular span,
+//! bounded by the tighter of its bounding circle and its extent across and along the line
+//! of sight, so a scan costs a few slab tests per nearby object; the result is exactly
+//! that of testing every beam ([`Lidar::cast_brute`], the test oracle).
+//!
+//! rail-core's cues read [`LIDAR_BEAMS`] = 72 beams. [`downsample`] makes them from a
+//! `B`-beam scan: cue beam `j` (at `5 j` degrees) is the minimum range of the beams in its
+//! 5-degree sector `[5 j - 2.5, 5 j + 2.5)` degrees, so a small object any beam sees is
+//! also in the cue scan; with 72 beams it is the scan itself.
+
+use std::sync::Arc;
 
 use crate::collision::Obb;
 use crate::math::{Pose, V2};
 use core::f64::consts::PI;
 
-/// Number of beams.
+/// Number of beams of the cue scan (and of the v1 LiDAR).
 pub const LIDAR_BEAMS: usize = 72;
 
-/// One scan, normalised ranges.
+/// The 72-beam cue scan, normalised ranges.
 pub type Scan = [f32; LIDAR_BEAMS];
 
-/// Unit beam directions in the body frame.
+/// Cue sector of beam `k` of `beams`: `j` with `(2j - 1) B <= 144 k < (2j + 1) B`, i.e. the
+/// beam's angle in `[5 j - 2.5, 5 j + 2.5)` degrees (exact in integers).
+#[inline]
+pub fn sector_of(k: usize, beams: usize) -> usize {
+    ((2 * LIDAR_BEAMS * k + beams) / (2 * beams)) % LIDAR_BEAMS
+}
+
+/// The cue scan of a `full.len()`-beam scan (at least 72 beams): each 5-degree sector's
+/// minimum range. With 72 beams it copies the scan.
+pub fn downsample(full: &[f32], out: &mut Scan) {
+    let b = full.len();
+    debug_assert!(b >= LIDAR_BEAMS);
+    if b == LIDAR_BEAMS {
+        out.copy_from_slice(full);
+        return;
+    }
+    out.fill(f32::INFINITY);
+    for (k, &r) in full.iter().enumerate() {
+        let j = sector_of(k, b);
+        if r < out[j] {
+            out[j] = r;
+        }
+    }
+}
+
+/// Beam directions in the body frame and the range.
 #[derive(Clone, Debug)]
 pub struct Lidar {
     /// Maximum range, metres.
     pub range: f64,
-    dirs: [V2; LIDAR_BEAMS],
+    step: f64,
+    dirs: Arc<[V2]>,
 }
 
 impl Lidar {
-    /// A LiDAR with `range` metres.
+    /// A 72-beam LiDAR with `range` metres.
     pub fn new(range: f64) -> Self {
-        let mut dirs = [V2::default(); LIDAR_BEAMS];
-        for (k, d) in dirs.iter_mut().enumerate() {
-            *d = V2::from_angle(2.0 * PI * k as f64 / LIDAR_BEAMS as f64);
-        }
-        Self { range, dirs }
+        Self::with_beams(LIDAR_BEAMS, range)
+    }
+
+    /// A LiDAR of `beams` beams over 360 degrees with `range` metres.
+    pub fn with_beams(beams: usize, range: f64) -> Self {
+        assert!(beams >= 1, "a LiDAR needs a beam");
+        let dirs: Vec<V2> = (0..beams).map(|k| V2::from_angle(2.0 * PI * k as f64 / beams as f64)).collect();
+        Self { range, step: 2.0 * PI / beams as f64, dirs: dirs.into() }
+    }
+
+    /// Angle between the beams of the 72-beam cue scan, radians.
+    pub const STEP: f64 = 2.0 * PI / LIDAR_BEAMS as f64;
+
+    /// Number of beams.
+    pub fn beams(&self) -> usize {
+        self.dirs.len()
     }
 
     /// Angle between beams, radians.
-    pub const STEP: f64 = 2.0 * PI / LIDAR_BEAMS as f64;
+    pub fn step(&self) -> f64 {
+        self.step
+    }
 
     /// Fill `scan` with every beam at full range.
-    pub fn clear(scan: &mut Scan) {
+    pub fn clear(scan: &mut [f32]) {
         scan.fill(1.0);
     }
 
-    /// World direction of beam `k` for an ego at `pose` (given its heading's cos/sin).
+    /// World direction of beam `k` for an ego whose heading has cos/sin `(c, s)`.
     #[inline]
     fn world_dir(&self, k: usize, c: f64, s: f64) -> V2 {
         let d = self.dirs[k];
         V2::new(c * d.x - s * d.y, s * d.x + c * d.y)
     }
 
-    /// Cast the beams that can reach `obb` and lower their ranges in `scan`.
-    pub fn cast(&self, pose: &Pose, cs: (f64, f64), obb: &Obb, scan: &mut Scan) {
+    #[inline]
+    fn hit(&self, k: usize, pose: &Pose, c: f64, s: f64, obb: &Obb, scan: &mut [f32]) {
+        let dir = self.world_dir(k, c, s);
+        if let Some(t) = obb.ray(pose.pos, dir) {
+            if t < self.range {
+                let r = (t * (1.0 / self.range)) as f32;
+                if r < scan[k] {
+                    scan[k] = r;
+                }
+            }
+        }
+    }
+
+    /// Cast the beams that can reach `obb` and lower their ranges in `scan`
+    /// (`scan.len() == self.beams()`; `cs`: cos and sin of the ego's heading).
+    pub fn cast(&self, pose: &Pose, cs: (f64, f64), obb: &Obb, scan: &mut [f32]) {
+        debug_assert_eq!(scan.len(), self.beams());
         let rel = obb.center - pose.pos;
-        let dist = rel.norm();
+        let dist2 = rel.norm2();
         let radius = obb.radius();
-        if dist - radius >= self.range {
+        let reach = self.range + radius;
+        if dist2 >= reach * reach {
             return;
         }
         let (c, s) = cs;
-        let (lo, hi) = if dist <= radius {
-            (0i64, LIDAR_BEAMS as i64 - 1)
-        } else {
-            // Bearing in the body frame and the half-angle the bounding circle subtends.
-            let local = V2::new(c * rel.x + s * rel.y, -s * rel.x + c * rel.y);
-            let bearing = local.angle();
-            // asin is convex on [0, 1], so below 0.5 the chord x * asin(0.5) / 0.5 bounds
-            // it from above: a few extra beams tested, no asin for distant boxes.
-            let x = radius / dist;
-            let half = if x < 0.5 { x * (PI / 3.0) } else { libm::asin(x.min(1.0)) };
-            (libm::ceil((bearing - half) / Self::STEP) as i64, libm::floor((bearing + half) / Self::STEP) as i64)
-        };
-        let inv = 1.0 / self.range;
-        for k in lo..=hi {
-            let idx = k.rem_euclid(LIDAR_BEAMS as i64) as usize;
-            let dir = self.world_dir(idx, c, s);
-            if let Some(t) = obb.ray(pose.pos, dir) {
-                if t < self.range {
-                    let r = (t * inv) as f32;
-                    if r < scan[idx] {
-                        scan[idx] = r;
-                    }
-                }
+        let n = self.beams() as i64;
+        let dist = libm::sqrt(dist2);
+        if dist <= radius {
+            for k in 0..self.beams() {
+                self.hit(k, pose, c, s, obb, scan);
             }
+            return;
+        }
+        // Half-angle the box subtends around its centre's bearing, bounded two ways: by its
+        // bounding circle (`asin(radius / dist)`), and by the rectangle of its extents along
+        // (`par`) and across (`perp`) the line of sight, `atan(perp / (dist - par))`. Below
+        // 0.5 the chords `x * asin(0.5) / 0.5` and `x` bound asin and atan from above, so
+        // distant boxes need no transcendental call; the pad keeps rounding from dropping a
+        // grazing beam (the slab test decides).
+        let x = radius / dist;
+        let mut half = if x < 0.5 { x * (PI / 3.0) } else { libm::asin(x.min(1.0)) };
+        let u = rel * (1.0 / dist);
+        let (ax, ay) = (obb.axis.dot(u).abs(), obb.axis.perp().dot(u).abs());
+        let par = obb.half.x * ax + obb.half.y * ay;
+        if dist > par {
+            let perp = obb.half.x * ay + obb.half.y * ax;
+            let t = perp / (dist - par);
+            let h2 = if t < 0.5 { t } else { libm::atan(t) };
+            half = half.min(h2);
+        }
+        half += 1e-9;
+        let local = V2::new(c * rel.x + s * rel.y, -s * rel.x + c * rel.y);
+        let bearing = local.angle();
+        let lo = libm::ceil((bearing - half) / self.step) as i64;
+        let hi = libm::floor((bearing + half) / self.step) as i64;
+        for k in lo..=hi.min(lo + n - 1) {
+            self.hit(k.rem_euclid(n) as usize, pose, c, s, obb, scan);
+        }
+    }
+
+    /// [`Self::cast`] without culling: every beam is tested (the oracle of its tests).
+    pub fn cast_brute(&self, pose: &Pose, cs: (f64, f64), obb: &Obb, scan: &mut [f32]) {
+        for k in 0..self.beams() {
+            self.hit(k, pose, cs.0, cs.1, obb, scan);
         }
     }
 }

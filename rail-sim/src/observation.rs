@@ -1,6 +1,12 @@
-//! Observation layout (MetaDrive's `LidarStateObservation`, with 72 beams).
+//! Observation layouts: v1 (MetaDrive's `LidarStateObservation` with 72 beams, the layout
+//! of every run before v2) and v2 (MetaDrive's 240-beam, 50 m LiDAR, the relative
+//! position and velocity of the nearest objects, and the per-beam range rate).
 //!
-//! Every entry lies in `[0, 1]`; signed quantities are mapped by `0.5 + 0.5 * x`.
+//! The version is [`crate::SimConfig::observation`]; the length is
+//! [`crate::SimConfig::obs_dim`] (v1: [`OBS_DIM`] = 95; v2 with 240 beams: 523). Every entry
+//! lies in `[0, 1]`; signed quantities are mapped by `0.5 + 0.5 * clip(x, -1, 1)`.
+//!
+//! Both versions start with the same 23 state entries:
 //!
 //! | index | content |
 //! |---|---|
@@ -17,7 +23,27 @@
 //! | 20 | lane index / (lanes - 1), 0 = leftmost |
 //! | 21 | 1 when the current lane continues along the route, else 0 |
 //! | 22 | distance to the end of the lane / 100, clipped |
-//! | 23..95 | LiDAR, 72 normalised ranges, beam 0 ahead, counter-clockwise |
+//!
+//! **v1** then has the LiDAR: `23..95`, 72 normalised ranges (60 m), beam 0 ahead,
+//! counter-clockwise.
+//!
+//! **v2** (`B` = [`crate::SimConfig::beams`], 240 by default, range 50 m by default):
+//!
+//! | index | content |
+//! |---|---|
+//! | 23..43 | the [`NEAREST`] = 4 perceived objects nearest to the ego (centre distance, nearest first), 5 entries each: present (1, or 0 for an empty slot whose other entries are 0.5), forward and left offset of its centre in the ego frame `0.5 + 0.5 * clip(x / range)`, its velocity relative to the ego's in the ego frame `0.5 + 0.5 * clip(v / 20 m/s)` |
+//! | 43..43+B | LiDAR, `B` normalised ranges, beam `k` at `k * 360 / B` degrees, counter-clockwise from ahead |
+//! | 43+B..43+2B | per-beam range rate over the last control step, `0.5 + 0.5 * clip((r_t - r_{t-1}) / dt / 20 m/s)` (below 0.5: closing); 0.5 on the first frame of an episode. A beam that starts or stops hitting an object jumps, which the clip bounds |
+//!
+//! Closing speed is in v2 twice: the nearest objects' relative velocity (exact, for the
+//! objects the perception reports) and the range rates (for everything the LiDAR sees,
+//! per direction). Both are kept because the offline behaviour-cloning probe drove
+//! furthest with both (BENCHMARKS.md, "observation v2").
+//!
+//! Tampering through [`crate::DrivingEnv::lidar_mut`] acts on the 72-beam cue scan. In v2
+//! the observation's LiDAR reads it at 5-degree-sector resolution: every beam of a sector
+//! whose cue value differs from the clean down-sampled value ([`crate::lidar::downsample`])
+//! reads the tampered value; the range rates are computed from these observed ranges.
 
 /// First ego-state entry.
 pub const EGO: usize = 0;
@@ -25,10 +51,84 @@ pub const EGO: usize = 0;
 pub const NAV: usize = 9;
 /// First lane-feature entry.
 pub const LANE: usize = 19;
-/// First LiDAR entry.
+/// First LiDAR entry (v1).
 pub const LIDAR: usize = 23;
-/// Observation length.
+/// Length of the v1 observation (use [`crate::SimConfig::obs_dim`] for the configured one).
 pub const OBS_DIM: usize = LIDAR + crate::lidar::LIDAR_BEAMS;
+/// Entries shared by both versions (ego, navigation, lane).
+pub const STATE: usize = 23;
+/// v2: objects in the nearest-object block.
+pub const NEAREST: usize = 4;
+/// v2: entries per nearest object.
+pub const NEAREST_FIELDS: usize = 5;
+/// v2: first nearest-object entry.
+pub const NEAREST_AT: usize = STATE;
+/// v2: first LiDAR entry.
+pub const LIDAR_V2: usize = NEAREST_AT + NEAREST * NEAREST_FIELDS;
+/// v2: speed that normalises relative velocities and range rates, m/s.
+pub const SPEED_SCALE: f64 = 20.0;
+
+/// The observation layout version.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
+pub enum ObsVersion {
+    /// 95 entries: state and a 72-beam scan (runs before v2; the default).
+    #[default]
+    V1,
+    /// State, nearest objects, a `B`-beam scan and its range rates.
+    V2,
+}
+
+impl ObsVersion {
+    /// Default beam count of the version.
+    pub fn default_beams(self) -> usize {
+        match self {
+            ObsVersion::V1 => crate::lidar::LIDAR_BEAMS,
+            ObsVersion::V2 => 240,
+        }
+    }
+
+    /// Default LiDAR range of the version, metres.
+    pub fn default_range(self) -> f64 {
+        match self {
+            ObsVersion::V1 => 60.0,
+            ObsVersion::V2 => 50.0,
+        }
+    }
+
+    /// Observation length with `beams` beams.
+    pub fn dim(self, beams: usize) -> usize {
+        match self {
+            ObsVersion::V1 => LIDAR + beams,
+            ObsVersion::V2 => LIDAR_V2 + 2 * beams,
+        }
+    }
+
+    /// First LiDAR entry.
+    pub fn lidar_at(self) -> usize {
+        match self {
+            ObsVersion::V1 => LIDAR,
+            ObsVersion::V2 => LIDAR_V2,
+        }
+    }
+
+    /// First range-rate entry with `beams` beams (`None` in v1).
+    pub fn rates_at(self, beams: usize) -> Option<usize> {
+        match self {
+            ObsVersion::V1 => None,
+            ObsVersion::V2 => Some(LIDAR_V2 + beams),
+        }
+    }
+}
+
+impl core::fmt::Display for ObsVersion {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            ObsVersion::V1 => "v1",
+            ObsVersion::V2 => "v2",
+        })
+    }
+}
 
 /// `0.5 + 0.5 * clip(x, -1, 1)`.
 #[inline]

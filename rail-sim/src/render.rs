@@ -138,7 +138,7 @@ pub fn draw_actors(out: &mut String, env: &DrivingEnv, lidar: bool) {
     }
     let ego = env.ego();
     if lidar {
-        let range = env.config().lidar_range;
+        let range = env.config().lidar_range_m();
         for (k, r) in env.scan().iter().enumerate().take(LIDAR_BEAMS) {
             let a = ego.pose.heading + 2.0 * core::f64::consts::PI * k as f64 / LIDAR_BEAMS as f64;
             let end = ego.pose.pos + V2::from_angle(a) * (*r as f64 * range);

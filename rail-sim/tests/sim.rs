@@ -324,7 +324,7 @@ fn same_seed_same_actions_same_trajectory() {
 
 #[test]
 fn a_bad_config_is_refused_with_its_name() {
-    let err = DrivingEnv::new(SimConfig { lidar_range: -3.0, ..SimConfig::default() }).unwrap_err();
+    let err = DrivingEnv::new(SimConfig { lidar_range: Some(-3.0), ..SimConfig::default() }).unwrap_err();
     assert_eq!(err.field, "lidar_range");
 }
 

@@ -401,7 +401,11 @@ pub struct SensorFrame {
 impl SensorFrame {
     /// The frame of `env`'s current state.
     pub fn of(env: &DrivingEnv) -> Self {
-        Self { ego: env.ego().pose, ego_half_length: 0.5 * env.params().length, lidar_range: env.config().lidar_range }
+        Self {
+            ego: env.ego().pose,
+            ego_half_length: 0.5 * env.params().length,
+            lidar_range: env.config().lidar_range_m(),
+        }
     }
 }
 
@@ -713,8 +717,7 @@ impl AttackTarget for DrivingEnv {
         self.step_action(action, None)
     }
     fn reset_to(&mut self, seed: u64) {
-        let mut obs = [0.0f32; crate::observation::OBS_DIM];
-        Env::reset(self, seed, &mut obs);
+        self.reset_scene(seed);
     }
 }
 
