@@ -4,10 +4,12 @@
 //!
 //! The ego replays the expert's recorded actions of one scene (so it drives through the
 //! traffic as in training, not into the first wall); the episode is reset when the
-//! recording ends. The scene is checked to hold at least 20 traffic vehicles.
+//! recording ends. The scene is checked to hold at least 20 traffic vehicles. The step is
+//! measured with observation v1 (72 beams, 60 m) and v2 (240 beams, 50 m; and 72 beams);
+//! the other figures with v1.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
+use rail_sim::{DrivingEnv, Env, SimConfig};
 
 const SEED: u64 = 1000;
 
@@ -28,8 +30,31 @@ fn record(env: &mut DrivingEnv, obs: &mut [f32]) -> Vec<[f32; 2]> {
 }
 
 fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("env");
+    g.throughput(Throughput::Elements(1));
+    for (name, cfg) in [
+        ("step (20+ vehicles, obs v2, 240-beam LiDAR)", config().with_obs_v2()),
+        ("step (20+ vehicles, obs v2, 72-beam LiDAR)", SimConfig { lidar_beams: Some(72), ..config().with_obs_v2() }),
+    ] {
+        let mut env = DrivingEnv::new(cfg).expect("valid config");
+        let mut obs = vec![0.0f32; env.obs_dim()];
+        let actions = record(&mut env, &mut obs);
+        env.reset(SEED, &mut obs);
+        let mut k = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                if k == actions.len() {
+                    env.reset(SEED, &mut obs);
+                    k = 0;
+                }
+                let out = env.step(&actions[k], &mut obs);
+                k += 1;
+                out.reward
+            })
+        });
+    }
     let mut env = DrivingEnv::new(config()).expect("valid config");
-    let mut obs = vec![0.0f32; OBS_DIM];
+    let mut obs = vec![0.0f32; env.obs_dim()];
     let actions = record(&mut env, &mut obs);
     env.reset(SEED, &mut obs);
     let vehicles = env.traffic().iter().filter(|v| v.active).count();
@@ -40,10 +65,8 @@ fn bench(c: &mut Criterion) {
         actions.len()
     );
 
-    let mut g = c.benchmark_group("env");
-    g.throughput(Throughput::Elements(1));
     let mut k = 0usize;
-    g.bench_function("step (20+ vehicles, 72-beam LiDAR)", |b| {
+    g.bench_function("step (20+ vehicles, obs v1, 72-beam LiDAR)", |b| {
         b.iter(|| {
             if k == actions.len() {
                 env.reset(SEED, &mut obs);

@@ -58,9 +58,21 @@ impl Obb {
     /// origin is inside, `None` when the ray misses.
     #[inline]
     pub fn ray(&self, origin: V2, dir: V2) -> Option<f64> {
+        self.ray_from(self.local(origin), dir)
+    }
+
+    /// `origin` in the box's frame (along its axis, to its left), for [`Self::ray_from`].
+    #[inline]
+    pub fn local(&self, origin: V2) -> [f64; 2] {
         let r = origin - self.center;
+        [r.dot(self.axis), r.dot(self.axis.perp())]
+    }
+
+    /// [`Self::ray`] from an origin already in the box's frame ([`Self::local`]), so many
+    /// rays from one origin transform it once.
+    #[inline]
+    pub fn ray_from(&self, o: [f64; 2], dir: V2) -> Option<f64> {
         let n = self.axis.perp();
-        let o = [r.dot(self.axis), r.dot(n)];
         let u = [dir.dot(self.axis), dir.dot(n)];
         let h = [self.half.x, self.half.y];
         let mut t0 = f64::NEG_INFINITY;

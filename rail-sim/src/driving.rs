@@ -8,7 +8,7 @@ use crate::config::{ConfigError, SimConfig};
 use crate::env::{Env, StepOutcome};
 use crate::expert::Expert;
 use crate::geometry::Reference;
-use crate::lidar::{downsample, sector_of, Lidar, Scan, LIDAR_BEAMS};
+use crate::lidar::{Lidar, Scan, LIDAR_BEAMS};
 use crate::map::{generate, LaneKind, Located, Map};
 use crate::math::{wrap, Pose, V2};
 use crate::objects::{place_objects, StaticObject};
@@ -183,6 +183,8 @@ pub struct DrivingEnv {
     full: Vec<f32>,
     prev: Vec<f32>,
     phantom_buf: Vec<f32>,
+    /// The beams' world directions of the current scan (scratch).
+    world_dirs: Vec<V2>,
     perceived: Vec<PerceivedObject>,
     sensing: bool,
     info: StepInfo,
@@ -213,6 +215,7 @@ impl DrivingEnv {
             full: vec![1.0; cfg.beams()],
             prev: vec![1.0; cfg.beams()],
             phantom_buf: vec![1.0; cfg.beams()],
+            world_dirs: vec![V2::default(); cfg.beams()],
             perceived: Vec::with_capacity(128),
             sensing: true,
             info: StepInfo::default(),
@@ -346,19 +349,20 @@ impl DrivingEnv {
             return;
         }
         if self.cfg.observation == ObsVersion::V2 {
-            for k in 0..self.full.len() {
-                self.prev[k] = self.observed_range(k);
-            }
+            let mut prev = core::mem::take(&mut self.prev);
+            self.observed_scan(&mut prev);
+            self.prev = prev;
         }
         Lidar::clear(&mut self.full);
         self.perceived.clear();
         let pose = self.ego.pose;
         let cs = (libm::cos(pose.heading), libm::sin(pose.heading));
+        self.lidar.world_dirs(cs, &mut self.world_dirs);
         let range = self.lidar.range;
         for v in self.traffic.iter().filter(|v| v.active) {
             let obb = v.obb();
             if (obb.center - pose.pos).norm() - obb.radius() < range {
-                self.lidar.cast(&pose, cs, &obb, &mut self.full);
+                self.lidar.cast_dirs(&pose, cs, &self.world_dirs, &obb, &mut self.full);
                 self.perceived.push(PerceivedObject {
                     class: PerceivedClass::Vehicle,
                     pose: v.pose,
@@ -369,7 +373,7 @@ impl DrivingEnv {
         }
         for o in &self.scene.objects {
             if (o.obb.center - pose.pos).norm() - o.obb.radius() < range {
-                self.lidar.cast(&pose, cs, &o.obb, &mut self.full);
+                self.lidar.cast_dirs(&pose, cs, &self.world_dirs, &o.obb, &mut self.full);
                 self.perceived.push(PerceivedObject {
                     class: PerceivedClass::Object(o.kind),
                     pose: o.pose,
@@ -378,19 +382,22 @@ impl DrivingEnv {
                 });
             }
         }
-        downsample(&self.full, &mut self.clean_scan);
+        self.lidar.downsample(&self.full, &mut self.clean_scan);
         self.scan = self.clean_scan;
     }
 
-    /// Range of beam `k` of the configured LiDAR as observed: the cue scan's value where a
-    /// tamper changed its 5-degree sector, the scan's own elsewhere.
-    #[inline]
-    fn observed_range(&self, k: usize) -> f32 {
-        let j = sector_of(k, self.full.len());
-        if self.scan[j] != self.clean_scan[j] {
-            self.scan[j]
-        } else {
-            self.full[k]
+    /// The configured LiDAR's ranges as observed, into `out`: the cue scan's value in
+    /// every beam of a 5-degree sector a tamper changed, the scan's own elsewhere.
+    fn observed_scan(&self, out: &mut [f32]) {
+        out.copy_from_slice(&self.full);
+        if self.scan == self.clean_scan {
+            return;
+        }
+        for (o, &j) in out.iter_mut().zip(self.lidar.sectors()) {
+            let j = j as usize;
+            if self.scan[j] != self.clean_scan[j] {
+                *o = self.scan[j];
+            }
         }
     }
 
@@ -591,10 +598,9 @@ impl DrivingEnv {
         let b = self.full.len();
         let rate_scale = range / (self.cfg.dt * ob::SPEED_SCALE);
         let (ranges, rates) = obs[ob::LIDAR_V2..].split_at_mut(b);
-        for k in 0..b {
-            let r = self.observed_range(k);
-            ranges[k] = r;
-            rates[k] = signed01((r - self.prev[k]) as f64 * rate_scale);
+        self.observed_scan(ranges);
+        for ((rate, &r), &p) in rates.iter_mut().zip(ranges.iter()).zip(&self.prev) {
+            *rate = signed01((r - p) as f64 * rate_scale);
         }
     }
 
@@ -653,13 +659,13 @@ impl DrivingEnv {
         Lidar::clear(&mut own);
         self.lidar.cast(&pose, cs, &obj.obb(), &mut own);
         let mut cue = [1.0f32; LIDAR_BEAMS];
-        downsample(&own, &mut cue);
+        self.lidar.downsample(&own, &mut cue);
         for (f, o) in self.full.iter_mut().zip(&own) {
             *f = f.min(*o);
         }
-        for j in 0..LIDAR_BEAMS {
-            self.scan[j] = self.scan[j].min(cue[j]);
-            self.clean_scan[j] = self.clean_scan[j].min(cue[j]);
+        for ((r, c), p) in self.scan.iter_mut().zip(self.clean_scan.iter_mut()).zip(&cue) {
+            *r = r.min(*p);
+            *c = c.min(*p);
         }
         self.phantom_buf = own;
         self.perceived.push(obj);

@@ -2,7 +2,7 @@
 //!
 //! RAIL is trained, attacked and tested in this world. It reproduces the parts of
 //! MetaDrive (0.4, "PG" maps) that the paper's experiments rely on: procedurally
-//! generated multi-lane roads, IDM/MOBIL traffic, accident scenes, a 72-beam LiDAR, the
+//! generated multi-lane roads, IDM/MOBIL traffic, accident scenes, a 72- or 240-beam LiDAR, the
 //! MetaDrive reward and the SafeMetaDrive cost, and the 10 Hz `[-1, 1]^2` action space;
 //! and it adds what RAIL needs: the exact inputs of rail-core's cues, tamper hooks for
 //! the attack models, a privileged expert, cheap cloning for look-ahead, and top-down
@@ -12,10 +12,12 @@
 //! on takes a few microseconds (see BENCHMARKS.md).
 //!
 //! ```
-//! use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
+//! use rail_sim::{DrivingEnv, Env, Scenes, SimConfig};
 //!
-//! let mut env = DrivingEnv::new(SimConfig::default()).expect("the defaults are valid");
-//! let mut obs = vec![0.0f32; OBS_DIM];
+//! // Observation v2: nearest objects, a 240-beam 50 m LiDAR and its range rates.
+//! let cfg = SimConfig::default().with_obs_v2();
+//! let mut env = DrivingEnv::new(cfg).expect("the defaults are valid");
+//! let mut obs = vec![0.0f32; env.obs_dim()];  // 523 values (v1: 95)
 //! env.reset(Scenes::test().seed(0), &mut obs);
 //! for _ in 0..100 {
 //!     let a = env.expert_action();            // the privileged expert
@@ -53,11 +55,18 @@
 //!   when the ego's centre or any corner leaves the lanes and junction areas (MetaDrive:
 //!   off the lanes, or touching a solid edge line / the sidewalk); success 5 m before the
 //!   end of the route; timeout after `horizon` = 1000 steps.
-//! * **Sensors** ([`lidar`], [`perception`], [`observation`]): 72 beams over 360 deg,
-//!   60 m, on vehicles and objects, normalised to [0, 1]; the perceived-object list
-//!   (ground truth within LiDAR range) from which the TTC cue's threat is computed;
-//!   MetaDrive's `LidarStateObservation` layout (ego state and side detectors, two
-//!   navigation checkpoints, lane features, LiDAR), 95 values in [0, 1].
+//! * **Sensors** ([`lidar`], [`perception`], [`observation`]): a LiDAR of
+//!   [`SimConfig::beams`] beams over 360 deg (v1 72 at 60 m; v2 240 at 50 m, MetaDrive's
+//!   default; both configurable), on vehicles and objects, normalised to [0, 1], and its
+//!   72-beam cue scan (each 5-degree sector's minimum range; the scan itself with 72
+//!   beams); the perceived-object list (ground truth within LiDAR range) from which the
+//!   TTC cue's threat is computed. Two observation layouts, chosen by
+//!   [`SimConfig::observation`] and serialised with the config: v1 (the default, every
+//!   run before v2), MetaDrive's `LidarStateObservation` (ego state and side detectors,
+//!   two navigation checkpoints, lane features, 72-beam LiDAR), 95 values; v2, the same
+//!   state, the 4 nearest perceived objects' relative position and velocity, the
+//!   240-beam LiDAR and its per-beam range rates, 523 values. Every entry is in [0, 1];
+//!   the tables are in [`observation`], the length is [`SimConfig::obs_dim`].
 //! * **Reward and cost** ([`driving`]): `1.0 * route progress (m) + 0.1 * speed /
 //!   max_speed` per step; a terminal event replaces it: success +10, out of road -5,
 //!   crash with a vehicle -5, crash with an object -5; cost 1 on a crash or
@@ -68,11 +77,14 @@
 //! # Hooks for RAIL, the simulated human and the attacks
 //!
 //! [`DrivingEnv::cue_inputs`] builds `rail_core::CueInputs<72>` from the *perceived*
-//! objects and the *current* scan. An attack tampers after [`Env::step`] through
+//! objects and the *current* 72-beam cue scan ([`DrivingEnv::scan`], also what the OOD
+//! cue's calibration reads, so a 240-beam LiDAR changes nothing for rail-core but the
+//! finer sampling behind each sector). An attack tampers after [`Env::step`] through
 //! [`DrivingEnv::lidar_mut`], [`DrivingEnv::perception_mut`] or
 //! [`DrivingEnv::inject_phantom`] (which also ray-casts the phantom into the scan), then
-//! refreshes the observation with [`DrivingEnv::write_observation`]; sensing is
-//! recomputed from the truth every step. [`DrivingEnv::expert_action`] is the privileged
+//! refreshes the observation with [`DrivingEnv::write_observation`] (with more than 72
+//! beams a tamper of the cue scan reaches the observation's LiDAR per 5-degree sector);
+//! sensing is recomputed from the truth every step. [`DrivingEnv::expert_action`] is the privileged
 //! [`Expert`]; the truth is in [`DrivingEnv::ego`], [`DrivingEnv::traffic`],
 //! [`DrivingEnv::objects`]; `clone()` is cheap (the scene is shared) and
 //! [`DrivingEnv::predict_danger`] rolls a copy forward. The simulated human ([`human`])

@@ -58,6 +58,7 @@ pub struct Lidar {
     pub range: f64,
     step: f64,
     dirs: Arc<[V2]>,
+    sectors: Arc<[u8]>,
 }
 
 impl Lidar {
@@ -70,7 +71,37 @@ impl Lidar {
     pub fn with_beams(beams: usize, range: f64) -> Self {
         assert!(beams >= 1, "a LiDAR needs a beam");
         let dirs: Vec<V2> = (0..beams).map(|k| V2::from_angle(2.0 * PI * k as f64 / beams as f64)).collect();
-        Self { range, step: 2.0 * PI / beams as f64, dirs: dirs.into() }
+        let sectors: Vec<u8> = (0..beams).map(|k| sector_of(k, beams) as u8).collect();
+        Self { range, step: 2.0 * PI / beams as f64, dirs: dirs.into(), sectors: sectors.into() }
+    }
+
+    /// Cue sector of every beam ([`sector_of`]), precomputed.
+    #[inline]
+    pub fn sectors(&self) -> &[u8] {
+        &self.sectors
+    }
+
+    /// [`downsample`] through the precomputed sectors.
+    pub fn downsample(&self, full: &[f32], out: &mut Scan) {
+        if full.len() == LIDAR_BEAMS {
+            out.copy_from_slice(full);
+            return;
+        }
+        out.fill(f32::INFINITY);
+        for (&r, &j) in full.iter().zip(self.sectors.iter()) {
+            let o = &mut out[j as usize];
+            if r < *o {
+                *o = r;
+            }
+        }
+    }
+
+    /// World directions of every beam for an ego whose heading has cos/sin `cs`, for
+    /// [`Self::cast_dirs`] (`out.len() == self.beams()`).
+    pub fn world_dirs(&self, cs: (f64, f64), out: &mut [V2]) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.world_dir(k, cs.0, cs.1);
+        }
     }
 
     /// Angle between the beams of the 72-beam cue scan, radians.
@@ -100,8 +131,12 @@ impl Lidar {
 
     #[inline]
     fn hit(&self, k: usize, pose: &Pose, c: f64, s: f64, obb: &Obb, scan: &mut [f32]) {
-        let dir = self.world_dir(k, c, s);
-        if let Some(t) = obb.ray(pose.pos, dir) {
+        self.hit_dir(k, obb.local(pose.pos), self.world_dir(k, c, s), obb, scan);
+    }
+
+    #[inline]
+    fn hit_dir(&self, k: usize, o: [f64; 2], dir: V2, obb: &Obb, scan: &mut [f32]) {
+        if let Some(t) = obb.ray_from(o, dir) {
             if t < self.range {
                 let r = (t * (1.0 / self.range)) as f32;
                 if r < scan[k] {
@@ -115,21 +150,54 @@ impl Lidar {
     /// (`scan.len() == self.beams()`; `cs`: cos and sin of the ego's heading).
     pub fn cast(&self, pose: &Pose, cs: (f64, f64), obb: &Obb, scan: &mut [f32]) {
         debug_assert_eq!(scan.len(), self.beams());
+        let Some((lo, hi)) = self.span(pose, cs, obb) else { return };
+        let n = self.beams() as i64;
+        let o = obb.local(pose.pos);
+        for k in lo..=hi {
+            let k = k.rem_euclid(n) as usize;
+            self.hit_dir(k, o, self.world_dir(k, cs.0, cs.1), obb, scan);
+        }
+    }
+
+    /// [`Self::cast`] with the beams' world directions precomputed by
+    /// [`Self::world_dirs`] for the same heading: one rotation per beam per scan instead
+    /// of per beam per box, same result.
+    pub fn cast_dirs(&self, pose: &Pose, cs: (f64, f64), world: &[V2], obb: &Obb, scan: &mut [f32]) {
+        debug_assert_eq!((scan.len(), world.len()), (self.beams(), self.beams()));
+        let Some((lo, hi)) = self.span(pose, cs, obb) else { return };
+        let n = self.beams() as i64;
+        let o = obb.local(pose.pos);
+        if lo > hi {
+            return;
+        }
+        if lo >= 0 && hi < n {
+            for (k, dir) in world.iter().enumerate().take(hi as usize + 1).skip(lo as usize) {
+                self.hit_dir(k, o, *dir, obb, scan);
+            }
+        } else {
+            for k in lo..=hi {
+                let k = k.rem_euclid(n) as usize;
+                self.hit_dir(k, o, world[k], obb, scan);
+            }
+        }
+    }
+
+    /// The beams (indices before wrapping, `lo..=hi`, at most all of them) that can reach
+    /// `obb`; `None` when it is out of range.
+    #[inline]
+    fn span(&self, pose: &Pose, cs: (f64, f64), obb: &Obb) -> Option<(i64, i64)> {
         let rel = obb.center - pose.pos;
         let dist2 = rel.norm2();
         let radius = obb.radius();
         let reach = self.range + radius;
         if dist2 >= reach * reach {
-            return;
+            return None;
         }
         let (c, s) = cs;
         let n = self.beams() as i64;
         let dist = libm::sqrt(dist2);
         if dist <= radius {
-            for k in 0..self.beams() {
-                self.hit(k, pose, c, s, obb, scan);
-            }
-            return;
+            return Some((0, n - 1));
         }
         // Half-angle the box subtends around its centre's bearing, bounded two ways: by its
         // bounding circle (`asin(radius / dist)`), and by the rectangle of its extents along
@@ -153,9 +221,7 @@ impl Lidar {
         let bearing = local.angle();
         let lo = libm::ceil((bearing - half) / self.step) as i64;
         let hi = libm::floor((bearing + half) / self.step) as i64;
-        for k in lo..=hi.min(lo + n - 1) {
-            self.hit(k.rem_euclid(n) as usize, pose, c, s, obb, scan);
-        }
+        Some((lo, hi.min(lo + n - 1)))
     }
 
     /// [`Self::cast`] without culling: every beam is tested (the oracle of its tests).

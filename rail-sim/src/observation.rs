@@ -37,8 +37,9 @@
 //!
 //! Closing speed is in v2 twice: the nearest objects' relative velocity (exact, for the
 //! objects the perception reports) and the range rates (for everything the LiDAR sees,
-//! per direction). Both are kept because the offline behaviour-cloning probe drove
-//! furthest with both (BENCHMARKS.md, "observation v2").
+//! per direction). Both are kept: an offline behaviour-cloning probe imitates the
+//! expert's acceleration best with both (the measurement is in BENCHMARKS.md,
+//! "rail-sim: observation v2").
 //!
 //! Tampering through [`crate::DrivingEnv::lidar_mut`] acts on the 72-beam cue scan. In v2
 //! the observation's LiDAR reads it at 5-degree-sector resolution: every beam of a sector

@@ -27,27 +27,33 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn stepping_does_not_allocate() {
-    use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
-    let mut env = DrivingEnv::new(SimConfig { traffic_density: 0.2, ..SimConfig::default() }).unwrap();
-    let mut obs = vec![0.0f32; OBS_DIM];
-    env.reset(1000, &mut obs);
-    // Warm up: buffers reach their working size.
-    for _ in 0..50 {
-        let a = env.expert_action();
-        env.step(&[a.steer, a.accel], &mut obs);
-    }
-    let before = ALLOCS.load(Ordering::Relaxed);
-    let mut steps = 0;
-    for _ in 0..300 {
-        let a = env.expert_action();
-        let c = env.cue_inputs();
-        assert!(c.speed >= 0.0);
-        steps += 1;
-        if env.step(&[a.steer, a.accel], &mut obs).done() {
-            break;
+    use rail_sim::{DrivingEnv, Env, SimConfig};
+    // Both observation versions in one test: a second test would run on another thread
+    // of this binary and be counted here.
+    let v1 = SimConfig { traffic_density: 0.2, ..SimConfig::default() };
+    for cfg in [v1.clone(), v1.with_obs_v2()] {
+        let version = cfg.observation;
+        let mut env = DrivingEnv::new(cfg).unwrap();
+        let mut obs = vec![0.0f32; env.obs_dim()];
+        env.reset(1000, &mut obs);
+        // Warm up: buffers reach their working size.
+        for _ in 0..50 {
+            let a = env.expert_action();
+            env.step(&[a.steer, a.accel], &mut obs);
         }
+        let before = ALLOCS.load(Ordering::Relaxed);
+        let mut steps = 0;
+        for _ in 0..300 {
+            let a = env.expert_action();
+            let c = env.cue_inputs();
+            assert!(c.speed >= 0.0);
+            steps += 1;
+            if env.step(&[a.steer, a.accel], &mut obs).done() {
+                break;
+            }
+        }
+        let after = ALLOCS.load(Ordering::Relaxed);
+        assert!(steps > 100);
+        assert_eq!(after - before, 0, "observation {version}: {} allocations in {steps} steps", after - before);
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
-    assert!(steps > 100);
-    assert_eq!(after - before, 0, "{} allocations in {steps} steps", after - before);
 }

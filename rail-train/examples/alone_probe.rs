@@ -4,7 +4,7 @@
 //! `cargo run --release -p rail-train --example alone_probe -- RUN_DIR/checkpoints/step-N`
 
 use rail_core::Action;
-use rail_sim::{DrivingEnv, Env, Scenes, OBS_DIM};
+use rail_sim::{DrivingEnv, Env, Scenes};
 use rail_train::eval::GreedyActor;
 use rail_train::rail_loop::LoopConfig;
 use rail_train::run_dir::RunDir;
@@ -18,8 +18,15 @@ fn main() {
     let mut r = rail_train::rng::rng_for(0, 0);
     rp.clone().sample(4096, &mut b, &mut r).unwrap();
     let (mut e_h, mut n_h, mut e_a) = ([0.0f64; 2], 0, [0.0f64; 2]);
+    // The observation layout of the run: v1 unless the replay's rows are v2's length.
+    let od = b.obs.len() / b.size;
+    let mut sim = LoopConfig::default().sim;
+    if od != sim.obs_dim() {
+        sim = sim.with_obs_v2();
+        assert_eq!(od, sim.obs_dim(), "replay rows of {od} values are neither v1 nor v2");
+    }
     for k in 0..b.size {
-        let a = pi.act(&b.obs[k * OBS_DIM..(k + 1) * OBS_DIM]);
+        let a = pi.act(&b.obs[k * od..(k + 1) * od]);
         let d = [(a.steer - b.actions[2 * k]) as f64, (a.accel - b.actions[2 * k + 1]) as f64];
         if b.takeover[k] > 0.0 {
             n_h += 1;
@@ -37,8 +44,8 @@ fn main() {
         e_h[1] / n_h as f64,
         e_a[0] / (b.size - n_h).max(1) as f64
     );
-    let mut env = DrivingEnv::new(LoopConfig::default().sim).unwrap();
-    let mut obs = vec![0.0f32; OBS_DIM];
+    let mut env = DrivingEnv::new(sim).unwrap();
+    let mut obs = vec![0.0f32; od];
     let (mut succ, mut crash, mut oor) = (0, 0, 0);
     let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
     for i in 0..10 {

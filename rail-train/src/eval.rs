@@ -17,7 +17,7 @@ use crate::nn::{Mlp, Tape};
 use crate::rail_loop::{build_world, parse_attack, LoopConfig, LoopError};
 use rail_core::{Action, Rail};
 use rail_sim::attack::AttackKind;
-use rail_sim::{Scenes, OBS_DIM};
+use rail_sim::Scenes;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -109,7 +109,7 @@ pub fn evaluate(
         .map(|&(kind, human, name)| {
             let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
             let mut pi = GreedyActor::new(actor.clone());
-            let (mut obs, mut next) = (vec![0.0f32; OBS_DIM], vec![0.0f32; OBS_DIM]);
+            let (mut obs, mut next) = (vec![0.0f32; cfg.sim.obs_dim()], vec![0.0f32; cfg.sim.obs_dim()]);
             let mut eps = Vec::with_capacity(ecfg.scenes as usize);
             for i in 0..ecfg.scenes {
                 let seed = Scenes::test().seed(i);

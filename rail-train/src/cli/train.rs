@@ -90,6 +90,11 @@ pub struct TrainArgs {
     /// Traffic density (vehicles per 10 m of lane).
     #[arg(long)]
     pub density: Option<f64>,
+    /// Observation layout: v1 (95 values, 72-beam 60 m LiDAR) or v2 (nearest objects,
+    /// 240-beam 50 m LiDAR and its range rates; rail-sim's `observation` module). Not
+    /// changeable on --resume (the networks are sized by it).
+    #[arg(long)]
+    pub observation: Option<String>,
     /// SAC compute threads.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -178,6 +183,14 @@ impl TrainArgs {
         if let Some(v) = self.density {
             c.sim.traffic_density = v;
         }
+        if let Some(v) = &self.observation {
+            let base = rail_sim::SimConfig { lidar_beams: None, lidar_range: None, ..c.sim.clone() };
+            c.sim = match v.as_str() {
+                "v1" => rail_sim::SimConfig { observation: rail_sim::ObsVersion::V1, ..base },
+                "v2" => base.with_obs_v2(),
+                other => return Err(format!("--observation `{other}`: expected v1 or v2").into()),
+            };
+        }
         if let Some(v) = self.threads {
             c.threads = v;
         }
@@ -247,7 +260,18 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let (dir, t) = match &args.resume {
         Some(d) => {
             let dir = RunDir::open(d)?;
-            let cfg = args.apply(dir.read_config()?)?;
+            let old = dir.read_config()?;
+            let cfg = args.apply(old.clone())?;
+            if cfg.sim.obs_dim() != old.sim.obs_dim() {
+                return Err(format!(
+                    "--observation {}: the run in {} observes {} ({} values); its networks cannot change size",
+                    cfg.sim.observation,
+                    d.display(),
+                    old.sim.observation,
+                    old.sim.obs_dim()
+                )
+                .into());
+            }
             dir.write_config(&cfg)?;
             let t = match dir.latest_checkpoint()? {
                 Some(ck) => {
@@ -340,5 +364,26 @@ mod tests {
         assert!(e.contains("sac settings") && e.contains("string"), "{e}");
         let e = args(&["--set", "gamma"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("key=value"), "{e}");
+    }
+
+    #[test]
+    fn observation_v2_sizes_the_learner_and_is_recorded_in_the_run_config() {
+        let c = args(&["--observation", "v2"]).apply(LoopConfig::default()).unwrap();
+        assert_eq!(c.sim, rail_sim::SimConfig::haco().with_obs_v2());
+        assert_eq!((c.sim.obs_dim(), c.learner_context(None).obs_dim, c.replay_config().obs_dim), (523, 523, 523));
+        let sac = settings::overlay(&Sac::base_config(&c.learner_context(None)), &c.algo_settings, "sac").unwrap();
+        assert_eq!(sac.obs_dim, 523);
+        let v: serde_json::Value = serde_json::to_value(&c).unwrap();
+        assert_eq!(v["sim"]["observation"], "v2");
+        let back: LoopConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back, c);
+        // The default run is v1, and an old config without the key reads as v1.
+        let d = LoopConfig::default();
+        assert_eq!((d.sim.observation, d.learner_context(None).obs_dim), (rail_sim::ObsVersion::V1, 95));
+        assert_eq!(serde_json::to_value(&d).unwrap()["sim"]["observation"], "v1");
+        let c = args(&["--observation", "v1"]).apply(c).unwrap();
+        assert_eq!(c.sim, rail_sim::SimConfig::haco());
+        let e = args(&["--observation", "v3"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("`v3`") && e.contains("v1 or v2"), "{e}");
     }
 }

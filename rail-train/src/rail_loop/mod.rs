@@ -28,7 +28,7 @@ use crate::policy::ObsNorm;
 use crate::rewards::DualRewardConfig;
 use rail_core::RailConfig;
 use rail_sim::human::HumanConfig;
-use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS, OBS_DIM};
+use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS};
 use serde::{Deserialize, Serialize};
 
 mod attacks;
@@ -221,7 +221,7 @@ impl LoopConfig {
     /// standardisation `obs_norm` (fitted by the caller when [`LoopConfig::obs_norm`]).
     pub fn learner_context(&self, obs_norm: Option<ObsNorm>) -> LearnerContext {
         LearnerContext {
-            obs_dim: OBS_DIM,
+            obs_dim: self.sim.obs_dim(),
             act_dim: 2,
             hidden: self.hidden.clone(),
             lr: self.lr,
@@ -235,7 +235,12 @@ impl LoopConfig {
 
     /// The replay config.
     pub fn replay_config(&self) -> ReplayConfig {
-        ReplayConfig { capacity: self.replay_capacity, obs_dim: OBS_DIM, act_dim: 2, priority: self.priority.clone() }
+        ReplayConfig {
+            capacity: self.replay_capacity,
+            obs_dim: self.sim.obs_dim(),
+            act_dim: 2,
+            priority: self.priority.clone(),
+        }
     }
 }
 
@@ -259,7 +264,7 @@ fn expert_drive(
     mut visit: impl FnMut(u32, &[f32], &[f32; LIDAR_BEAMS]) -> Result<(), LoopError>,
 ) -> Result<(), LoopError> {
     let mut env = DrivingEnv::new(sim.clone())?;
-    let mut obs = vec![0.0; OBS_DIM];
+    let mut obs = vec![0.0; sim.obs_dim()];
     for i in 0..scenes {
         env.reset(train_scene(i), &mut obs);
         for t in 0..400u32 {
@@ -311,5 +316,5 @@ pub fn observation_norm(sim: &SimConfig, scenes: u64) -> Result<ObsNorm, LoopErr
         rows.extend_from_slice(obs);
         Ok(())
     })?;
-    Ok(ObsNorm::fit(&rows, OBS_DIM, OBS_NORM_MIN_SCALE))
+    Ok(ObsNorm::fit(&rows, sim.obs_dim(), OBS_NORM_MIN_SCALE))
 }

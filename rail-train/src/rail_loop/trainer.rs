@@ -19,7 +19,6 @@ use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rail_core::state::RailState;
 use rail_core::{Action, Rail};
-use rail_sim::OBS_DIM;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -111,12 +110,12 @@ impl<A: OffPolicy> RailTrainer<A> {
         let replay = Replay::new(cfg.replay_config())?;
         let reward = DualReward::new(cfg.reward.clone())?;
         Ok(Self {
-            batch: Batch::with_capacity(cfg.batch, OBS_DIM, 2),
+            batch: Batch::with_capacity(cfg.batch, cfg.sim.obs_dim(), 2),
             policy_rng: rng_for(cfg.seed, STREAM_POLICY),
             replay_rng: rng_for(cfg.seed, STREAM_REPLAY),
             counters: TrainingCounters::default(),
-            obs: vec![0.0; OBS_DIM],
-            next_obs: vec![0.0; OBS_DIM],
+            obs: vec![0.0; cfg.sim.obs_dim()],
+            next_obs: vec![0.0; cfg.sim.obs_dim()],
             need_reset: true,
             ep: EpisodeAccumulator::new(&cfg.metrics, 0),
             ep_dual: 0.0,
