@@ -43,6 +43,11 @@ const FAR: f64 = 200.0;
 const ROUTE_OK: f64 = 80.0;
 /// Extra distance kept to static objects, metres.
 const STATIC_MARGIN: f64 = 4.0;
+/// Below this speed (m/s) a standing obstacle close on the pursuit arc makes the expert
+/// steer fully around it at this crawl speed, if that arc is clear.
+const ESCAPE_SPEED: f64 = 1.5;
+/// "Close" for that rule: a gap below this, metres.
+const ESCAPE_GAP: f64 = 6.0;
 
 fn next_on_route(map: &Map, l: LaneId) -> Option<LaneId> {
     map.route_successor(l).or_else(|| map.lane(l).successors.first().copied())
@@ -56,8 +61,31 @@ fn pow4(x: f64) -> f64 {
 
 impl Expert {
     /// How far one can drive along the route staying on lane `id` from `s`.
+    ///
+    /// A ring lane with a lane to its right ends where the route leaves the ring: leaving
+    /// from there would sweep across the outer ring lanes, whose traffic goes on round the
+    /// ring beside the ego (the ring is left from its outer lane).
     fn feasible(&self, map: &Map, id: LaneId, s: f64) -> f64 {
-        map.route_run(id, s, FAR)
+        let mut d = map.lane(id).length() - s;
+        let mut cur = id;
+        let last = *map.route.roads.last().expect("route is never empty");
+        while d < FAR {
+            let l = map.lane(cur);
+            if l.road == last {
+                return FAR;
+            }
+            match map.route_successor(cur) {
+                Some(n) if l.kind == LaneKind::Ring && l.right.is_some() && map.lane(n).kind != LaneKind::Ring => {
+                    return d
+                }
+                Some(n) => {
+                    cur = n;
+                    d += map.lane(n).length();
+                }
+                None => return d,
+            }
+        }
+        FAR
     }
 
     /// Nearest occupant ahead on `lane` (route successors after it), ego excluded.
@@ -255,6 +283,66 @@ impl Expert {
         None
     }
 
+    /// Nearest gap (bumper to bumper, metres, and that obstacle's speed along the ego's
+    /// heading) to a vehicle or object in the corridor the ego sweeps along an arc of
+    /// curvature `kappa` over the next 50 m.
+    fn corridor_gap(&self, env: &DrivingEnv, kappa: f64) -> Option<(f64, f64)> {
+        let ego = env.ego();
+        let p = env.params();
+        let half = 0.5 * p.length;
+        let dir = ego.pose.dir();
+        let mut best: Option<(f64, f64)> = None;
+        // The box's corners and edge midpoints in the ego frame: it blocks when one of them
+        // lies in the band the ego sweeps, or when they lie on both sides of the band (a box
+        // wider than the band across it). A rotated box's axis-aligned extent would block
+        // on objects beside the ego that it can pass.
+        let band = 0.5 * p.width + 0.4;
+        let mut check = |obb: &crate::collision::Obb, vel: crate::math::V2, keep: f64| {
+            let q = ego.pose.to_local(obb.center);
+            if q.x <= -obb.radius() || q.x > 50.0 + obb.radius() {
+                return;
+            }
+            let c = obb.corners();
+            let pts = [
+                c[0],
+                c[1],
+                c[2],
+                c[3],
+                (c[0] + c[1]) * 0.5,
+                (c[1] + c[2]) * 0.5,
+                (c[2] + c[3]) * 0.5,
+                (c[3] + c[0]) * 0.5,
+            ];
+            let (mut left, mut right, mut inside) = (false, false, false);
+            let mut x_min = f64::INFINITY;
+            for w in pts {
+                let r = ego.pose.to_local(w);
+                if r.x <= 0.0 || r.x > 50.0 {
+                    continue;
+                }
+                let off = r.y - 0.5 * kappa * r.x * r.x;
+                inside |= off.abs() < band;
+                left |= off >= band;
+                right |= off <= -band;
+                x_min = x_min.min(r.x);
+            }
+            if inside || (left && right) {
+                let g = x_min - half - keep;
+                if best.is_none_or(|(g0, _)| g < g0) {
+                    best = Some((g, vel.dot(dir).max(0.0)));
+                }
+            }
+        };
+        for t in env.traffic().iter().filter(|t| t.active) {
+            check(&t.obb(), t.vel, 0.0);
+        }
+        // The margin kept to static objects is a longitudinal distance only.
+        for o in env.objects() {
+            check(&o.obb, crate::math::V2::default(), 0.5 * STATIC_MARGIN);
+        }
+        best
+    }
+
     /// The expert's action for the current state of `env`.
     pub fn act(&self, env: &DrivingEnv) -> Action {
         let map = env.map();
@@ -350,32 +438,32 @@ impl Expert {
         // The lane ends before the route continues and the change has not happened yet.
         let feasible_here = self.feasible(map, loc.lane, loc.s);
         let on_route = map.route_pos(map.lane(loc.lane).road).is_some();
-        if on_route && here_free < 1000.0 && target == loc.lane && feasible_here < 80.0 {
+        // (Not on the ring: an inner ring lane that did not get to the outer one in time is
+        // left across the outer lanes rather than stopped on, blocking the ring.)
+        let ring = map.lane(loc.lane).kind == LaneKind::Ring;
+        if on_route && !ring && here_free < 1000.0 && target == loc.lane && feasible_here < 80.0 {
             take(feasible_here - half, 0.0);
         }
         if let Some(d) = self.merge_conflict(env, target, s0) {
             take(d - half, 0.0);
         }
-        let dir = ego.pose.dir();
-        let mut corridor = |pose: &crate::math::Pose, hx: f64, hy: f64, vel: crate::math::V2| {
-            let q = ego.pose.to_local(pose.pos);
-            if q.x <= 0.0 || q.x > 50.0 {
-                return;
+        // Something standing close ahead on the pursuit arc, with the ego almost stopped:
+        // from a standstill the arc barely bends, so the ego would wait for good. If the
+        // tightest arc toward the target side clears it, take that arc at a crawl.
+        let mut steer = steer;
+        let mut path = self.corridor_gap(env, kappa);
+        if v < ESCAPE_SPEED && kappa != 0.0 && path.is_some_and(|(g, vl)| g < ESCAPE_GAP && vl < 0.5) {
+            let k_full = kappa.signum() * libm::tan(p.max_steer) / p.wheelbase();
+            let alt = self.corridor_gap(env, k_full);
+            let g_now = path.map_or(FAR, |(g, _)| g);
+            if alt.is_none_or(|(g, _)| g > g_now + 3.0) {
+                steer = kappa.signum();
+                path = alt;
+                v_des = v_des.min(ESCAPE_SPEED);
             }
-            let h = pose.dir();
-            let (c, sn) = (h.dot(dir).abs(), h.cross(dir).abs());
-            let ex = hx * c + hy * sn;
-            let ey = hx * sn + hy * c;
-            let path_y = 0.5 * kappa * q.x * q.x;
-            if (q.y - path_y).abs() < 0.5 * p.width + ey + 0.4 {
-                take(q.x - half - ex, vel.dot(dir).max(0.0));
-            }
-        };
-        for t in env.traffic().iter().filter(|t| t.active) {
-            corridor(&t.pose, 0.5 * t.length, 0.5 * t.width, t.vel);
         }
-        for o in env.objects() {
-            corridor(&o.pose, o.obb.half.x + 0.5 * STATIC_MARGIN, o.obb.half.y, crate::math::V2::default());
+        if let Some((g, vl)) = path {
+            take(g, vl);
         }
         let free = 1.0 - pow4(v / v_des.max(0.5));
         let inter = match gap {

@@ -18,6 +18,20 @@ pub const MOBIL_PERIOD: u32 = 10;
 /// Look-ahead of leader searches, metres.
 pub const LOOKAHEAD: f64 = 120.0;
 
+/// Critical gap of a ring entry, seconds: an entering vehicle passes its stop line only
+/// when every vehicle of the ring stream reaches the conflict zone at least this long
+/// after the entering vehicle reaches the stop line (or has left the zone before). The
+/// HCM's critical headway at single-lane roundabouts is 4.1-5.2 s; ours is at the low
+/// end because the ring is entered tangentially, without a crossing movement.
+pub const CRITICAL_GAP: f64 = 4.0;
+/// What waiting brings the critical gap down to, seconds (impatience, as in SUMO's and
+/// VISSIM's gap models): it shrinks by [`IMPATIENCE`] per second of waiting at the stop
+/// line, so no entry waits for ever even at a busy ring. Gaps to the ego are never
+/// shortened: traffic does not force its way in front of the ego.
+pub const CRITICAL_GAP_MIN: f64 = 2.0;
+/// Shrinking of the critical gap per second of waiting.
+pub const IMPATIENCE: f64 = 0.2;
+
 /// IDM parameters (MetaDrive `IDMPolicy`: `ACC_FACTOR` 1, `DEACC_FACTOR` -5,
 /// `DISTANCE_WANTED` 10 m, `TIME_WANTED` 1.5 s, `DELTA` 10).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -339,6 +353,8 @@ pub struct TrafficVehicle {
     pub accel: f64,
     /// Steps until it may consider another lane change.
     pub lc_cooldown: u16,
+    /// Steps it has stood waiting for a gap (ring entry, merge); see [`CRITICAL_GAP`].
+    pub wait: u16,
     /// A slow mover.
     pub slow: bool,
     /// Its box (derived, cached with the pose).
@@ -376,6 +392,89 @@ pub fn choose_next(map: &Map, lane: LaneId, rng: &mut Rng) -> Option<LaneId> {
         1 => Some(succ[0]),
         n => Some(succ[rng.below(n)]),
     }
+}
+
+/// Seconds a vehicle has waited, from its step count (the step is 0.1 s).
+fn dt_wait(wait: u16) -> f64 {
+    0.1 * wait as f64
+}
+
+/// The critical gap after waiting `waited` seconds at the stop line.
+pub fn critical_gap(waited: f64) -> f64 {
+    (CRITICAL_GAP - IMPATIENCE * waited).max(CRITICAL_GAP_MIN)
+}
+
+/// Gap acceptance at a ring entry: the distance from vehicle `i`'s front to the stop line
+/// of the entry it is on or is about to take, when the ring stream leaves no acceptable
+/// gap and the vehicle can still stop before the line; `None` when it may go (or is
+/// past the line, or no entry is near).
+///
+/// The entering vehicle reaches the stop line after `t_v` (its speed, accelerating at
+/// 1 m/s^2). A ring vehicle at distance `d_in` from the conflict zone of its lane and
+/// `d_out` from the zone's end, at speed `u`, is in the zone during
+/// `[d_in/u, d_out/u]`; the gap is acceptable when every such interval ends before `t_v`
+/// or starts after `t_v + critical_gap`. Ring vehicles one lane upstream whose next lane
+/// is a conflict lane count too.
+pub fn entry_stop(map: &Map, veh: &[TrafficVehicle], index: &LaneIndex, i: usize, waited: f64) -> Option<f64> {
+    let v = &veh[i];
+    let half = 0.5 * v.length;
+    let here = map.lane(v.lane);
+    let (entry, before) = if !here.yields.is_empty() {
+        (here, 0.0)
+    } else {
+        let n = map.lane(v.next?);
+        if n.yields.is_empty() {
+            return None;
+        }
+        (n, here.length() - v.s)
+    };
+    let s_on_entry = if before > 0.0 { -before } else { v.s };
+    let to_line = entry.stop_line - (s_on_entry + half);
+    if to_line > 60.0 || to_line < -0.5 || to_line < v.speed * v.speed / (2.0 * 9.0) - 0.5 {
+        return None;
+    }
+    let t_v = to_line.max(0.0) / v.speed.max(1.0);
+    let gap_traffic = critical_gap(waited);
+    let me = Occ::Traffic(i as u16);
+    let conflict = |o: &Occupant, d_in: f64, d_out: f64| -> bool {
+        if o.overlap || o.who == me {
+            return false;
+        }
+        let gap = match o.who {
+            Occ::Traffic(_) => gap_traffic,
+            Occ::Ego => CRITICAL_GAP,
+            Occ::Object(_) => return false,
+        };
+        let u = o.speed.max(0.1);
+        let (t_in, t_out) = (d_in / u, d_out / u);
+        !(t_out < t_v || t_in > t_v + gap)
+    };
+    for &(c, z0, z1) in &entry.yields {
+        let cl = map.lane(c);
+        for o in index.lane(c) {
+            if conflict(o, z0 - (o.s + o.half_len), z1 - (o.s - o.half_len)) {
+                return Some(to_line);
+            }
+        }
+        for &p in &cl.predecessors {
+            let pl = map.lane(p);
+            if pl.kind != LaneKind::Ring {
+                continue;
+            }
+            let pre = pl.length();
+            for o in index.lane(p) {
+                let heads_here = match o.who {
+                    Occ::Traffic(j) => veh[j as usize].next == Some(c),
+                    _ => true,
+                };
+                let back = pre - o.s;
+                if heads_here && back < 60.0 && conflict(o, z0 + back - o.half_len, z1 + back + o.half_len) {
+                    return Some(to_line);
+                }
+            }
+        }
+    }
+    None
 }
 
 /// The traffic model: parameters plus the per-step update.
@@ -419,7 +518,13 @@ impl TrafficModel {
                 map.lane(l).successors.first().copied()
             }
         });
-        let lead = leader.map(|n| (n.dist - 0.5 * v.length, v.speed - n.speed));
+        let mut lead = leader.map(|n| (n.dist - 0.5 * v.length, v.speed - n.speed));
+        // No gap in the ring stream yet: the stop line is a standing leader.
+        if let Some(stop) = entry_stop(map, veh, index, i, dt_wait(v.wait)) {
+            if lead.is_none_or(|(g, _)| stop < g) {
+                lead = Some((stop.max(0.0), v.speed));
+            }
+        }
         idm(&self.idm, v.speed, v.v0, lead)
     }
 
@@ -539,6 +644,13 @@ impl TrafficModel {
             }
             let a = accel_buf[i];
             let v1 = (w.speed + a * dt).max(0.0);
+            w.wait = if v1 < 0.5 && !map.lane(w.lane).yields.is_empty()
+                || w.next.is_some_and(|n| v1 < 0.5 && !map.lane(n).yields.is_empty())
+            {
+                w.wait.saturating_add(1)
+            } else {
+                0
+            };
             let ds = 0.5 * (w.speed + v1) * dt;
             w.accel = (v1 - w.speed) / dt;
             w.speed = v1;
@@ -634,6 +746,7 @@ pub fn spawn_traffic(
                 vel: V2::default(),
                 accel: 0.0,
                 lc_cooldown: 0,
+                wait: 0,
                 slow,
                 obb: Obb::new(Pose::default(), length, width),
             };

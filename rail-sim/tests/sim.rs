@@ -33,6 +33,7 @@ fn vehicle(env: &DrivingEnv, lane: u32, s: f64, speed: f64, v0: f64, dormant: bo
         vel: V2::default(),
         accel: 0.0,
         lc_cooldown: 0,
+        wait: 0,
         slow: false,
         obb: Obb::new(Pose::default(), 4.515, 1.852),
     };

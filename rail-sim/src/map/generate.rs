@@ -438,6 +438,8 @@ impl Builder {
                     predecessors: Vec::new(),
                     nearby: Vec::new(),
                     overlaps: Vec::new(),
+                    yields: Vec::new(),
+                    stop_line: 0.0,
                     bbox: Self::lane_bbox(&geom, self.w),
                     area: r.area.map(|a| a + area_base),
                 });
@@ -588,6 +590,58 @@ fn finish(m: &mut Map) {
             })
             .collect();
         m.lanes[i].overlaps = over;
+    }
+    // Entries that join a ring: the ring's lanes that lead into the same lane have right
+    // of way over the whole width of the ring road (the entry's lanes sweep across the
+    // outer ring lanes before they join).
+    for i in 0..m.lanes.len() {
+        let a = &m.lanes[i];
+        if a.kind == LaneKind::Ring {
+            continue;
+        }
+        let mut yields: Vec<LaneId> = Vec::new();
+        for &b in &a.successors {
+            for &p in &m.lanes[b as usize].predecessors {
+                let pl = &m.lanes[p as usize];
+                if p == a.id || pl.kind != LaneKind::Ring {
+                    continue;
+                }
+                for &c in &m.roads[pl.road as usize].lanes {
+                    if !yields.contains(&c) {
+                        yields.push(c);
+                    }
+                }
+            }
+        }
+        if yields.is_empty() {
+            continue;
+        }
+        // Zones: sample both centre lines every 0.5 m; two vehicles on points closer than
+        // 0.8 lane widths (2.8 m at 3.5 m, a car's width plus 0.9 m) would touch.
+        let touch = 0.8 * a.width;
+        let sample = |l: &Lane| -> Vec<(f64, V2)> {
+            let len = l.length();
+            let k = (len / 0.5).ceil().max(1.0) as usize;
+            (0..=k).map(|t| len * t as f64 / k as f64).map(|s| (s, l.geom.point(s, 0.0))).collect()
+        };
+        let pa = sample(a);
+        let mut stop = a.length();
+        let mut zones: Vec<(LaneId, f64, f64)> = Vec::new();
+        for &c in &yields {
+            let mut zone: Option<(f64, f64)> = None;
+            for (sc, qc) in sample(&m.lanes[c as usize]) {
+                if let Some(&(sa, _)) = pa.iter().find(|(_, qa)| (*qa - qc).norm() < touch) {
+                    zone = Some(zone.map_or((sc, sc), |(z0, _)| (z0, sc)));
+                    stop = stop.min(sa);
+                }
+            }
+            if let Some((z0, z1)) = zone {
+                zones.push((c, z0, z1));
+            }
+        }
+        let a = &mut m.lanes[i];
+        a.yields = zones;
+        a.stop_line = stop;
     }
 }
 

@@ -65,6 +65,13 @@ pub struct Lane {
     /// lane's centre line crosses: junction connectors, roundabout entries over the ring.
     /// A vehicle here is also indexed on those lanes, so their traffic sees it.
     pub overlaps: Vec<LaneId>,
+    /// Where this lane joins a stream with right of way (a roundabout entry joining the
+    /// ring): the lanes of that stream whose surface this lane touches, each with the
+    /// stretch `[s0, s1]` of it where it does (the conflict zone). Empty elsewhere.
+    pub yields: Vec<(LaneId, f64, f64)>,
+    /// The `s` on this lane where it first touches a lane of [`Self::yields`]: a
+    /// vehicle waiting for a gap stops with its front here.
+    pub stop_line: f64,
     /// Bounding box of the lane surface.
     pub bbox: (V2, V2),
     /// Index of the junction area it lies in, if any.
