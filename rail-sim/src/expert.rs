@@ -61,31 +61,8 @@ fn pow4(x: f64) -> f64 {
 
 impl Expert {
     /// How far one can drive along the route staying on lane `id` from `s`.
-    ///
-    /// A ring lane with a lane to its right ends where the route leaves the ring: leaving
-    /// from there would sweep across the outer ring lanes, whose traffic goes on round the
-    /// ring beside the ego (the ring is left from its outer lane).
     fn feasible(&self, map: &Map, id: LaneId, s: f64) -> f64 {
-        let mut d = map.lane(id).length() - s;
-        let mut cur = id;
-        let last = *map.route.roads.last().expect("route is never empty");
-        while d < FAR {
-            let l = map.lane(cur);
-            if l.road == last {
-                return FAR;
-            }
-            match map.route_successor(cur) {
-                Some(n) if l.kind == LaneKind::Ring && l.right.is_some() && map.lane(n).kind != LaneKind::Ring => {
-                    return d
-                }
-                Some(n) => {
-                    cur = n;
-                    d += map.lane(n).length();
-                }
-                None => return d,
-            }
-        }
-        FAR
+        map.route_run(id, s, FAR)
     }
 
     /// Nearest occupant ahead on `lane` (route successors after it), ego excluded.
@@ -200,6 +177,51 @@ impl Expert {
             Some(nb) if roomy(nb) && self.gap_ok(env, nb) => (nb, here),
             _ => (loc.lane, here),
         }
+    }
+
+    /// Leaving a ring from an inner lane sweeps across the outer lanes where they go on
+    /// round the ring: when a vehicle on one of them is beside the ego or closing in from
+    /// behind, the distance to the end of the ring lane, where the ego waits for it to
+    /// pass.
+    fn exit_conflict(&self, env: &DrivingEnv) -> Option<f64> {
+        let map = env.map();
+        let loc = env.ego_location();
+        let lane = map.lane(loc.lane);
+        if lane.kind != LaneKind::Ring || lane.right.is_none() {
+            return None;
+        }
+        let next = map.route_successor(loc.lane)?;
+        if map.lane(next).kind == LaneKind::Ring {
+            return None;
+        }
+        let v = env.ego().speed;
+        let half = 0.5 * env.params().length;
+        let to_end = lane.length() - loc.s;
+        if to_end > 40.0 || to_end < half || to_end < v * v / (2.0 * 3.5) {
+            return None;
+        }
+        let index = env.lane_index();
+        let mut right = lane.right;
+        while let Some(r) = right {
+            let (s, _) = map.lane(r).geom.frenet(env.ego().pose.pos);
+            // Time for the ego to reach the diverge point pulling away at 2 m/s^2; a vehicle
+            // on the outer lane that gets there from 1 s before to 1.5 s after it (or is
+            // beside the ego now) conflicts.
+            let t_ego = (-v + libm::sqrt(v * v + 4.0 * to_end)) / 2.0;
+            let rl = map.lane(r);
+            let conflict = index.lane(r).iter().any(|o| {
+                matches!(o.who, Occ::Traffic(_)) && !o.overlap && {
+                    let d = rl.length() - o.s;
+                    let beside = (o.s - s).abs() < 2.0 * half + 1.0;
+                    beside || (o.s < s && d / o.speed.max(0.5) > t_ego - 1.0 && d / o.speed.max(0.5) < t_ego + 1.5)
+                }
+            });
+            if conflict {
+                return Some(to_end);
+            }
+            right = rl.right;
+        }
+        None
     }
 
     /// Distance to the stop line of the next merge ahead on the route (a lane with
@@ -435,14 +457,26 @@ impl Expert {
                 take(n.dist - half - margin(&n), n.speed);
             }
         }
-        // The lane ends before the route continues and the change has not happened yet.
-        let feasible_here = self.feasible(map, loc.lane, loc.s);
+        // The lane ends before the route continues and the change has not happened yet:
+        // stop before its end. Mid change toward a lane that ends too (one step of several
+        // toward the route's lane), roll on up to that lane's very end (the standstill gap
+        // is given back) so that the change can go on, but never past it onto a branch off
+        // the route.
         let on_route = map.route_pos(map.lane(loc.lane).road).is_some();
-        // (Not on the ring: an inner ring lane that did not get to the outer one in time is
-        // left across the outer lanes rather than stopped on, blocking the ring.)
-        let ring = map.lane(loc.lane).kind == LaneKind::Ring;
-        if on_route && !ring && here_free < 1000.0 && target == loc.lane && feasible_here < 80.0 {
-            take(feasible_here - half, 0.0);
+        if on_route {
+            let feasible_here = self.feasible(map, loc.lane, loc.s);
+            if here_free < 1000.0 && target == loc.lane && feasible_here < ROUTE_OK {
+                take(feasible_here - half, 0.0);
+            }
+            if target != loc.lane && map.lane(target).road == map.lane(loc.lane).road {
+                let f = self.feasible(map, target, s0);
+                if f < ROUTE_OK {
+                    take(f - half + self.idm.s0, 0.0);
+                }
+            }
+        }
+        if let Some(d) = self.exit_conflict(env) {
+            take(d - half, 0.0);
         }
         if let Some(d) = self.merge_conflict(env, target, s0) {
             take(d - half, 0.0);
