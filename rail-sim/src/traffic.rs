@@ -656,9 +656,10 @@ impl TrafficModel {
             w.speed = v1;
             w.s += ds;
             w.lc_cooldown = w.lc_cooldown.saturating_sub(1);
-            // Lateral speed is bounded by the forward speed (at most a 15 deg yaw), so a
-            // crawling car does not slide sideways.
-            let lat = LANE_CHANGE_SPEED.min((0.27 * w.speed).max(0.6));
+            // Lateral speed is bounded by the forward speed (at most a 15 deg yaw): a car
+            // that stops mid change stays where it is instead of sliding sideways with its
+            // box turned across the lanes.
+            let lat = LANE_CHANGE_SPEED.min(0.27 * w.speed);
             let step_d = (lat * dt).min(w.d.abs());
             let d_rate = -w.d.signum() * step_d / dt;
             w.d -= w.d.signum() * step_d;
