@@ -3,12 +3,20 @@
 
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 
-/// Scenes from the test split: seven of them are scenes the expert failed on before
-/// dormant traffic was woken ahead of awake traffic (stalls behind dormant queues at
-/// roundabouts and in-ramps, two crashes), plus 1000. 1003 (the ego stops nose-on to a
-/// broken-down car it cannot steer around from a standstill) and 1087 (a slow ring
-/// entry) still fail in the default config.
-const SEEDS: [u64; 8] = [1000, 1003, 1015, 1030, 1033, 1048, 1051, 1087];
+/// Scenes from the test split, each one the expert failed on before the fix of one cause
+/// (in both presets unless named), plus 1000:
+/// * 1004, 1089: stood for good beside cones / a warning triangle on the next lane (the
+///   static margin widened the rotated object's lateral extent into the ego's path);
+/// * 1018 (HACO): nose-on to a cone row after a lane change, cured by the full-lock
+///   escape at a crawl;
+/// * 1014: drove onto an off-route junction branch mid change toward a lane that ends;
+/// * 1020: crossed the outer ring lanes from an inner lane into a ring car beside it;
+/// * 1036: ran off the end of an off-route junction stub;
+/// * 1060: a traffic car that stopped mid lane change slid sideways into the ego;
+/// * 1069 (HACO): a collision with ring traffic at the roundabout (gone with gap
+///   acceptance at the entries);
+/// * 1087: a slow ring entry.
+const SEEDS: [u64; 10] = [1000, 1004, 1014, 1018, 1020, 1036, 1060, 1069, 1087, 1089];
 
 fn arrivals(cfg: SimConfig) -> (usize, Vec<u64>) {
     let mut env = DrivingEnv::new(cfg).unwrap();
@@ -34,6 +42,6 @@ fn arrivals(cfg: SimConfig) -> (usize, Vec<u64>) {
 fn expert_arrives_on_the_fixed_scenes_in_both_presets() {
     for (name, cfg) in [("default", SimConfig::default()), ("haco", SimConfig::haco())] {
         let (ok, failed) = arrivals(cfg);
-        assert!(ok >= 6, "{name}: {ok}/{} arrivals, failed {failed:?}", SEEDS.len());
+        assert_eq!(ok, SEEDS.len(), "{name}: {ok}/{} arrivals, failed {failed:?}", SEEDS.len());
     }
 }
