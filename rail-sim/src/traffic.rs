@@ -375,7 +375,8 @@ impl TrafficVehicle {
         let (heading, dir) = if d_rate == 0.0 {
             (h, lane_dir)
         } else {
-            let yaw = libm::atan2(d_rate, self.speed.max(1.0));
+            // (The floor keeps a creeping car's yaw small: 4 deg at 0.3 m/s sideways.)
+            let yaw = libm::atan2(d_rate, self.speed.max(4.0));
             (h + yaw, V2::from_angle(h + yaw))
         };
         self.pose = Pose { pos, heading };
@@ -540,7 +541,9 @@ impl TrafficModel {
     ) -> Option<(f64, f64)> {
         let me = &veh[i];
         let tl = map.lane(target);
-        if tl.kind == LaneKind::Junction {
+        // Nobody changes onto an in-ramp's acceleration lane: it ends, and a car that
+        // stopped there at its end would have nowhere to go.
+        if tl.kind == LaneKind::Junction || tl.kind == LaneKind::Merge {
             return None;
         }
         let (st, dt) = tl.geom.frenet(me.pose.pos);
@@ -656,10 +659,11 @@ impl TrafficModel {
             w.speed = v1;
             w.s += ds;
             w.lc_cooldown = w.lc_cooldown.saturating_sub(1);
-            // Lateral speed is bounded by the forward speed (at most a 15 deg yaw): a car
-            // that stops mid change stays where it is instead of sliding sideways with its
-            // box turned across the lanes.
-            let lat = LANE_CHANGE_SPEED.min(0.27 * w.speed);
+            // Lateral speed is bounded by the forward speed (at most a 15 deg yaw), but a car
+            // that stops mid change still creeps on to its lane (0.3 m/s) rather than stand
+            // across two lanes, blocking both; its box is then turned by a few degrees only
+            // (see `update_pose`), not swung across the lanes.
+            let lat = LANE_CHANGE_SPEED.min((0.27 * w.speed).max(0.3));
             let step_d = (lat * dt).min(w.d.abs());
             let d_rate = -w.d.signum() * step_d / dt;
             w.d -= w.d.signum() * step_d;
