@@ -86,7 +86,14 @@
 //! its swept corridor, lane changes toward the lane that keeps the route and is free of
 //! standing obstacles and slow cars (gated by front and rear gaps), and yielding at
 //! merges (roundabout entries) to vehicles on the other branch arriving within 2.5 s of
-//! it. It completes 87 of the 100 test scenes at the default density (BENCHMARKS.md).
+//! it. The corridor tests the corners and edge midpoints of each box against the band
+//! the ego sweeps (static objects are kept a longitudinal margin away); when it stands
+//! almost still with something standing close on its arc, it takes the tightest arc
+//! toward its target lane at a crawl if that arc is clear. It stops at the end of a lane
+//! that leaves the route (also mid change toward a lane that ends too), and leaving a
+//! ring from an inner lane it waits at the ring lane's end while a vehicle on an outer
+//! lane it would sweep across is beside it or due there. Its success per split and
+//! preset is in BENCHMARKS.md.
 //!
 //! # Crossing lanes
 //!
@@ -97,6 +104,21 @@
 //! two streams can never wait for each other. The ego is entered on every lane it
 //! overlaps (traffic yields to it); the expert does not wait for overlap entries but
 //! yields by its merge rule and its corridor check.
+//!
+//! # Gap acceptance at ring entries
+//!
+//! Each lane that joins a ring lists the ring lanes its surface touches with the
+//! stretch of each where it does (its conflict zones) and a stop line where the first
+//! zone begins ([`map::Lane::yields`], [`map::Lane::stop_line`]). Traffic approaching
+//! the line enters only when every vehicle of those ring lanes (and of the ring lanes
+//! just upstream that lead into them) is out of its zone from the moment the entering
+//! vehicle reaches the line until [`traffic::CRITICAL_GAP`] (4 s) later; otherwise the
+//! line is a standing leader. Waiting shortens the critical gap by
+//! [`traffic::IMPATIENCE`] per second down to [`traffic::CRITICAL_GAP_MIN`] (2 s), so
+//! no entry waits for ever; gaps to the ego are never shortened. A vehicle that can no
+//! longer stop before the line goes. Nobody changes lanes onto an in-ramp's
+//! acceleration lane (it ends); its own traffic merges by MOBIL, whose safety check
+//! refuses any change next to a vehicle alongside.
 //!
 //! # Deliberate deviations from MetaDrive
 //!

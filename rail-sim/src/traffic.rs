@@ -431,7 +431,9 @@ pub fn entry_stop(map: &Map, veh: &[TrafficVehicle], index: &LaneIndex, i: usize
     };
     let s_on_entry = if before > 0.0 { -before } else { v.s };
     let to_line = entry.stop_line - (s_on_entry + half);
-    if to_line > 60.0 || to_line < -0.5 || to_line < v.speed * v.speed / (2.0 * 9.0) - 0.5 {
+    // Too far to matter, past the line, or unable to stop before it even at IDM's
+    // strongest braking (9 m/s^2).
+    if !(-0.5..=60.0).contains(&to_line) || to_line < v.speed * v.speed / (2.0 * 9.0) - 0.5 {
         return None;
     }
     let t_v = to_line.max(0.0) / v.speed.max(1.0);

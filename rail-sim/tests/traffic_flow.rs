@@ -6,8 +6,8 @@ use rail_sim::traffic::Occ;
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 
 /// Longest a vehicle may stand with nothing standing in front of it, steps (20 s). Queues
-/// restarting take a few seconds; what takes longest is an entry into a saturated ring,
-/// where ring cars crossing the entry's end keep holding it (17.6 s at most here).
+/// restarting take a few seconds; what takes longest is a ring entry waiting for a gap
+/// (bounded by the impatience rule: after 10 s the critical gap is down to 2 s).
 const MAX_WAIT: u32 = 200;
 /// Standing, m/s.
 const STILL: f64 = 0.05;
