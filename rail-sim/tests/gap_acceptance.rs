@@ -1,8 +1,8 @@
-//! Gap acceptance at ring entries and MOBIL's check of the vehicle alongside, on
-//! hand-built situations.
+//! Gap acceptance at ring entries, MOBIL's check of the vehicle alongside and merging
+//! from an acceleration lane, on hand-built situations.
 
 use rail_sim::collision::Obb;
-use rail_sim::map::{BlockKind, LaneId, BLOCK_KINDS};
+use rail_sim::map::{BlockKind, LaneId, LaneKind, BLOCK_KINDS};
 use rail_sim::math::{Pose, V2};
 use rail_sim::traffic::{critical_gap, entry_stop, TrafficVehicle, CRITICAL_GAP, CRITICAL_GAP_MIN};
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
@@ -155,4 +155,50 @@ fn mobil_never_changes_into_a_vehicle_alongside() {
         let go = model.mobil(env.map(), env.traffic(), env.lane_index(), 0, right, 15.0);
         assert_eq!(go, None, "a car alongside at {ds:+} m blocks the change");
     }
+}
+
+#[test]
+fn nobody_changes_onto_an_acceleration_lane() {
+    let mut env = DrivingEnv::new(only(BlockKind::InRamp, 2)).unwrap();
+    let mut obs = vec![0.0; OBS_DIM];
+    env.reset(5, &mut obs);
+    let map = env.map();
+    let merge = map.lanes.iter().find(|l| l.kind == LaneKind::Merge).expect("an in-ramp has an acceleration lane");
+    let main = merge.left.expect("it lies right of the main road");
+    let left = map.lane(main).left.expect("two main lanes");
+    // A car on the main lane beside the acceleration lane, stuck behind a crawling one
+    // with the lane to its left taken by crawlers: the ending lane is the only way round.
+    let mut traffic = vec![vehicle(&env, main, 5.0, 8.0)];
+    for (lane, s) in [(main, 16.0), (left, 3.0), (left, 11.0), (left, 19.0)] {
+        let mut c = vehicle(&env, lane, s, 0.5);
+        c.v0 = 0.5;
+        traffic.push(c);
+    }
+    env.set_traffic(traffic);
+    for k in 0..150 {
+        // The ego stays parked at its spawn point.
+        env.step(&[0.0, -1.0], &mut obs);
+        let t = &env.traffic()[0];
+        assert_ne!(env.map().lane(t.lane).kind, LaneKind::Merge, "step {k}: a main-lane car changed onto it");
+    }
+}
+
+#[test]
+fn a_car_stopped_at_the_end_of_an_acceleration_lane_merges_into_a_free_gap() {
+    let mut env = DrivingEnv::new(only(BlockKind::InRamp, 2)).unwrap();
+    let mut obs = vec![0.0; OBS_DIM];
+    env.reset(5, &mut obs);
+    let map = env.map();
+    let merge = map.lanes.iter().find(|l| l.kind == LaneKind::Merge).expect("an in-ramp has an acceleration lane");
+    let (merge, len, main_road) = (merge.id, merge.length(), map.lane(merge.left.unwrap()).road);
+    env.set_traffic(vec![vehicle(&env, merge, len - HALF - 0.5, 0.0)]);
+    for _ in 0..200 {
+        env.step(&[0.0, -1.0], &mut obs);
+        let t = &env.traffic()[0];
+        if t.lane != merge {
+            assert_eq!(env.map().lane(t.lane).road, main_road, "it merged onto the main road");
+            return;
+        }
+    }
+    panic!("the stopped car never merged in 20 s");
 }
