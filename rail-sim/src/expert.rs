@@ -43,6 +43,11 @@ const FAR: f64 = 200.0;
 const ROUTE_OK: f64 = 80.0;
 /// Extra distance kept to static objects, metres.
 const STATIC_MARGIN: f64 = 4.0;
+/// Below this speed (m/s) a standing obstacle close on the pursuit arc makes the expert
+/// steer fully around it at this crawl speed, if that arc is clear.
+const ESCAPE_SPEED: f64 = 1.5;
+/// "Close" for that rule: a gap below this, metres.
+const ESCAPE_GAP: f64 = 6.0;
 
 fn next_on_route(map: &Map, l: LaneId) -> Option<LaneId> {
     map.route_successor(l).or_else(|| map.lane(l).successors.first().copied())
@@ -174,6 +179,51 @@ impl Expert {
         }
     }
 
+    /// Leaving a ring from an inner lane sweeps across the outer lanes where they go on
+    /// round the ring: when a vehicle on one of them is beside the ego or closing in from
+    /// behind, the distance to the end of the ring lane, where the ego waits for it to
+    /// pass.
+    fn exit_conflict(&self, env: &DrivingEnv) -> Option<f64> {
+        let map = env.map();
+        let loc = env.ego_location();
+        let lane = map.lane(loc.lane);
+        if lane.kind != LaneKind::Ring || lane.right.is_none() {
+            return None;
+        }
+        let next = map.route_successor(loc.lane)?;
+        if map.lane(next).kind == LaneKind::Ring {
+            return None;
+        }
+        let v = env.ego().speed;
+        let half = 0.5 * env.params().length;
+        let to_end = lane.length() - loc.s;
+        if to_end > 40.0 || to_end < half || to_end < v * v / (2.0 * 3.5) {
+            return None;
+        }
+        let index = env.lane_index();
+        let mut right = lane.right;
+        while let Some(r) = right {
+            let (s, _) = map.lane(r).geom.frenet(env.ego().pose.pos);
+            // Time for the ego to reach the diverge point pulling away at 2 m/s^2; a vehicle
+            // on the outer lane that gets there from 1 s before to 1.5 s after it (or is
+            // beside the ego now) conflicts.
+            let t_ego = (-v + libm::sqrt(v * v + 4.0 * to_end)) / 2.0;
+            let rl = map.lane(r);
+            let conflict = index.lane(r).iter().any(|o| {
+                matches!(o.who, Occ::Traffic(_)) && !o.overlap && {
+                    let d = rl.length() - o.s;
+                    let beside = (o.s - s).abs() < 2.0 * half + 1.0;
+                    beside || (o.s < s && d / o.speed.max(0.5) > t_ego - 1.0 && d / o.speed.max(0.5) < t_ego + 1.5)
+                }
+            });
+            if conflict {
+                return Some(to_end);
+            }
+            right = rl.right;
+        }
+        None
+    }
+
     /// Distance to the stop line of the next merge ahead on the route (a lane with
     /// several predecessors, e.g. a roundabout entry) when a vehicle on another branch, or
     /// one already in the merge zone, would arrive first or too soon after the ego: the
@@ -253,6 +303,66 @@ impl Expert {
             lane = next;
         }
         None
+    }
+
+    /// Nearest gap (bumper to bumper, metres, and that obstacle's speed along the ego's
+    /// heading) to a vehicle or object in the corridor the ego sweeps along an arc of
+    /// curvature `kappa` over the next 50 m.
+    fn corridor_gap(&self, env: &DrivingEnv, kappa: f64) -> Option<(f64, f64)> {
+        let ego = env.ego();
+        let p = env.params();
+        let half = 0.5 * p.length;
+        let dir = ego.pose.dir();
+        let mut best: Option<(f64, f64)> = None;
+        // The box's corners and edge midpoints in the ego frame: it blocks when one of them
+        // lies in the band the ego sweeps, or when they lie on both sides of the band (a box
+        // wider than the band across it). A rotated box's axis-aligned extent would block
+        // on objects beside the ego that it can pass.
+        let band = 0.5 * p.width + 0.4;
+        let mut check = |obb: &crate::collision::Obb, vel: crate::math::V2, keep: f64| {
+            let q = ego.pose.to_local(obb.center);
+            if q.x <= -obb.radius() || q.x > 50.0 + obb.radius() {
+                return;
+            }
+            let c = obb.corners();
+            let pts = [
+                c[0],
+                c[1],
+                c[2],
+                c[3],
+                (c[0] + c[1]) * 0.5,
+                (c[1] + c[2]) * 0.5,
+                (c[2] + c[3]) * 0.5,
+                (c[3] + c[0]) * 0.5,
+            ];
+            let (mut left, mut right, mut inside) = (false, false, false);
+            let mut x_min = f64::INFINITY;
+            for w in pts {
+                let r = ego.pose.to_local(w);
+                if r.x <= 0.0 || r.x > 50.0 {
+                    continue;
+                }
+                let off = r.y - 0.5 * kappa * r.x * r.x;
+                inside |= off.abs() < band;
+                left |= off >= band;
+                right |= off <= -band;
+                x_min = x_min.min(r.x);
+            }
+            if inside || (left && right) {
+                let g = x_min - half - keep;
+                if best.is_none_or(|(g0, _)| g < g0) {
+                    best = Some((g, vel.dot(dir).max(0.0)));
+                }
+            }
+        };
+        for t in env.traffic().iter().filter(|t| t.active) {
+            check(&t.obb(), t.vel, 0.0);
+        }
+        // The margin kept to static objects is a longitudinal distance only.
+        for o in env.objects() {
+            check(&o.obb, crate::math::V2::default(), 0.5 * STATIC_MARGIN);
+        }
+        best
     }
 
     /// The expert's action for the current state of `env`.
@@ -347,35 +457,47 @@ impl Expert {
                 take(n.dist - half - margin(&n), n.speed);
             }
         }
-        // The lane ends before the route continues and the change has not happened yet.
-        let feasible_here = self.feasible(map, loc.lane, loc.s);
+        // The lane ends before the route continues and the change has not happened yet:
+        // stop before its end. Mid change toward a lane that ends too (one step of several
+        // toward the route's lane), roll on up to that lane's very end (the standstill gap
+        // is given back) so that the change can go on, but never past it onto a branch off
+        // the route.
         let on_route = map.route_pos(map.lane(loc.lane).road).is_some();
-        if on_route && here_free < 1000.0 && target == loc.lane && feasible_here < 80.0 {
-            take(feasible_here - half, 0.0);
+        if on_route {
+            let feasible_here = self.feasible(map, loc.lane, loc.s);
+            if here_free < 1000.0 && target == loc.lane && feasible_here < ROUTE_OK {
+                take(feasible_here - half, 0.0);
+            }
+            if target != loc.lane && map.lane(target).road == map.lane(loc.lane).road {
+                let f = self.feasible(map, target, s0);
+                if f < ROUTE_OK {
+                    take(f - half + self.idm.s0, 0.0);
+                }
+            }
+        }
+        if let Some(d) = self.exit_conflict(env) {
+            take(d - half, 0.0);
         }
         if let Some(d) = self.merge_conflict(env, target, s0) {
             take(d - half, 0.0);
         }
-        let dir = ego.pose.dir();
-        let mut corridor = |pose: &crate::math::Pose, hx: f64, hy: f64, vel: crate::math::V2| {
-            let q = ego.pose.to_local(pose.pos);
-            if q.x <= 0.0 || q.x > 50.0 {
-                return;
+        // Something standing close ahead on the pursuit arc, with the ego almost stopped:
+        // from a standstill the arc barely bends, so the ego would wait for good. If the
+        // tightest arc toward the target side clears it, take that arc at a crawl.
+        let mut steer = steer;
+        let mut path = self.corridor_gap(env, kappa);
+        if v < ESCAPE_SPEED && kappa != 0.0 && path.is_some_and(|(g, vl)| g < ESCAPE_GAP && vl < 0.5) {
+            let k_full = kappa.signum() * libm::tan(p.max_steer) / p.wheelbase();
+            let alt = self.corridor_gap(env, k_full);
+            let g_now = path.map_or(FAR, |(g, _)| g);
+            if alt.is_none_or(|(g, _)| g > g_now + 3.0) {
+                steer = kappa.signum();
+                path = alt;
+                v_des = v_des.min(ESCAPE_SPEED);
             }
-            let h = pose.dir();
-            let (c, sn) = (h.dot(dir).abs(), h.cross(dir).abs());
-            let ex = hx * c + hy * sn;
-            let ey = hx * sn + hy * c;
-            let path_y = 0.5 * kappa * q.x * q.x;
-            if (q.y - path_y).abs() < 0.5 * p.width + ey + 0.4 {
-                take(q.x - half - ex, vel.dot(dir).max(0.0));
-            }
-        };
-        for t in env.traffic().iter().filter(|t| t.active) {
-            corridor(&t.pose, 0.5 * t.length, 0.5 * t.width, t.vel);
         }
-        for o in env.objects() {
-            corridor(&o.pose, o.obb.half.x + 0.5 * STATIC_MARGIN, o.obb.half.y, crate::math::V2::default());
+        if let Some((g, vl)) = path {
+            take(g, vl);
         }
         let free = 1.0 - pow4(v / v_des.max(0.5));
         let inter = match gap {
