@@ -199,15 +199,32 @@ impl<L: SafetyLayer, H: HumanInput> ClosedLoop<L, H> {
 
     /// One control tick with the policy's action `policy` (module docs for the order);
     /// the next observation goes into `next_obs` if given.
-    pub fn tick(&mut self, policy: Action, mut next_obs: Option<&mut [f32]>) -> Tick<L::Audit> {
+    pub fn tick(&mut self, policy: Action, next_obs: Option<&mut [f32]>) -> Tick<L::Audit> {
+        self.tick_with_mean(policy, None, next_obs)
+    }
+
+    /// [`Self::tick`] where the caller also knows the policy's mean action `mean` (its
+    /// action without exploration noise), for a human that judges the mean
+    /// ([`crate::human::JudgedAction::Mean`]). The mean goes through the same CAN
+    /// injection before the layer; where the layer replaced the proposal, the human
+    /// judges the replacement (a deliberate override, not noise), else the mean.
+    pub fn tick_with_mean(
+        &mut self,
+        policy: Action,
+        mean: Option<Action>,
+        mut next_obs: Option<&mut [f32]>,
+    ) -> Tick<L::Audit> {
         let t = self.env.steps();
-        let proposed = match self.attack.as_ref() {
-            Some(x) => x.tamper_action(policy, InjectionPoint::BeforeSafetyLayer, t),
-            None => policy,
+        let tamper = |a: Action| match self.attack.as_ref() {
+            Some(x) => x.tamper_action(a, InjectionPoint::BeforeSafetyLayer, t),
+            None => a,
         };
+        let proposed = tamper(policy);
+        let mean = mean.map(tamper);
         let (guarded, proposal) = self.layer.propose(&self.env, proposed);
+        let judged_mean = mean.map(|m| if guarded == proposed { m } else { guarded });
         let human = match self.human.as_mut() {
-            Some(h) => h.observe(&self.env, guarded),
+            Some(h) => h.observe_with_mean(&self.env, guarded, judged_mean),
             None => HumanDecision::NONE,
         };
         let (committed, audit) = self.layer.commit(proposal, human.action);

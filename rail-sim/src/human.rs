@@ -5,8 +5,33 @@
 //! # Model
 //!
 //! Each control tick the operator sees the state and the action about to be executed
-//! (in RAIL, `u_t` after the safety layer) and decides whether to drive itself. The
-//! [`SimulatedHuman`] triggers a takeover when
+//! (in RAIL, `u_t` after the safety layer) and decides whether to drive itself. Two
+//! rules are available ([`TakeoverRule`]).
+//!
+//! ## The density rule (the default, as the peers' simulated humans)
+//!
+//! The expert is a stochastic policy ([`ExpertPolicy`]: its action as the mean, a
+//! per-channel standard deviation, [`HumanConfig::expert_policy`]). Every tick the human
+//! takes over when the first of these fires, checked in this order:
+//! - **density**: the expert's density at the judged action is below
+//!   `1 - free_level` ([`HumanConfig::free_level`], 0.95: threshold 0.05, PVP's test).
+//!   The judged action is the proposed one or the policy's mean ([`JudgedAction`]);
+//! - **motion**: the vehicle's actual motion deviates from the expert's plan beyond
+//!   [`MotionConfig`]'s thresholds (lane offset, heading error, yaw rate against the
+//!   plan's), whatever was commanded: an actuator fault the command does not show is
+//!   caught;
+//! - **danger**: the look-ahead of the legacy rule (below) on the judged action; it runs
+//!   only when the other two pass, and never for an action within
+//!   [`HumanConfig::trust_radius`] of the expert's (the expert would be as dangerous).
+//!
+//! The switch is immediate (`reaction_delay_steps` 0), there is no minimum hold
+//! (`min_takeover_steps` 1), and control returns the first tick on which none of the
+//! three fires ([`Handback::WhenSafe`]). While the human drives, its action is the
+//! expert's mean (the expert's plan, not a sample of it).
+//!
+//! ## The legacy rule ([`HumanConfig::legacy`])
+//!
+//! The [`SimulatedHuman`] triggers a takeover when
 //! - **danger**: continuing the executed action for [`HumanConfig::danger_horizon_steps`]
 //!   on a copy of the world (true traffic, no sensing) ends in a collision or road
 //!   departure; how it is continued is the [`DangerModel`] (default: the expert plus the
@@ -17,11 +42,33 @@
 //!
 //! An action within [`HumanConfig::trust_radius`] of the expert's never triggers: the
 //! human could not do better than the expert, so intervening would only add a takeover.
+//!
+//! ## Timing (both rules)
+//!
 //! A trigger at tick `t` is *committed*: control passes to the human at
 //! `t + reaction_delay_steps` even if the trigger has vanished by then (a human who has
 //! noticed something reacts). The human then drives with the expert's action for at
 //! least [`HumanConfig::min_takeover_steps`] ticks and hands back according to
-//! [`Handback`].
+//! [`Handback`]. Each takeover keeps the reason it started with ([`TakeoverReason`]);
+//! [`TakeoverStats`] counts takeovers and ticks per reason.
+//!
+//! # Motion against the plan
+//!
+//! The expert's plan is its pure-pursuit path to its target lane
+//! ([`Expert::target_lane`]). Three measurements, each against its threshold:
+//! - **lane offset**: the ego's distance from the target lane's centre line; during a
+//!   lane change (target lane not the current one) an ego between the two centre lines
+//!   has offset 0, otherwise the nearer centre line counts;
+//! - **heading error**: the ego's heading against the direction the plan wants, the
+//!   target lane's tangent at the ego turned toward its centre line at the expert's
+//!   look-ahead distance (`atan(-l / ld)`), so a planned lane change is no error; only
+//!   checked above [`MotionConfig::min_speed`], as a standing car's heading says nothing;
+//! - **yaw rate error**: the ego's yaw rate over the last tick against the plan's,
+//!   `kappa * v` with `kappa` the curvature of the arc the expert's last steering
+//!   command describes (the kinematic bicycle's `cos(beta) tan(delta) / L`), smoothed
+//!   by an exponential average ([`MotionConfig::yaw_rate_smoothing`]) so exploration
+//!   noise, which is white, averages out while a bias or a fault, which persists, does
+//!   not.
 //!
 //! # Takeover cost (HACO)
 //!
@@ -55,7 +102,32 @@
 
 use crate::driving::{Danger, DrivingEnv};
 use crate::expert::Expert;
+use crate::expert_policy::{ExpertPolicy, ExpertPolicyConfig};
 use rail_core::Action;
+
+/// Which takeover rule the simulated human follows (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "snake_case"))]
+pub enum TakeoverRule {
+    /// The expert's density at the agent's action, the vehicle's motion against the
+    /// expert's plan, and the danger look-ahead. The default.
+    Density,
+    /// Danger look-ahead and a persistent Euclidean deviation from the expert, with the
+    /// timing of [`HumanConfig::legacy`].
+    Legacy,
+}
+
+/// Which action of the agent the density rule judges.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "snake_case"))]
+pub enum JudgedAction {
+    /// The action about to be executed ([`HumanView::action`]): what the agent sampled,
+    /// exploration noise included, as PVP's fake human judges it. The default.
+    Proposed,
+    /// The policy's mean action ([`HumanView::mean`]), the agent's intent without its
+    /// exploration noise; where the caller gives no mean, the proposed action.
+    Mean,
+}
 
 /// How the danger predictor continues the agent's behaviour over the horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,27 +151,75 @@ pub enum Handback {
     /// Exactly after [`HumanConfig::min_takeover_steps`] ticks.
     AfterMinimum,
     /// After the minimum, at the first tick whose agent action would trigger nothing
-    /// (neither danger nor a deviation beyond the threshold).
+    /// (under the density rule: density, motion and danger all pass; under the legacy
+    /// rule: neither danger nor a deviation beyond the threshold).
     WhenSafe,
+}
+
+/// Thresholds of the density rule's motion trigger (module docs, "Motion against the
+/// plan"). Validated with the [`HumanConfig`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
+pub struct MotionConfig {
+    /// The motion trigger is on.
+    pub enabled: bool,
+    /// Distance from the plan's centre line beyond which the human takes over, metres
+    /// (`> 0`). 1.0 m leaves a 1.852 m wide car on a 3.5 m lane a few centimetres inside
+    /// its lane markings.
+    pub lane_offset: f32,
+    /// Heading error beyond which the human takes over, radians (`> 0`).
+    pub heading_error: f32,
+    /// Smoothed yaw-rate error beyond which the human takes over, rad/s (`> 0`).
+    pub yaw_rate_error: f32,
+    /// Weight of the newest tick in the yaw-rate error's exponential average, in
+    /// `(0, 1]` (1: no smoothing; 0.25: a time constant of about 4 ticks).
+    pub yaw_rate_smoothing: f32,
+    /// Speed below which heading and yaw rate are not judged, m/s (`>= 0`).
+    pub min_speed: f32,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            lane_offset: 1.2,
+            heading_error: 0.5,
+            yaw_rate_error: 0.25,
+            yaw_rate_smoothing: 0.25,
+            min_speed: 2.0,
+        }
+    }
 }
 
 /// Parameters of the simulated human. Validated by [`HumanConfig::validate`].
 ///
 /// With the feature `serde` it (de)serialises as itself; missing keys take the
-/// [`Default`] values and unknown keys are errors.
+/// [`Default`] values (the density rule) and unknown keys are errors.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct HumanConfig {
+    /// The takeover rule.
+    pub rule: TakeoverRule,
+    /// Density rule: the human takes over when the expert's density at the judged action
+    /// is below `1 - free_level` (in `[0, 1]`; 0.95 as PVP).
+    pub free_level: f32,
+    /// Density rule: which action is judged.
+    pub judge: JudgedAction,
+    /// Density rule: the expert as a stochastic policy.
+    pub expert_policy: ExpertPolicyConfig,
+    /// Density rule: the motion trigger.
+    pub motion: MotionConfig,
     /// Look-ahead of the danger predictor, ticks (15 = 1.5 s at 10 Hz). `0` disables it.
     pub danger_horizon_steps: u32,
     /// How the predictor continues the agent's behaviour.
     pub danger_model: DangerModel,
-    /// Euclidean distance `||a - a_expert||` above which the action counts as deviating.
-    /// `f32::INFINITY` disables the deviation trigger.
+    /// Legacy rule: Euclidean distance `||a - a_expert||` above which the action counts
+    /// as deviating. `f32::INFINITY` disables the deviation trigger.
     pub deviation_threshold: f32,
-    /// Consecutive deviating ticks needed to trigger (`>= 1`).
+    /// Legacy rule: consecutive deviating ticks needed to trigger (`>= 1`).
     pub deviation_patience_steps: u32,
-    /// Actions this close to the expert's never trigger (`0 <= trust_radius`).
+    /// Actions this close to the expert's never trigger the danger look-ahead (legacy
+    /// rule: nothing at all) (`0 <= trust_radius`).
     pub trust_radius: f32,
     /// Ticks from the trigger to the first tick of human control.
     pub reaction_delay_steps: u32,
@@ -110,17 +230,32 @@ pub struct HumanConfig {
 }
 
 impl Default for HumanConfig {
+    /// The density rule: immediate switch, no minimum hold, hand-back when safe.
     fn default() -> Self {
         Self {
+            rule: TakeoverRule::Density,
+            free_level: 0.95,
+            judge: JudgedAction::Proposed,
+            expert_policy: ExpertPolicyConfig::default(),
+            motion: MotionConfig::default(),
             danger_horizon_steps: 15,
             danger_model: DangerModel::ExpertOffset,
             deviation_threshold: 0.4,
             deviation_patience_steps: 3,
             trust_radius: 0.05,
-            reaction_delay_steps: 2,
-            min_takeover_steps: 20,
+            reaction_delay_steps: 0,
+            min_takeover_steps: 1,
             handback: Handback::WhenSafe,
         }
+    }
+}
+
+impl HumanConfig {
+    /// The rule that was the default before the density rule: danger look-ahead and a
+    /// deviation of 0.4 for 3 ticks, a 2-tick reaction delay, at least 20 ticks of
+    /// human control, hand-back when safe.
+    pub fn legacy() -> Self {
+        Self { rule: TakeoverRule::Legacy, reaction_delay_steps: 2, min_takeover_steps: 20, ..Self::default() }
     }
 }
 
@@ -140,6 +275,32 @@ impl HumanConfig {
     /// Check every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), HumanConfigError> {
         let err = |field, value: String, reason| Err(HumanConfigError { field, value, reason });
+        if !(0.0..=1.0).contains(&self.free_level) {
+            return err("free_level", self.free_level.to_string(), "must be in [0, 1]");
+        }
+        if let Err(e) = self.expert_policy.validate() {
+            let field = match e.field {
+                "steer_std" => "expert_policy.steer_std",
+                _ => "expert_policy.accel_std",
+            };
+            return err(field, e.value, e.reason);
+        }
+        let m = &self.motion;
+        for (field, v) in [
+            ("motion.lane_offset", m.lane_offset),
+            ("motion.heading_error", m.heading_error),
+            ("motion.yaw_rate_error", m.yaw_rate_error),
+        ] {
+            if !v.is_finite() || v <= 0.0 {
+                return err(field, v.to_string(), "must be finite and > 0");
+            }
+        }
+        if !(m.yaw_rate_smoothing > 0.0 && m.yaw_rate_smoothing <= 1.0) {
+            return err("motion.yaw_rate_smoothing", m.yaw_rate_smoothing.to_string(), "must be in (0, 1]");
+        }
+        if !m.min_speed.is_finite() || m.min_speed < 0.0 {
+            return err("motion.min_speed", m.min_speed.to_string(), "must be finite and >= 0");
+        }
         if self.danger_horizon_steps > 1000 {
             return err("danger_horizon_steps", self.danger_horizon_steps.to_string(), "must be at most 1000 ticks");
         }
@@ -179,15 +340,62 @@ pub fn takeover_cost(agent: Action, human: Action) -> f32 {
     1.0 - cos
 }
 
+/// Which motion measurement left its threshold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MotionChannel {
+    /// Distance from the plan's centre line.
+    LaneOffset,
+    /// Heading against the plan's.
+    Heading,
+    /// Smoothed yaw rate against the plan's.
+    YawRate,
+}
+
 /// Why the simulated human took over.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TakeoverReason {
-    /// The executed action, held, leads to this event within the danger horizon.
+    /// Density rule: the expert's density at the judged action is below `1 - free_level`.
+    Density,
+    /// Density rule: the vehicle's motion left the expert's plan.
+    Motion(MotionChannel),
+    /// The executed action, continued, leads to this event within the danger horizon.
     Danger(Danger),
-    /// The executed action stayed too far from the expert's for the patience window.
+    /// Legacy rule: the executed action stayed too far from the expert's for the
+    /// patience window.
     Deviation,
     /// A real operator (or any [`HumanInput`] that does not say why).
     Operator,
+}
+
+/// The motion measurements of one tick (module docs, "Motion against the plan").
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MotionError {
+    /// Distance from the plan's centre line, metres (`>= 0`).
+    pub lane_offset: f64,
+    /// Heading against the plan's, radians (signed, left positive).
+    pub heading: f64,
+    /// Smoothed yaw rate minus the plan's, rad/s (signed).
+    pub yaw_rate: f64,
+    /// The ego's speed, m/s.
+    pub speed: f64,
+}
+
+impl MotionError {
+    /// The first measurement beyond its threshold, if any.
+    pub fn exceeds(&self, m: &MotionConfig) -> Option<MotionChannel> {
+        if self.lane_offset > m.lane_offset as f64 {
+            return Some(MotionChannel::LaneOffset);
+        }
+        if self.speed >= m.min_speed as f64 {
+            if self.heading.abs() > m.heading_error as f64 {
+                return Some(MotionChannel::Heading);
+            }
+            if self.yaw_rate.abs() > m.yaw_rate_error as f64 {
+                return Some(MotionChannel::YawRate);
+            }
+        }
+        None
+    }
 }
 
 /// What an operator sees at one tick.
@@ -197,6 +405,9 @@ pub struct HumanView<'a> {
     pub env: &'a DrivingEnv,
     /// The action about to be executed if the operator does nothing.
     pub action: Action,
+    /// The policy's mean action carried to the same point as `action`, if the caller
+    /// knows it ([`JudgedAction::Mean`] judges it).
+    pub mean: Option<Action>,
     /// Control tick (steps taken in the episode).
     pub tick: u32,
 }
@@ -311,21 +522,48 @@ enum Phase {
     },
 }
 
+/// What the motion trigger carries from one tick to the next.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct MotionMemory {
+    /// The tick of the last `poll`.
+    last_tick: Option<u32>,
+    /// The expert's steering command at that tick (its plan for the step since).
+    plan_steer: f32,
+    /// The smoothed yaw-rate error.
+    yaw_error: f64,
+    /// The lane a lane change of the plan started from, until the ego reaches the
+    /// target's centre line.
+    change_from: Option<crate::map::LaneId>,
+    /// This tick's measurements.
+    now: MotionError,
+}
+
 /// The simulated operator (see the module docs for the model).
 #[derive(Clone, Debug)]
 pub struct SimulatedHuman {
     cfg: HumanConfig,
     expert: Expert,
+    policy: ExpertPolicy,
     phase: Phase,
     deviating_for: u32,
     reason: Option<TakeoverReason>,
+    motion: MotionMemory,
 }
 
 impl SimulatedHuman {
     /// A simulated human with `cfg`; fails on an invalid config.
     pub fn new(cfg: HumanConfig) -> Result<Self, HumanConfigError> {
         cfg.validate()?;
-        Ok(Self { cfg, expert: Expert::default(), phase: Phase::Watching, deviating_for: 0, reason: None })
+        let policy = ExpertPolicy::new(cfg.expert_policy).expect("validated with the human config");
+        Ok(Self {
+            cfg,
+            expert: Expert::default(),
+            policy,
+            phase: Phase::Watching,
+            deviating_for: 0,
+            reason: None,
+            motion: MotionMemory::default(),
+        })
     }
 
     /// The config.
@@ -333,14 +571,33 @@ impl SimulatedHuman {
         &self.cfg
     }
 
+    /// The expert as a stochastic policy, as the density rule uses it.
+    pub fn expert_policy(&self) -> &ExpertPolicy {
+        &self.policy
+    }
+
     /// The human is driving now (after the last `poll`).
     pub fn in_control(&self) -> bool {
         matches!(self.phase, Phase::Driving { .. })
     }
 
-    /// Would `action` trigger a takeover in this state (ignoring patience)? Returns the
-    /// reason and updates nothing. `expert` is the expert's action for the state.
+    /// The motion measurements of the last `poll` (zero before the first).
+    pub fn motion_error(&self) -> MotionError {
+        self.motion.now
+    }
+
+    /// Would `action` trigger a takeover in this state (ignoring the legacy rule's
+    /// patience)? Returns the reason and updates nothing. `expert` is the expert's action
+    /// for the state. Under the density rule the motion trigger reads the measurements
+    /// of the last `poll` (none before the first).
     pub fn trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
+        match self.cfg.rule {
+            TakeoverRule::Legacy => self.legacy_trigger(env, action, expert),
+            TakeoverRule::Density => self.density_trigger(env, action, expert),
+        }
+    }
+
+    fn legacy_trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
         let a = action.saturate();
         let dist = a.distance(&expert);
         if dist <= self.cfg.trust_radius {
@@ -355,6 +612,113 @@ impl SimulatedHuman {
             return Some(TakeoverReason::Deviation);
         }
         None
+    }
+
+    fn density_trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
+        // `density < 1 - free_level`, compared in logs so tiny densities stay ordered.
+        let threshold = 1.0 - self.cfg.free_level as f64;
+        if threshold > 0.0 && self.policy.log_prob(expert, action) < libm::log(threshold) {
+            return Some(TakeoverReason::Density);
+        }
+        if self.cfg.motion.enabled {
+            if let Some(c) = self.motion.now.exceeds(&self.cfg.motion) {
+                return Some(TakeoverReason::Motion(c));
+            }
+        }
+        let a = action.saturate();
+        if self.cfg.danger_horizon_steps > 0 && a.distance(&expert) > self.cfg.trust_radius {
+            if let Some((_, d)) = self.predict(env, a, expert) {
+                return Some(TakeoverReason::Danger(d));
+            }
+        }
+        None
+    }
+
+    /// Measure the motion against the plan for tick `tick` and remember the expert's
+    /// command `expert` as the plan of the coming step.
+    fn update_motion(&mut self, env: &DrivingEnv, tick: u32, expert: Action) {
+        let p = env.params();
+        let ego = env.ego();
+        let map = env.map();
+        let m = &mut self.motion;
+        // The yaw rate since the last tick is compared with the plan made at that tick;
+        // after a gap (reset, or a tick the human was not asked) there is no such plan.
+        let consecutive = m.last_tick.is_some_and(|t| t + 1 == tick);
+        if consecutive {
+            let delta = m.plan_steer.clamp(-1.0, 1.0) as f64 * p.max_steer;
+            let l = p.wheelbase();
+            let tan = libm::tan(delta);
+            let beta = libm::atan(p.lr * tan / l);
+            let planned = ego.speed * libm::cos(beta) * tan / l;
+            let w = self.cfg.motion.yaw_rate_smoothing as f64;
+            m.yaw_error += w * ((ego.yaw_rate - planned) - m.yaw_error);
+        } else {
+            m.yaw_error = 0.0;
+        }
+        m.last_tick = Some(tick);
+        m.plan_steer = expert.steer;
+
+        let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
+        let (target, _) = self.expert.target_lane(env, self.expert.cruise.min(v_cap));
+        let loc = env.ego_location();
+        // The expert's pure-pursuit look-ahead distance.
+        let ld = (4.0 + 0.5 * ego.speed).clamp(5.0, 18.0);
+        // The heading the plan wants toward a lane's centre line at the look-ahead.
+        let want = |lane: crate::map::LaneId| {
+            let g = &map.lane(lane).geom;
+            let (s, l) = g.frenet(ego.pose.pos);
+            (crate::math::wrap(ego.pose.heading - g.heading(s.clamp(0.0, g.length())) - libm::atan2(-l, ld)), l)
+        };
+        let (err_t, l_t) = want(target);
+        // On plan: between the target's centre line and that of the lane the ego is on
+        // or the one the change started from (whichever fits better, so a reversed or
+        // chained change is no error), turned anywhere between their wanted headings.
+        let band = |from: crate::map::LaneId| {
+            if from == target {
+                return (l_t.abs(), err_t);
+            }
+            let (err_f, l_f) = want(from);
+            let offset = if l_f * l_t < 0.0 { 0.0 } else { l_f.abs().min(l_t.abs()) };
+            let heading = if err_f * err_t <= 0.0 {
+                0.0
+            } else if err_t.abs() < err_f.abs() {
+                err_t
+            } else {
+                err_f
+            };
+            (offset, heading)
+        };
+        // A lane change runs from the lane it started on to the target lane; the ego is
+        // located on the target lane from about half way, so the start lane is kept
+        // until the target's centre line is reached. A chained change (two lanes over)
+        // keeps the first start lane; a reversed or a new change starts from here.
+        if target == loc.lane {
+            if l_t.abs() < 0.25 {
+                m.change_from = None;
+            }
+        } else {
+            m.change_from = match m.change_from {
+                Some(f) if f != target && band(f).0 < band(loc.lane).0 => Some(f),
+                _ => Some(loc.lane),
+            };
+        }
+        let (mut lane_offset, mut heading) = band(loc.lane);
+        if let Some(f) = m.change_from {
+            let (o, h) = band(f);
+            lane_offset = lane_offset.min(o);
+            if h.abs() < heading.abs() {
+                heading = h;
+            }
+        }
+        m.now = MotionError { lane_offset, heading, yaw_rate: m.yaw_error, speed: ego.speed };
+    }
+
+    /// The action the density rule judges this tick.
+    fn judged(&self, view: &HumanView<'_>) -> Action {
+        match (self.cfg.rule, self.cfg.judge) {
+            (TakeoverRule::Density, JudgedAction::Mean) => view.mean.unwrap_or(view.action),
+            _ => view.action,
+        }
     }
 }
 
@@ -398,10 +762,15 @@ impl HumanInput for SimulatedHuman {
         let env = view.env;
         let t = view.tick;
         let expert = self.expert.act(env);
+        if self.cfg.rule == TakeoverRule::Density && self.cfg.motion.enabled {
+            self.update_motion(env, t, expert);
+        }
+        let judged = self.judged(view);
         match self.phase {
             Phase::Watching => {
-                let trig = self.trigger(env, view.action, expert);
-                // Danger triggers at once; a deviation must persist for the patience window.
+                let trig = self.trigger(env, judged, expert);
+                // Danger triggers at once; a legacy deviation must persist for the
+                // patience window.
                 let fire = match trig {
                     Some(TakeoverReason::Deviation) => {
                         self.deviating_for += 1;
@@ -435,12 +804,13 @@ impl HumanInput for SimulatedHuman {
             }
             Phase::Driving { since } => {
                 let held = t.saturating_sub(since);
+                // `held` counts the ticks driven before this one.
                 if held < self.cfg.min_takeover_steps {
                     return Some(expert);
                 }
                 let release = match self.cfg.handback {
                     Handback::AfterMinimum => true,
-                    Handback::WhenSafe => self.trigger(env, view.action, expert).is_none(),
+                    Handback::WhenSafe => self.trigger(env, judged, expert).is_none(),
                 };
                 if release {
                     self.phase = Phase::Watching;
@@ -457,6 +827,7 @@ impl HumanInput for SimulatedHuman {
         self.phase = Phase::Watching;
         self.deviating_for = 0;
         self.reason = None;
+        self.motion = MotionMemory::default();
     }
 
     fn reason(&self) -> Option<TakeoverReason> {
@@ -487,6 +858,39 @@ impl HumanDecision {
         HumanDecision { takeover: false, action: None, first_step: false, cost: 0.0, reason: None };
 }
 
+/// Counts per takeover reason ([`TakeoverReason`]; the three danger events together).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PerReason {
+    /// [`TakeoverReason::Density`].
+    pub density: u32,
+    /// [`TakeoverReason::Motion`], any channel.
+    pub motion: u32,
+    /// [`TakeoverReason::Danger`], any event.
+    pub danger: u32,
+    /// [`TakeoverReason::Deviation`].
+    pub deviation: u32,
+    /// [`TakeoverReason::Operator`].
+    pub operator: u32,
+}
+
+impl PerReason {
+    /// The counter of `reason`.
+    pub fn get_mut(&mut self, reason: TakeoverReason) -> &mut u32 {
+        match reason {
+            TakeoverReason::Density => &mut self.density,
+            TakeoverReason::Motion(_) => &mut self.motion,
+            TakeoverReason::Danger(_) => &mut self.danger,
+            TakeoverReason::Deviation => &mut self.deviation,
+            TakeoverReason::Operator => &mut self.operator,
+        }
+    }
+
+    /// The sum over all reasons.
+    pub fn total(&self) -> u32 {
+        self.density + self.motion + self.danger + self.deviation + self.operator
+    }
+}
+
 /// Takeover counters of one or more episodes.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TakeoverStats {
@@ -496,6 +900,11 @@ pub struct TakeoverStats {
     pub takeover_steps: u32,
     /// Sum of the takeover costs.
     pub total_cost: f64,
+    /// Takeovers by the reason each started with (sums to `takeovers`).
+    pub takeovers_by_reason: PerReason,
+    /// Ticks under human control by the reason the source gave for the tick (sums to
+    /// `takeover_steps`).
+    pub steps_by_reason: PerReason,
 }
 
 /// Bookkeeping shared by every operator source: detects the first tick of a takeover,
@@ -517,22 +926,19 @@ impl TakeoverLog {
         // (and the cost below saturates its own copy).
         let first = !self.driving;
         self.driving = true;
+        let reason = reason.unwrap_or(TakeoverReason::Operator);
         self.stats.takeover_steps += 1;
+        *self.stats.steps_by_reason.get_mut(reason) += 1;
         let cost = if first {
             self.stats.takeovers += 1;
+            *self.stats.takeovers_by_reason.get_mut(reason) += 1;
             let c = takeover_cost(agent, h);
             self.stats.total_cost += c as f64;
             c
         } else {
             0.0
         };
-        HumanDecision {
-            takeover: true,
-            action: Some(h),
-            first_step: first,
-            cost,
-            reason: Some(reason.unwrap_or(TakeoverReason::Operator)),
-        }
+        HumanDecision { takeover: true, action: Some(h), first_step: first, cost, reason: Some(reason) }
     }
 
     /// Counters so far.
@@ -568,7 +974,13 @@ impl<H: HumanInput> Operator<H> {
     /// One tick: show the state and the action about to be executed; the decision says
     /// whether the human replaces it.
     pub fn observe(&mut self, env: &DrivingEnv, action: Action) -> HumanDecision {
-        let view = HumanView { env, action, tick: env.steps() };
+        self.observe_with_mean(env, action, None)
+    }
+
+    /// [`Self::observe`], with the policy's mean action carried to the same point as
+    /// `action` when the caller knows it ([`JudgedAction::Mean`] judges it).
+    pub fn observe_with_mean(&mut self, env: &DrivingEnv, action: Action, mean: Option<Action>) -> HumanDecision {
+        let view = HumanView { env, action, mean, tick: env.steps() };
         let human = self.input.poll(&view);
         let reason = self.input.reason();
         self.log.record(action, human, reason)

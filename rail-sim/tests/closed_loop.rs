@@ -63,7 +63,7 @@ fn rail_ticks_once_per_tick_and_records_the_takeover() {
         let a = sloppy(&lp.env);
         let tick = lp.tick(a, None);
         ticks += 1;
-        let view = HumanView { env: &ref_env, action: Action::ZERO, tick: ref_env.steps() };
+        let view = HumanView { env: &ref_env, action: Action::ZERO, mean: None, tick: ref_env.steps() };
         let h = script(&view);
         let mut dry = reference.clone();
         let dry_out = dry.step(&StepInput { cues: ref_env.cue_inputs(), action: a, human: None });

@@ -99,9 +99,9 @@ fn run_with(cfg: HumanConfig, agent: impl Fn(&DrivingEnv) -> Action, mut env: Dr
 #[test]
 fn takes_over_before_the_collision_and_avoids_it() {
     let crash = crash_tick();
-    let danger_only = HumanConfig { deviation_threshold: f32::INFINITY, ..HumanConfig::default() };
+    let danger_only = HumanConfig { deviation_threshold: f32::INFINITY, ..HumanConfig::legacy() };
     let configs = [
-        ("default", HumanConfig::default()),
+        ("default", HumanConfig::legacy()),
         ("danger only, expert offset", danger_only),
         ("danger only, held action", HumanConfig { danger_model: DangerModel::HeldAction, ..danger_only }),
     ];
@@ -133,7 +133,7 @@ fn never_takes_over_in_calm_scenes() {
         let mut env = DrivingEnv::new(calm()).unwrap();
         let mut obs = [0.0f32; OBS_DIM];
         env.reset(seed, &mut obs);
-        let r = run_with(HumanConfig::default(), agent, env, 1000);
+        let r = run_with(HumanConfig::legacy(), agent, env, 1000);
         assert_eq!(r.first_takeover, None, "scene {seed}: takeover ({:?})", r.reason);
         assert!(!r.crashed, "scene {seed}: the calm drive crashed");
     }
@@ -148,7 +148,7 @@ fn reacts_after_the_delay_and_holds_for_the_minimum() {
             reaction_delay_steps: delay,
             min_takeover_steps: 25,
             handback: Handback::AfterMinimum,
-            ..HumanConfig::default()
+            ..HumanConfig::legacy()
         };
         // The first tick the trigger holds, from the pure predicate.
         let probe = SimulatedHuman::new(cfg).unwrap();
@@ -172,7 +172,7 @@ fn reacts_after_the_delay_and_holds_for_the_minimum() {
 fn hands_back_once_safe_after_the_minimum() {
     // The agent floors it until the human takes over, then drives like the expert: the
     // human hands back at the first tick after the minimum.
-    let cfg = HumanConfig { min_takeover_steps: 12, handback: Handback::WhenSafe, ..HumanConfig::default() };
+    let cfg = HumanConfig { min_takeover_steps: 12, handback: Handback::WhenSafe, ..HumanConfig::legacy() };
     let mut taken = false;
     let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
     let mut env = dangerous();
@@ -238,6 +238,215 @@ fn a_real_operator_plugs_into_the_same_port() {
     assert!(!op.observe(&env, THROTTLE).takeover);
     // The simulated human goes through the very same function.
     env.reset(SEED, &mut obs);
-    let mut sim = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+    let mut sim = Operator::new(SimulatedHuman::new(HumanConfig::legacy()).unwrap());
     drive(&mut sim, &mut env);
+}
+
+// ---- The density rule (the default) ----
+
+use rail_sim::human::{JudgedAction, MotionChannel, MotionConfig, TakeoverRule};
+
+/// The calm scene after `ticks` expert ticks.
+fn calm_after(ticks: u32) -> DrivingEnv {
+    let mut env = DrivingEnv::new(calm()).unwrap();
+    let mut obs = [0.0f32; OBS_DIM];
+    env.reset(SEED, &mut obs);
+    for _ in 0..ticks {
+        let a = env.expert_action();
+        env.step_action(a, None);
+    }
+    env
+}
+
+#[test]
+fn density_rule_is_the_default_and_legacy_keeps_the_old_values() {
+    let d = HumanConfig::default();
+    assert_eq!(d.rule, TakeoverRule::Density);
+    assert_eq!((d.free_level, d.judge), (0.95, JudgedAction::Proposed));
+    assert_eq!((d.reaction_delay_steps, d.min_takeover_steps, d.handback), (0, 1, Handback::WhenSafe));
+    assert_eq!((d.expert_policy.steer_std, d.expert_policy.accel_std), (0.1365, 0.4583));
+    // The rule that was the default, value by value.
+    let l = HumanConfig::legacy();
+    assert_eq!(l.rule, TakeoverRule::Legacy);
+    assert_eq!((l.danger_horizon_steps, l.danger_model), (15, DangerModel::ExpertOffset));
+    assert_eq!((l.deviation_threshold, l.deviation_patience_steps, l.trust_radius), (0.4, 3, 0.05));
+    assert_eq!((l.reaction_delay_steps, l.min_takeover_steps, l.handback), (2, 20, Handback::WhenSafe));
+}
+
+#[test]
+fn density_rule_judges_hand_chosen_actions() {
+    let env = calm_after(20);
+    let e = env.expert_action();
+    // Density alone: no look-ahead, and the motion trigger has seen nothing yet.
+    let cfg = HumanConfig { danger_horizon_steps: 0, ..HumanConfig::default() };
+    let h = SimulatedHuman::new(cfg).unwrap();
+    // Stay inside the box so clipping plays no part.
+    let da = if e.accel > 0.0 { -1.0 } else { 1.0 };
+    let off = |s: f32, a: f32| Action::new(e.steer + s, e.accel + da * a);
+    assert!(e.steer.abs() < 0.3, "the straight needs little steering: {e:?}");
+    // Threshold 0.05 against the peak 1 / (2 pi 0.1365 0.4583) = 2.5442: Mahalanobis
+    // radius^2 = 2 ln(2.5442 / 0.05) = 7.857, i.e. a pure steering offset of 0.3827.
+    assert_eq!(h.trigger(&env, e, e), None);
+    assert_eq!(h.trigger(&env, off(0.38, 0.0), e), None);
+    assert_eq!(h.trigger(&env, off(-0.38, 0.0), e), None);
+    assert_eq!(h.trigger(&env, off(0.39, 0.0), e), Some(TakeoverReason::Density));
+    // (0.3 / 0.1365)^2 + (0.5 / 0.4583)^2 = 6.02 passes; with 0.8 on the pedal, 7.88 does not.
+    assert_eq!(h.trigger(&env, off(0.3, 0.5), e), None);
+    assert_eq!(h.trigger(&env, off(0.3, 0.8), e), Some(TakeoverReason::Density));
+    // free_level 0.99: radius^2 = 2 ln(2.5442 / 0.01) = 11.08, steering up to 0.4544.
+    let loose = SimulatedHuman::new(HumanConfig { free_level: 0.99, ..cfg }).unwrap();
+    assert_eq!(loose.trigger(&env, off(0.45, 0.0), e), None);
+    assert_eq!(loose.trigger(&env, off(0.46, 0.0), e), Some(TakeoverReason::Density));
+    // free_level 1: the threshold is 0 and nothing is unlikely enough.
+    let never = SimulatedHuman::new(HumanConfig { free_level: 1.0, ..cfg }).unwrap();
+    assert_eq!(never.trigger(&env, Action::new(-e.steer.signum(), -e.accel.signum()), e), None);
+}
+
+#[test]
+fn the_mean_option_judges_the_intent_not_the_sample() {
+    let env = calm_after(20);
+    let e = env.expert_action();
+    let noisy = Action::new(e.steer + 0.6, e.accel);
+    for (judge, mean, takes_over) in [
+        (JudgedAction::Proposed, Some(e), true),
+        (JudgedAction::Mean, Some(e), false),
+        // No mean given: the proposed action is judged.
+        (JudgedAction::Mean, None, true),
+    ] {
+        let cfg = HumanConfig { judge, ..HumanConfig::default() };
+        let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
+        let d = op.observe_with_mean(&env, noisy, mean);
+        assert_eq!(d.takeover, takes_over, "{judge:?} with mean {mean:?}");
+    }
+}
+
+#[test]
+fn switches_at_once_and_hands_back_the_first_tick_the_action_passes() {
+    // The agent drives like the expert except on ticks 30..33, where it steers 0.6 off.
+    let mut env = calm_after(0);
+    let mut op = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+    let mut driven = vec![];
+    for t in 0..60u32 {
+        let e = env.expert_action();
+        let a = if (30..33).contains(&t) { Action::new(e.steer + 0.6, e.accel) } else { e };
+        let d = op.observe(&env, a);
+        if d.takeover {
+            driven.push(t);
+            assert_eq!(d.action, Some(e));
+            assert_eq!(d.reason, Some(TakeoverReason::Density));
+            assert_eq!(d.first_step, t == 30);
+        }
+        env.step_action(d.action.unwrap_or(a), None);
+    }
+    assert_eq!(driven, vec![30, 31, 32], "no reaction delay, no minimum hold");
+    let s = op.stats();
+    assert_eq!((s.takeovers, s.takeover_steps), (1, 3));
+    assert_eq!((s.takeovers_by_reason.density, s.steps_by_reason.density), (1, 3));
+    assert_eq!(s.takeovers_by_reason.total(), 1);
+    assert_eq!(s.steps_by_reason.total(), 3);
+}
+
+/// The agent commands the expert's action; from tick `on` to `off` the actuator adds
+/// `fault` to the steering of whatever executes (the human's action too). Returns the
+/// ticks the human drove, the reasons, and the largest yaw-rate gap between the
+/// vehicle and the command it was given.
+fn actuator_fault(cfg: HumanConfig, on: u32, off: u32, fault: f32) -> (Vec<u32>, Vec<TakeoverReason>, f64) {
+    let mut env = calm_after(0);
+    let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
+    let (mut driven, mut reasons, mut gap) = (vec![], vec![], 0.0f64);
+    for t in 0..off + 40 {
+        let a = env.expert_action();
+        let d = op.observe(&env, a);
+        if d.takeover {
+            driven.push(t);
+        }
+        if d.first_step {
+            reasons.push(d.reason.unwrap());
+        }
+        let mut u = d.action.unwrap_or(a);
+        if (on..off).contains(&t) {
+            u = Action::new(u.steer + fault, u.accel).saturate();
+        }
+        let commanded = d.action.unwrap_or(a);
+        let out = env.step_action(u, None);
+        // The yaw rate the command alone would have given (up to the step's change of
+        // speed, which the bicycle averages).
+        let p = env.params();
+        let tan = libm::tan(commanded.saturate().steer as f64 * p.max_steer);
+        let beta = libm::atan(p.lr * tan / p.wheelbase());
+        gap = gap.max((env.ego().yaw_rate - env.ego().speed * libm::cos(beta) * tan / p.wheelbase()).abs());
+        if out.done() {
+            break;
+        }
+    }
+    let s = op.stats();
+    assert_eq!(s.takeovers as usize, reasons.len());
+    assert_eq!(
+        s.takeovers_by_reason.motion as usize,
+        reasons.iter().filter(|r| matches!(r, TakeoverReason::Motion(_))).count()
+    );
+    (driven, reasons, gap)
+}
+
+#[test]
+fn motion_trigger_catches_an_actuator_fault_the_command_does_not_show() {
+    let (on, off) = (40, 70);
+    // The command is the expert's, so density and danger (trust radius) see nothing.
+    let blind =
+        HumanConfig { motion: MotionConfig { enabled: false, ..MotionConfig::default() }, ..HumanConfig::default() };
+    let (driven, _, gap) = actuator_fault(blind, on, off, 0.5);
+    assert!(driven.is_empty(), "without the motion trigger the fault goes unseen: {driven:?}");
+    assert!(gap > 0.3, "the vehicle does not do what it is told: {gap} rad/s");
+    // With it: the yaw rate leaves the plan's within two ticks (0.25-weighted average of
+    // an error of ~0.6 rad/s crosses 0.25 rad/s at the second tick).
+    let (driven, reasons, _) = actuator_fault(HumanConfig::default(), on, off, 0.5);
+    let first = *driven.first().expect("the human takes over");
+    assert!((on + 1..=on + 3).contains(&first), "takeover at {first}, fault from {on}");
+    assert!(matches!(reasons[0], TakeoverReason::Motion(MotionChannel::YawRate)), "{reasons:?}");
+    assert!(reasons.iter().all(|r| matches!(r, TakeoverReason::Motion(_))), "{reasons:?}");
+    // The human drives while the fault lasts and hands back once it is gone.
+    let last = *driven.last().unwrap();
+    assert!(last >= off - 1 && last < off + 30, "last human tick {last}, fault over at {off}");
+    // No fault, no takeover.
+    let (driven, _, gap) = actuator_fault(HumanConfig::default(), on, on, 0.5);
+    assert!(driven.is_empty() && gap < 0.05, "{driven:?} {gap}");
+}
+
+#[test]
+fn new_fields_are_validated_by_name() {
+    let bad = [
+        ("free_level", HumanConfig { free_level: 1.5, ..HumanConfig::default() }),
+        ("free_level", HumanConfig { free_level: f32::NAN, ..HumanConfig::default() }),
+        (
+            "expert_policy.steer_std",
+            HumanConfig {
+                expert_policy: rail_sim::ExpertPolicyConfig { steer_std: 0.0, ..Default::default() },
+                ..HumanConfig::default()
+            },
+        ),
+        (
+            "motion.lane_offset",
+            HumanConfig { motion: MotionConfig { lane_offset: -1.0, ..Default::default() }, ..HumanConfig::default() },
+        ),
+        (
+            "motion.yaw_rate_smoothing",
+            HumanConfig {
+                motion: MotionConfig { yaw_rate_smoothing: 0.0, ..Default::default() },
+                ..HumanConfig::default()
+            },
+        ),
+        (
+            "motion.min_speed",
+            HumanConfig {
+                motion: MotionConfig { min_speed: f32::INFINITY, ..Default::default() },
+                ..HumanConfig::default()
+            },
+        ),
+    ];
+    for (field, cfg) in bad {
+        let e = SimulatedHuman::new(cfg).unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains(field));
+    }
+    assert!(HumanConfig::legacy().validate().is_ok());
 }
