@@ -7,7 +7,8 @@
 //! Every test scene (seeds 1000-1099, or the first `SCENES` of them), the default
 //! `SimConfig`, no safety layer, no attack. The agent's action is
 //! `sat(expert + (sigma z_s + bias, sigma z_a))` with `z` standard normal drawn from the
-//! scene's seed (stream 77), so the output is deterministic. Per agent and rule it prints
+//! scene's seed (stream 77), so the output is deterministic; its mean action, which the
+//! "judge mean" rows judge, is `sat(expert + (bias, 0))`. Per agent and rule it prints
 //! the human's share of the ticks, takeovers per episode, both split by the reason each
 //! takeover started with, and how the episodes ended (arrivals, crash or out-of-road
 //! endings, timeouts).
@@ -15,9 +16,9 @@
 use rail_core::Action;
 use rail_sim::closed_loop::{ClosedLoop, NoLayer};
 use rail_sim::expert_policy::standard_normal_pair;
-use rail_sim::human::{HumanConfig, Operator, PerReason, SimulatedHuman};
+use rail_sim::human::{HumanConfig, JudgedAction, Operator, PerReason, SimulatedHuman};
 use rail_sim::rng::Rng;
-use rail_sim::{DrivingEnv, Scenes, SimConfig};
+use rail_sim::{DrivingEnv, Scenes, SimConfig, OBS_DIM};
 
 #[derive(Clone, Copy)]
 struct Agent {
@@ -47,7 +48,11 @@ fn main() {
         Agent { name: "steer bias +0.2", sigma: 0.0, bias: 0.2 },
         Agent { name: "steer bias +0.3", sigma: 0.0, bias: 0.3 },
     ];
-    let rules = [("density", HumanConfig::default()), ("legacy", HumanConfig::legacy())];
+    let rules = [
+        ("density", HumanConfig::default()),
+        ("density, judge mean", HumanConfig { judge: JudgedAction::Mean, ..HumanConfig::default() }),
+        ("legacy", HumanConfig::legacy()),
+    ];
     println!("{} test scenes (seeds {}-{}), default SimConfig", seeds.len(), seeds[0], seeds[seeds.len() - 1]);
     println!();
     println!(
@@ -60,18 +65,21 @@ fn main() {
             let env = DrivingEnv::new(SimConfig::default()).expect("valid sim config");
             let mut lp = ClosedLoop::new(env, NoLayer, Some(human), None);
             let mut tally = Tally::default();
+            let mut obs = [0.0f32; OBS_DIM];
             for &seed in &seeds {
                 let mut rng = Rng::new(seed, 77);
-                let out = lp.run_episode(
-                    seed,
-                    |env, _| {
-                        let e = env.expert_action();
-                        let (zs, za) = if agent.sigma > 0.0 { standard_normal_pair(&mut rng) } else { (0.0, 0.0) };
-                        let s = agent.sigma as f64;
-                        Action::new(e.steer + (s * zs) as f32 + agent.bias, e.accel + (s * za) as f32).saturate()
-                    },
-                    |_| {},
-                );
+                lp.begin_episode(seed, &mut obs);
+                let out = loop {
+                    let e = lp.env.expert_action();
+                    let (zs, za) = if agent.sigma > 0.0 { standard_normal_pair(&mut rng) } else { (0.0, 0.0) };
+                    let s = agent.sigma as f64;
+                    let mean = Action::new(e.steer + agent.bias, e.accel).saturate();
+                    let a = Action::new(e.steer + (s * zs) as f32 + agent.bias, e.accel + (s * za) as f32).saturate();
+                    let tick = lp.tick_with_mean(a, Some(mean), None);
+                    if tick.outcome.done() {
+                        break tick.outcome;
+                    }
+                };
                 let i = out.info;
                 tally.ticks += i.step as u64;
                 if i.success {

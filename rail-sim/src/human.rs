@@ -20,9 +20,11 @@
 //!   [`MotionConfig`]'s thresholds (lane offset, heading error, yaw rate against the
 //!   plan's), whatever was commanded: an actuator fault the command does not show is
 //!   caught;
-//! - **danger**: the look-ahead of the legacy rule (below) on the judged action; it runs
-//!   only when the other two pass, and never for an action within
-//!   [`HumanConfig::trust_radius`] of the expert's (the expert would be as dangerous).
+//! - **danger**: the look-ahead of the legacy rule (below) on the *proposed* action (the
+//!   one that would execute, whichever action the density judges: judging the intent
+//!   must not let a dangerous sample through); it runs only when the other two pass, and
+//!   never for an action within [`HumanConfig::trust_radius`] of the expert's (the
+//!   expert would be as dangerous).
 //!
 //! The switch is immediate (`reaction_delay_steps` 0), there is no minimum hold
 //! (`min_takeover_steps` 1), and control returns the first tick on which none of the
@@ -125,7 +127,8 @@ pub enum JudgedAction {
     /// exploration noise included, as PVP's fake human judges it. The default.
     Proposed,
     /// The policy's mean action ([`HumanView::mean`]), the agent's intent without its
-    /// exploration noise; where the caller gives no mean, the proposed action.
+    /// exploration noise; where the caller gives no mean, the proposed action. The
+    /// danger look-ahead still continues the proposed action.
     Mean,
 }
 
@@ -588,12 +591,13 @@ impl SimulatedHuman {
 
     /// Would `action` trigger a takeover in this state (ignoring the legacy rule's
     /// patience)? Returns the reason and updates nothing. `expert` is the expert's action
-    /// for the state. Under the density rule the motion trigger reads the measurements
-    /// of the last `poll` (none before the first).
+    /// for the state; `action` is both judged and continued by the look-ahead. Under
+    /// the density rule the motion trigger reads the measurements of the last `poll`
+    /// (none before the first).
     pub fn trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
         match self.cfg.rule {
             TakeoverRule::Legacy => self.legacy_trigger(env, action, expert),
-            TakeoverRule::Density => self.density_trigger(env, action, expert),
+            TakeoverRule::Density => self.density_trigger(env, action, action, expert),
         }
     }
 
@@ -614,10 +618,19 @@ impl SimulatedHuman {
         None
     }
 
-    fn density_trigger(&self, env: &DrivingEnv, action: Action, expert: Action) -> Option<TakeoverReason> {
+    /// The density rule on the judged action `judged`; the danger look-ahead always
+    /// continues the action that would execute, `proposed`: judging the intent must not
+    /// let a dangerous sample through.
+    fn density_trigger(
+        &self,
+        env: &DrivingEnv,
+        judged: Action,
+        proposed: Action,
+        expert: Action,
+    ) -> Option<TakeoverReason> {
         // `density < 1 - free_level`, compared in logs so tiny densities stay ordered.
         let threshold = 1.0 - self.cfg.free_level as f64;
-        if threshold > 0.0 && self.policy.log_prob(expert, action) < libm::log(threshold) {
+        if threshold > 0.0 && self.policy.log_prob(expert, judged) < libm::log(threshold) {
             return Some(TakeoverReason::Density);
         }
         if self.cfg.motion.enabled {
@@ -625,7 +638,7 @@ impl SimulatedHuman {
                 return Some(TakeoverReason::Motion(c));
             }
         }
-        let a = action.saturate();
+        let a = proposed.saturate();
         if self.cfg.danger_horizon_steps > 0 && a.distance(&expert) > self.cfg.trust_radius {
             if let Some((_, d)) = self.predict(env, a, expert) {
                 return Some(TakeoverReason::Danger(d));
@@ -766,9 +779,13 @@ impl HumanInput for SimulatedHuman {
             self.update_motion(env, t, expert);
         }
         let judged = self.judged(view);
+        let check = |me: &Self| match me.cfg.rule {
+            TakeoverRule::Legacy => me.legacy_trigger(env, view.action, expert),
+            TakeoverRule::Density => me.density_trigger(env, judged, view.action, expert),
+        };
         match self.phase {
             Phase::Watching => {
-                let trig = self.trigger(env, judged, expert);
+                let trig = check(self);
                 // Danger triggers at once; a legacy deviation must persist for the
                 // patience window.
                 let fire = match trig {
@@ -810,7 +827,7 @@ impl HumanInput for SimulatedHuman {
                 }
                 let release = match self.cfg.handback {
                     Handback::AfterMinimum => true,
-                    Handback::WhenSafe => self.trigger(env, judged, expert).is_none(),
+                    Handback::WhenSafe => check(self).is_none(),
                 };
                 if release {
                     self.phase = Phase::Watching;

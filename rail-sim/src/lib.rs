@@ -78,6 +78,19 @@
 //! [`DrivingEnv::predict_danger`] rolls a copy forward. The simulated human ([`human`])
 //! and the attack models ([`attack`]) are built on these hooks.
 //!
+//! # The simulated human
+//!
+//! [`ExpertPolicy`] ([`expert_policy`]) is the expert as a diagonal Gaussian policy (its
+//! action as the mean, PVP's expert's standard deviations 0.1365 on steer and 0.4583 on
+//! accel), which gives an agent's action a density under the expert. The default
+//! [`human::HumanConfig`] follows the peers' simulated human: every tick it takes over
+//! when that density is below `1 - free_level` (0.95), when the vehicle's actual motion
+//! leaves the expert's plan (lane offset, heading, yaw rate; an actuator fault the
+//! command does not show is caught), or when the danger look-ahead predicts an event; it
+//! switches at once, holds no minimum, and hands back the first tick all three pass.
+//! [`human::HumanConfig::legacy`] keeps the earlier rule (a held deviation, a reaction
+//! delay, at least 20 ticks of control).
+//!
 //! # The expert
 //!
 //! [`Expert`] is privileged (true lanes, route, vehicles and objects): pure-pursuit lane

@@ -313,11 +313,34 @@ fn the_mean_option_judges_the_intent_not_the_sample() {
         // No mean given: the proposed action is judged.
         (JudgedAction::Mean, None, true),
     ] {
-        let cfg = HumanConfig { judge, ..HumanConfig::default() };
+        let cfg = HumanConfig { judge, danger_horizon_steps: 0, ..HumanConfig::default() };
         let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
         let d = op.observe_with_mean(&env, noisy, mean);
         assert_eq!(d.takeover, takes_over, "{judge:?} with mean {mean:?}");
     }
+    // The look-ahead still continues what would execute: an agent whose intent is the
+    // expert's but whose sample floors it at the broken-down car is stopped in time.
+    let crash = crash_tick();
+    // (The motion trigger is off: the agent's straight wheel against the plan would fire
+    // it first.)
+    let motion = MotionConfig { enabled: false, ..MotionConfig::default() };
+    let cfg = HumanConfig { judge: JudgedAction::Mean, motion, ..HumanConfig::default() };
+    let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
+    let mut env = dangerous();
+    let mut first = None;
+    for t in 0..150 {
+        let d = op.observe_with_mean(&env, THROTTLE, Some(env.expert_action()));
+        if d.first_step && first.is_none() {
+            first = Some((t, d.reason));
+        }
+        let out = env.step_action(d.action.unwrap_or(THROTTLE), None);
+        assert!(!out.info.crash(), "crashed at {t}");
+        if out.done() {
+            break;
+        }
+    }
+    let (t, reason) = first.expect("a takeover");
+    assert!(t < crash && matches!(reason, Some(TakeoverReason::Danger(_))), "{t} {reason:?}");
 }
 
 #[test]

@@ -43,3 +43,29 @@ fn an_older_sim_block_reads_the_same_and_typos_are_rejected() {
     let e = serde_json::from_str::<LoopConfig>(r#"{"human": {"in_training": false}}"#).unwrap_err();
     assert!(e.to_string().contains("unknown field `in_training`"), "{e}");
 }
+
+#[test]
+fn the_human_block_names_its_rule_and_rejects_typos_in_nested_blocks() {
+    let text = serde_json::to_string(&LoopConfig::default()).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["human"]["rule"], "density");
+    assert_eq!(v["human"]["judge"], "proposed");
+    assert_eq!(v["human"]["free_level"], 0.95);
+    assert_eq!(v["human"]["motion"]["enabled"], true);
+    assert_eq!(v["human"]["expert_policy"]["steer_std"], 0.1365);
+    // The legacy rule as a run config writes it.
+    let legacy = r#"{"human": {"rule": "legacy", "reaction_delay_steps": 2, "min_takeover_steps": 20}}"#;
+    assert_eq!(serde_json::from_str::<LoopConfig>(legacy).unwrap().human, HumanConfig::legacy());
+    let c: LoopConfig =
+        serde_json::from_str(r#"{"human": {"judge": "mean", "motion": {"lane_offset": 0.8}}}"#).unwrap();
+    assert_eq!(c.human.judge, rail_sim::human::JudgedAction::Mean);
+    assert_eq!(c.human.motion.lane_offset, 0.8);
+    assert_eq!(c.human.motion.heading_error, rail_sim::human::MotionConfig::default().heading_error);
+    for typo in [
+        r#"{"human": {"motion": {"lane_ofset": 1.0}}}"#,
+        r#"{"human": {"expert_policy": {"std": 0.1}}}"#,
+        r#"{"human": {"rule": "pvp"}}"#,
+    ] {
+        assert!(serde_json::from_str::<LoopConfig>(typo).is_err(), "{typo}");
+    }
+}

@@ -3,10 +3,11 @@
 //!
 //! The agent learns from the human's corrections: behaviour cloning on the takeover
 //! transitions in the actor loss (`--bc-weight`), observations standardised with the
-//! expert drive's statistics (`--raw-obs` turns it off), and a simulated human whose
-//! takeovers last at least 5 ticks instead of 20 (`--human-min-takeover`), so the agent
-//! drives often enough to be corrected in the states its own policy reaches. With
-//! `--bc-weight 0 --raw-obs --human-min-takeover 20` it is the plain-SAC demo, whose
+//! expert drive's statistics (`--raw-obs` turns it off), and rail-sim's default
+//! simulated human (the density rule: it takes over per tick, with no minimum hold), so
+//! the agent drives often enough to be corrected in the states its own policy reaches.
+//! `--human-legacy --human-min-takeover 5` is the human the demo had before the density
+//! rule; with `--bc-weight 0 --raw-obs --human-legacy` it is the plain-SAC demo, whose
 //! agent-alone TSR is 0.
 
 use super::CliError;
@@ -41,14 +42,18 @@ pub struct DemoArgs {
     /// statistics.
     #[arg(long)]
     pub raw_obs: bool,
-    /// Minimum length of a takeover of the simulated human, ticks (rail-sim's default
-    /// is 20): with 2 s per correction the human drives ~95 % of the ticks and the agent
-    /// never visits, let alone gets corrected in, the states its own policy leads to.
-    #[arg(long, default_value_t = 5)]
-    pub human_min_takeover: u32,
-    /// Deviation from the expert that makes the simulated human take over (rail-sim: 0.4).
+    /// Minimum length of a takeover of the simulated human, ticks (default: the rule's,
+    /// 1 for the density rule, 20 for the legacy rule; with 2 s per correction the legacy
+    /// human drives ~95 % of the ticks, hence the old demo's 5).
+    #[arg(long)]
+    pub human_min_takeover: Option<u32>,
+    /// Deviation from the expert that makes the legacy human take over (rail-sim: 0.4).
     #[arg(long)]
     pub human_deviation: Option<f32>,
+    /// The simulated human follows rail-sim's legacy rule (`HumanConfig::legacy`)
+    /// instead of the density rule.
+    #[arg(long)]
+    pub human_legacy: bool,
     /// Gradient updates per environment step.
     #[arg(long, default_value_t = 1)]
     pub updates_per_step: usize,
@@ -69,9 +74,13 @@ pub struct DemoArgs {
 impl DemoArgs {
     /// The training config of the demo.
     pub fn loop_config(&self) -> LoopConfig {
-        let base = rail_sim::human::HumanConfig::default();
+        let base = if self.human_legacy {
+            rail_sim::human::HumanConfig::legacy()
+        } else {
+            rail_sim::human::HumanConfig::default()
+        };
         let human = rail_sim::human::HumanConfig {
-            min_takeover_steps: self.human_min_takeover,
+            min_takeover_steps: self.human_min_takeover.unwrap_or(base.min_takeover_steps),
             deviation_threshold: self.human_deviation.unwrap_or(base.deviation_threshold),
             ..base
         };
