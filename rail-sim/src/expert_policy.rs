@@ -97,15 +97,9 @@ impl ExpertPolicyConfig {
 }
 
 /// The expert as a diagonal Gaussian policy (module docs).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ExpertPolicy {
     cfg: ExpertPolicyConfig,
-}
-
-impl Default for ExpertPolicy {
-    fn default() -> Self {
-        Self { cfg: ExpertPolicyConfig::default() }
-    }
 }
 
 impl ExpertPolicy {
