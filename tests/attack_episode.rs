@@ -27,7 +27,9 @@ fn attacked_episode(seed: u64) -> Episode {
     cfg.can.channel = Some(Channel::Steer);
     cfg.can.point = InjectionPoint::BeforeSafetyLayer;
     let attack = AttackModel::new(cfg).unwrap();
-    let human = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+    // The legacy human, whose 2-tick reaction leaves the shield a burst's first ticks;
+    // the default density rule takes over on the first tampered tick, before any shield.
+    let human = Operator::new(SimulatedHuman::new(HumanConfig::legacy()).unwrap());
     let mut lp = ClosedLoop::new(DrivingEnv::new(sim).unwrap(), rail, Some(human), Some(attack));
     let mut ticks = Vec::new();
     lp.run_episode(seed, |env, _| env.expert_action(), |t| ticks.push(t.clone()));
