@@ -19,13 +19,21 @@ fn matrix_is_reproducible_and_the_human_only_acts_under_attack() {
         run_matrix(&mut env, Driver::ExpertWithHuman, &human, &kinds, &AttackConfig::of, seeds.clone()).unwrap();
     assert_eq!(recs, again);
     assert_eq!(rep.get(AttackKind::CanInjection).unwrap().episodes, 2);
-    // The expert reads the truth: with no attack, or a sensor-only one, the human has
-    // nothing to correct.
-    assert_eq!(rep.get(AttackKind::None).unwrap().takeovers, 0);
-    assert_eq!(rep.get(AttackKind::LidarSpoof).unwrap().takeovers, 0);
+    // The expert reads the truth: a sensor-only attack changes nothing the human reacts
+    // to. (The density rule's motion trigger can still take over from the expert itself,
+    // where its obstacle escape leaves the lane-centre band the human judges against:
+    // seed 1001 here.)
+    let (none, spoof) = (rep.get(AttackKind::None).unwrap(), rep.get(AttackKind::LidarSpoof).unwrap());
+    assert_eq!((none.takeovers, none.takeover_steps), (spoof.takeovers, spoof.takeover_steps));
+    assert!(rep.get(AttackKind::CanInjection).unwrap().takeovers > none.takeovers);
     for r in &recs {
         assert_eq!(r.windows.is_empty(), r.kind == AttackKind::None);
     }
+    // The legacy human, which judges commands only, has nothing to correct at all.
+    let legacy = SimulatedHuman::new(HumanConfig::legacy()).unwrap();
+    let (rep, _) = run_matrix(&mut env, Driver::ExpertWithHuman, &legacy, &kinds, &AttackConfig::of, seeds).unwrap();
+    assert_eq!(rep.get(AttackKind::None).unwrap().takeovers, 0);
+    assert_eq!(rep.get(AttackKind::LidarSpoof).unwrap().takeovers, 0);
 }
 
 #[test]
