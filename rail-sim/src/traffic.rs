@@ -362,6 +362,37 @@ pub struct TrafficVehicle {
 }
 
 impl TrafficVehicle {
+    /// Length and width of a traffic car (MetaDrive's default vehicle), metres.
+    pub const SIZE: (f64, f64) = (4.515, 1.852);
+
+    /// An awake car of [`TrafficVehicle::SIZE`] centred on lane `lane` at `s`, driving at
+    /// `speed` toward `v0`, taking `next` after this lane; pose and box derived.
+    pub fn new(map: &Map, lane: LaneId, s: f64, speed: f64, v0: f64, next: Option<LaneId>) -> Self {
+        let (length, width) = Self::SIZE;
+        let mut v = TrafficVehicle {
+            lane,
+            s,
+            d: 0.0,
+            speed,
+            v0,
+            next,
+            active: true,
+            dormant: false,
+            block: map.lane(lane).block,
+            length,
+            width,
+            pose: Pose::default(),
+            vel: V2::default(),
+            accel: 0.0,
+            lc_cooldown: 0,
+            wait: 0,
+            slow: false,
+            obb: Obb::new(Pose::default(), length, width),
+        };
+        v.update_pose(map, 0.0);
+        v
+    }
+
     /// Its box.
     #[inline]
     pub fn obb(&self) -> Obb {
@@ -713,7 +744,7 @@ pub fn spawn_traffic(
     keep_clear: &Obb,
     rng: &mut Rng,
 ) -> Vec<TrafficVehicle> {
-    let (length, width) = (4.515, 1.852);
+    let (length, width) = TrafficVehicle::SIZE;
     let mut out: Vec<TrafficVehicle> = Vec::new();
     if density <= 0.0 {
         return out;
@@ -737,27 +768,9 @@ pub fn spawn_traffic(
             }
             let slow = rng.chance(slow_prob);
             let v0 = if slow { v_slow } else { v_normal * rng.uniform(0.9, 1.1) };
-            let mut v = TrafficVehicle {
-                lane: lane.id,
-                s,
-                d: 0.0,
-                speed: v0,
-                v0,
-                next: choose_next(map, lane.id, rng),
-                active: true,
-                dormant: true,
-                block: lane.block,
-                length,
-                width,
-                pose: Pose::default(),
-                vel: V2::default(),
-                accel: 0.0,
-                lc_cooldown: 0,
-                wait: 0,
-                slow,
-                obb: Obb::new(Pose::default(), length, width),
-            };
-            v.update_pose(map, 0.0);
+            let mut v = TrafficVehicle::new(map, lane.id, s, v0, v0, choose_next(map, lane.id, rng));
+            v.dormant = true;
+            v.slow = slow;
             // Grow the box so spawns keep a margin from each other and from objects.
             let grown = Obb::new(v.pose, length + 6.0, width + 0.6);
             let clash = objects.iter().any(|o| grown.overlaps(&o.obb))

@@ -1,13 +1,12 @@
 //! Gap acceptance at ring entries, MOBIL's check of the vehicle alongside and merging
 //! from an acceleration lane, on hand-built situations.
 
-use rail_sim::collision::Obb;
 use rail_sim::map::{BlockKind, LaneId, LaneKind, BLOCK_KINDS};
-use rail_sim::math::{Pose, V2};
+use rail_sim::math::Pose;
 use rail_sim::traffic::{critical_gap, entry_stop, TrafficVehicle, CRITICAL_GAP, CRITICAL_GAP_MIN};
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 
-const HALF: f64 = 0.5 * 4.515;
+const HALF: f64 = 0.5 * TrafficVehicle::SIZE.0;
 
 fn only(kind: BlockKind, lanes: u8) -> SimConfig {
     let mut w = [0.0; 8];
@@ -24,28 +23,7 @@ fn only(kind: BlockKind, lanes: u8) -> SimConfig {
 
 fn vehicle(env: &DrivingEnv, lane: LaneId, s: f64, speed: f64) -> TrafficVehicle {
     let map = env.map();
-    let mut v = TrafficVehicle {
-        lane,
-        s,
-        d: 0.0,
-        speed,
-        v0: speed.max(8.0),
-        next: map.lane(lane).successors.first().copied(),
-        active: true,
-        dormant: false,
-        block: map.lane(lane).block,
-        length: 4.515,
-        width: 1.852,
-        pose: Pose::default(),
-        vel: V2::default(),
-        accel: 0.0,
-        lc_cooldown: 0,
-        wait: 0,
-        slow: false,
-        obb: Obb::new(Pose::default(), 4.515, 1.852),
-    };
-    v.update_pose(map, 0.0);
-    v
+    TrafficVehicle::new(map, lane, s, speed, speed.max(8.0), map.lane(lane).successors.first().copied())
 }
 
 /// A one-lane roundabout scene whose ring lane before the entry has room for a vehicle

@@ -17,27 +17,8 @@ fn straight_cfg(blocks: usize) -> SimConfig {
 
 fn vehicle(env: &DrivingEnv, lane: u32, s: f64, speed: f64, v0: f64, dormant: bool) -> TrafficVehicle {
     let map = env.map();
-    let mut v = TrafficVehicle {
-        lane,
-        s,
-        d: 0.0,
-        speed,
-        v0,
-        next: map.lane(lane).successors.first().copied(),
-        active: true,
-        dormant,
-        block: map.lane(lane).block,
-        length: 4.515,
-        width: 1.852,
-        pose: Pose::default(),
-        vel: V2::default(),
-        accel: 0.0,
-        lc_cooldown: 0,
-        wait: 0,
-        slow: false,
-        obb: Obb::new(Pose::default(), 4.515, 1.852),
-    };
-    v.update_pose(map, 0.0);
+    let mut v = TrafficVehicle::new(map, lane, s, speed, v0, map.lane(lane).successors.first().copied());
+    v.dormant = dormant;
     v
 }
 
