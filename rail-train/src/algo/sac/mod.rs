@@ -219,13 +219,7 @@ impl Sac {
         let ad = self.cfg.act_dim;
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         assert_eq!(action.len(), ad, "action length");
-        let obs = match &self.cfg.obs_norm {
-            Some(n) => {
-                n.apply(obs, &mut self.ws.norm_obs);
-                &self.ws.norm_obs[..]
-            }
-            None => obs,
-        };
+        let obs = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
         act_from(out, deterministic, rng, action);
     }
@@ -234,13 +228,7 @@ impl Sac {
     pub fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         assert_eq!(action.len(), self.cfg.act_dim, "action length");
-        let obs = match &self.cfg.obs_norm {
-            Some(n) => {
-                n.apply(obs, &mut self.ws.norm_obs);
-                &self.ws.norm_obs[..]
-            }
-            None => obs,
-        };
+        let obs = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
         crate::policy::squashed_gaussian::log_prob_of(out, action)
     }
@@ -483,5 +471,17 @@ impl Sac {
         }
         self.log_alpha = log_alpha;
         self.alpha_opt = ScalarAdam::new(self.cfg.alpha_lr);
+    }
+}
+
+/// `obs` as the actor sees it: standardised into `buf` when the config has an
+/// observation normaliser, else itself.
+fn standardised<'a>(norm: &Option<crate::policy::ObsNorm>, obs: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
+    match norm {
+        Some(n) => {
+            n.apply(obs, buf);
+            buf
+        }
+        None => obs,
     }
 }
