@@ -12,7 +12,8 @@
 //!
 //! Tensor names: `{net}.{layer}.w` (row-major `[in, out]`, see [`crate::nn`]) and
 //! `{net}.{layer}.b`, with `net` one of `actor`, `critic0`, `critic1`, `target0`,
-//! `target1`, and `{net}.adam_m` / `{net}.adam_v` prefixes for optimiser moments. Scalars
+//! `target1` (and, with a cost critic, `cost_critic0`, `cost_critic1`, `cost_target0`,
+//! `cost_target1`), and `{net}.adam_m` / `{net}.adam_v` prefixes for optimiser moments. Scalars
 //! and configs go in the safetensors metadata (JSON strings). Files are replaced
 //! atomically ([`rail_std::fsutil::write_atomic`]), so a run killed while saving keeps
 //! its previous checkpoint intact.
@@ -207,6 +208,11 @@ impl Sac {
             f.put_mlp(&format!("target{j}"), &c.target);
             put_adam(&mut f, &format!("critic{j}"), &c.opt);
         }
+        for (j, c) in self.cost.iter().flat_map(|c| c.iter()).enumerate() {
+            f.put_mlp(&format!("cost_critic{j}"), &c.net);
+            f.put_mlp(&format!("cost_target{j}"), &c.target);
+            put_adam(&mut f, &format!("cost_critic{j}"), &c.opt);
+        }
         f.put_f32("log_alpha", &[1], &[self.log_alpha]);
         f.write(path).map_err(|e| SacError::Checkpoint { path: e.path, why: e.why })
     }
@@ -230,6 +236,11 @@ impl Sac {
                 f.get_mlp(&format!("target{j}"), &mut c.target)?;
                 get_adam(&f, &format!("critic{j}"), &mut c.opt)?;
             }
+            for (j, c) in sac.cost.iter_mut().flat_map(|c| c.iter_mut()).enumerate() {
+                f.get_mlp(&format!("cost_critic{j}"), &mut c.net)?;
+                f.get_mlp(&format!("cost_target{j}"), &mut c.target)?;
+                get_adam(&f, &format!("cost_critic{j}"), &mut c.opt)?;
+            }
             sac.log_alpha = f.f32("log_alpha", 1)?[0];
             let (lr, t, m, v): (f32, u64, f32, f32) = f.meta_json("alpha_adam")?;
             sac.alpha_opt = ScalarAdam { lr, t, m, v };
@@ -239,7 +250,11 @@ impl Sac {
         })()
         .map_err(err)?;
         if !(sac.actor.is_finite()
-            && sac.critics.iter().all(|c| c.net.is_finite() && c.target.is_finite())
+            && sac
+                .critics
+                .iter()
+                .chain(sac.cost.iter().flat_map(|c| c.iter()))
+                .all(|c| c.net.is_finite() && c.target.is_finite())
             && sac.log_alpha.is_finite())
         {
             return Err(err("non-finite parameters".into()));

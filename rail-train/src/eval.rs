@@ -8,7 +8,9 @@
 //! supervises as in training: that is what DRA measures, and TSR/TR then describe the
 //! supervised system (the takeover rate in each block says how much the human drove).
 //! With [`EvalConfig::agent_alone`] the nominal setting is run once more with no human,
-//! as `agent-alone`. Settings are independent, so they run in parallel (one thread each,
+//! as `agent-alone`, and with [`EvalConfig::policy_alone`] once more with neither the
+//! human nor RAIL's safety layer, as `policy-alone`: the trained policy by itself, what
+//! the learning result is judged on. Settings are independent, so they run in parallel (one thread each,
 //! up to the rayon pool's size).
 
 use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
@@ -17,7 +19,9 @@ use crate::nn::{Mlp, Tape};
 use crate::rail_loop::{build_world, parse_attack, LoopConfig, LoopError};
 use rail_core::{Action, Rail};
 use rail_sim::attack::AttackKind;
-use rail_sim::Scenes;
+use rail_sim::closed_loop::{ClosedLoop, SafetyLayer};
+use rail_sim::human::SimulatedHuman;
+use rail_sim::{DrivingEnv, Scenes};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +38,9 @@ pub struct EvalConfig {
     /// Also run the nominal setting with no human at all, reported as `agent-alone`:
     /// what the trained policy and the safety layer do by themselves.
     pub agent_alone: bool,
+    /// Also run the nominal setting with no human and no safety layer, reported as
+    /// `policy-alone`.
+    pub policy_alone: bool,
     /// Mixed into the attacks' burst draws.
     pub seed: u64,
     /// Metric settings.
@@ -47,6 +54,7 @@ impl Default for EvalConfig {
             attacks: vec!["none".into(), "can".into(), "spoof".into()],
             human: true,
             agent_alone: true,
+            policy_alone: true,
             seed: 1000,
             metrics: MetricsConfig::default(),
         }
@@ -100,36 +108,61 @@ pub fn evaluate(
 ) -> Result<EvalReport, LoopError> {
     ecfg.metrics.validate()?;
     let kinds: Vec<AttackKind> = ecfg.attacks.iter().map(|a| parse_attack(a)).collect::<Result<_, _>>()?;
-    let mut runs: Vec<(AttackKind, bool, &str)> = kinds.iter().map(|&k| (k, ecfg.human, setting_name(k))).collect();
+    // (attack, human, RAIL's layer, name)
+    let mut runs: Vec<(AttackKind, bool, bool, &str)> =
+        kinds.iter().map(|&k| (k, ecfg.human, true, setting_name(k))).collect();
     if ecfg.agent_alone && ecfg.human {
-        runs.push((AttackKind::None, false, "agent-alone"));
+        runs.push((AttackKind::None, false, true, "agent-alone"));
+    }
+    if ecfg.policy_alone {
+        runs.push((AttackKind::None, false, false, "policy-alone"));
     }
     let settings: Vec<Result<SettingReport, LoopError>> = runs
         .par_iter()
-        .map(|&(kind, human, name)| {
-            let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
-            let mut pi = GreedyActor::new(actor.clone());
-            let (mut obs, mut next) = (vec![0.0f32; cfg.sim.obs_dim()], vec![0.0f32; cfg.sim.obs_dim()]);
-            let mut eps = Vec::with_capacity(ecfg.scenes as usize);
-            for i in 0..ecfg.scenes {
-                let seed = Scenes::test().seed(i);
-                world.reset(seed, &mut obs);
-                let mut acc = EpisodeAccumulator::new(&ecfg.metrics, seed);
-                loop {
-                    let a = pi.act(&obs);
-                    let tick = world.tick(a, &mut next);
-                    acc.push(&TickRecord::from(&tick));
-                    core::mem::swap(&mut obs, &mut next);
-                    if tick.outcome.done() {
-                        break;
-                    }
-                }
-                eps.push(acc.finish());
-                on_episode();
-            }
+        .map(|&(kind, human, layer, name)| {
+            let pi = GreedyActor::new(actor.clone());
+            let eps = if layer {
+                let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
+                run_setting(&mut world.lp, pi, cfg, ecfg, |a| a.irs, on_episode)
+            } else {
+                let env = DrivingEnv::new(cfg.sim.clone())?;
+                let mut lp = ClosedLoop::<_, SimulatedHuman>::new(env, rail_sim::closed_loop::NoLayer, None, None);
+                run_setting(&mut lp, pi, cfg, ecfg, |_| 0.0, on_episode)
+            };
             Ok(SettingReport::from_episodes(name, &eps))
         })
         .collect();
     let settings = settings.into_iter().collect::<Result<Vec<_>, _>>()?;
     Ok(EvalReport::new(ecfg.metrics.clone(), training, settings))
+}
+
+/// The episodes of one setting: the deterministic actor `pi` in `lp` on the first
+/// `ecfg.scenes` test scenes; `irs` reads the IRS from the layer's record.
+fn run_setting<L: SafetyLayer>(
+    lp: &mut ClosedLoop<L, SimulatedHuman>,
+    mut pi: GreedyActor,
+    cfg: &LoopConfig,
+    ecfg: &EvalConfig,
+    irs: impl Fn(&L::Audit) -> f32,
+    on_episode: &(dyn Fn() + Sync),
+) -> Vec<crate::metrics::EpisodeStats> {
+    let (mut obs, mut next) = (vec![0.0f32; cfg.sim.obs_dim()], vec![0.0f32; cfg.sim.obs_dim()]);
+    let mut eps = Vec::with_capacity(ecfg.scenes as usize);
+    for i in 0..ecfg.scenes {
+        let seed = Scenes::test().seed(i);
+        lp.begin_episode(seed, &mut obs);
+        let mut acc = EpisodeAccumulator::new(&ecfg.metrics, seed);
+        loop {
+            let a = pi.act(&obs);
+            let tick = lp.tick(a, Some(&mut next));
+            acc.push(&TickRecord::of(&tick, irs(&tick.audit)));
+            core::mem::swap(&mut obs, &mut next);
+            if tick.outcome.done() {
+                break;
+            }
+        }
+        eps.push(acc.finish());
+        on_episode();
+    }
+    eps
 }

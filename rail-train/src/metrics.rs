@@ -366,3 +366,150 @@ impl EvalReport {
         s
     }
 }
+
+/// Takeover ticks by the human's reason ([`rail_sim::human::TakeoverReason`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReasonCounts {
+    /// The expert's density at the agent's action was too low.
+    pub density: u64,
+    /// The vehicle's motion left the expert's plan.
+    pub motion: u64,
+    /// The executed action led to a crash or out-of-road within the look-ahead.
+    pub danger: u64,
+    /// Any other reason (the legacy deviation rule, a real operator).
+    pub other: u64,
+}
+
+/// Training over one window of environment steps (the per-window diagnostics of a run,
+/// `windows.jsonl`): sums while it is open, [`TrainWindow::report`] when it closes.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainWindow {
+    /// Steps in the window so far.
+    pub steps: u64,
+    /// Ticks the human drove.
+    pub takeover_ticks: u64,
+    /// Takeovers started.
+    pub takeovers: u64,
+    /// Takeover ticks by reason.
+    pub reasons: ReasonCounts,
+    /// Safety-event ticks.
+    pub safety_violations: u64,
+    /// Episodes that ended in the window.
+    pub episodes: u64,
+    /// Of them, arrivals (MetaDrive's success).
+    pub arrivals: u64,
+    /// Of them, arrivals with no safety event.
+    pub safe_successes: u64,
+    /// Sum of their environment returns.
+    pub return_sum: f64,
+    /// Ticks on which the learner's policy acted (after `learning_starts`).
+    pub policy_ticks: u64,
+    /// Sum over those ticks of the policy's standard deviation per channel (before the
+    /// tanh).
+    pub std_sum: [f64; 2],
+    /// Sum over those ticks of `|tanh(mean) - a_expert|` per channel.
+    pub gap_sum: [f64; 2],
+    /// The last update's entropy coefficient and entropy estimate.
+    pub alpha: f32,
+    /// See `alpha`.
+    pub entropy: f32,
+}
+
+/// A closed [`TrainWindow`], as written to `windows.jsonl`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowReport {
+    /// Environment steps at the window's end.
+    pub end_step: u64,
+    /// Steps in it.
+    pub steps: u64,
+    /// Fraction of its ticks the human drove.
+    pub human_share: f64,
+    /// Takeovers started.
+    pub takeovers: u64,
+    /// Takeover ticks by reason.
+    pub reasons: ReasonCounts,
+    /// Safety-event ticks.
+    pub safety_violations: u64,
+    /// Episodes that ended in it.
+    pub episodes: u64,
+    /// Their arrival rate (0 without episodes).
+    pub arrival_rate: f64,
+    /// Their safe-success rate (0 without episodes).
+    pub safe_success_rate: f64,
+    /// Their mean environment return (0 without episodes).
+    pub mean_return: f64,
+    /// Mean policy standard deviation per channel over the ticks the policy acted.
+    pub policy_std: [f64; 2],
+    /// Mean `|tanh(mean) - a_expert|` per channel over those ticks: how far the agent's
+    /// intent is from the expert's.
+    pub expert_gap: [f64; 2],
+    /// The entropy coefficient at the window's end.
+    pub alpha: f32,
+    /// The entropy estimate at the window's end.
+    pub entropy: f32,
+}
+
+impl TrainWindow {
+    /// One tick of training: `takeover`, its `reason` if the human drove, a safety
+    /// event, and the policy's `(std, gap)` per channel when it acted.
+    pub fn push_tick(
+        &mut self,
+        takeover: bool,
+        first_step: bool,
+        reason: Option<rail_sim::human::TakeoverReason>,
+        event: bool,
+        policy: Option<([f32; 2], [f32; 2])>,
+    ) {
+        use rail_sim::human::TakeoverReason as R;
+        self.steps += 1;
+        self.takeover_ticks += u64::from(takeover);
+        self.takeovers += u64::from(first_step);
+        if takeover {
+            let r = &mut self.reasons;
+            match reason {
+                Some(R::Density) => r.density += 1,
+                Some(R::Motion(_)) => r.motion += 1,
+                Some(R::Danger(_)) => r.danger += 1,
+                _ => r.other += 1,
+            }
+        }
+        self.safety_violations += u64::from(event);
+        if let Some((std, gap)) = policy {
+            self.policy_ticks += 1;
+            for j in 0..2 {
+                self.std_sum[j] += f64::from(std[j]);
+                self.gap_sum[j] += f64::from(gap[j]);
+            }
+        }
+    }
+
+    /// An episode ended in the window.
+    pub fn push_episode(&mut self, s: &EpisodeStats) {
+        self.episodes += 1;
+        self.arrivals += u64::from(s.success);
+        self.safe_successes += u64::from(s.safe_success());
+        self.return_sum += s.env_return;
+    }
+
+    /// The closed window ending at `end_step`.
+    pub fn report(&self, end_step: u64) -> WindowReport {
+        let per = |x: f64, n: u64| if n > 0 { x / n as f64 } else { 0.0 };
+        let e = self.episodes;
+        WindowReport {
+            end_step,
+            steps: self.steps,
+            human_share: per(self.takeover_ticks as f64, self.steps),
+            takeovers: self.takeovers,
+            reasons: self.reasons,
+            safety_violations: self.safety_violations,
+            episodes: e,
+            arrival_rate: per(self.arrivals as f64, e),
+            safe_success_rate: per(self.safe_successes as f64, e),
+            mean_return: per(self.return_sum, e),
+            policy_std: self.std_sum.map(|s| per(s, self.policy_ticks)),
+            expert_gap: self.gap_sum.map(|s| per(s, self.policy_ticks)),
+            alpha: self.alpha,
+            entropy: self.entropy,
+        }
+    }
+}

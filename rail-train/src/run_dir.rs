@@ -4,6 +4,8 @@
 //! runs/<name>/
 //!   config.json          the LoopConfig (what `rail train --resume` reloads)
 //!   metrics.jsonl        one TrainProgress JSON object per finished training episode
+//!   windows.jsonl        one WindowReport per window of training steps (diagnostics)
+//!   report.svg           the training curves of `rail report`
 //!   eval.json            the EvalReport of `rail eval` / `rail demo`
 //!   checkpoints/
 //!     latest             name of the newest complete checkpoint (e.g. `step-00005012`)
@@ -20,7 +22,7 @@
 //! saved), so resuming continues exactly where the saved run was: same networks, Adam
 //! moments, replay contents and priorities, RNG positions, counters, and the
 //! controller's whole state (`rail_state.json`, rail-core's `RailState` with every float
-//! bit for bit), put back with `Rail::restore_state`. Progress lines written after the
+//! bit for bit), put back with `Rail::restore_state`. Progress and window lines written after the
 //! checkpoint are dropped on resume, since the resumed run writes them again.
 
 use crate::algo::{Algorithm, OffPolicy};
@@ -30,6 +32,10 @@ use rail_core::state::RailState;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The per-episode progress lines.
+pub const PROGRESS_FILE: &str = "metrics.jsonl";
+/// The per-window diagnostics lines.
+pub const WINDOWS_FILE: &str = "windows.jsonl";
 /// The checkpoint file holding the controller's state.
 pub const RAIL_STATE_FILE: &str = "rail_state.json";
 /// The checkpoint file holding the learner ([`Algorithm::save`]); which learner it is,
@@ -114,9 +120,18 @@ impl RunDir {
         serde_json::from_str(&s).map_err(|e| ferr(&p, format!("parse: {e}")))
     }
 
-    /// Append one JSON line to `metrics.jsonl`.
+    /// Append one JSON line to `metrics.jsonl` (one per training episode).
     pub fn append_progress<T: serde::Serialize>(&self, line: &T) -> Result<(), RunDirError> {
-        let p = self.file("metrics.jsonl");
+        self.append_line(PROGRESS_FILE, line)
+    }
+
+    /// Append one closed diagnostics window to `windows.jsonl`.
+    pub fn append_window(&self, w: &crate::metrics::WindowReport) -> Result<(), RunDirError> {
+        self.append_line(WINDOWS_FILE, w)
+    }
+
+    fn append_line<T: serde::Serialize>(&self, name: &str, line: &T) -> Result<(), RunDirError> {
+        let p = self.file(name);
         let mut f = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -126,15 +141,25 @@ impl RunDir {
         writeln!(f, "{s}").map_err(|e| ferr(&p, format!("append: {e}")))
     }
 
-    /// Keep only the progress lines of episodes that ended at or before `env_steps`.
+    /// Keep only the progress lines of episodes and the windows that ended at or before
+    /// `env_steps` (what a checkpoint taken then had written).
     pub fn truncate_progress(&self, env_steps: u64) -> Result<(), RunDirError> {
-        let p = self.file("metrics.jsonl");
+        self.truncate_lines(PROGRESS_FILE, env_steps, |v| v.get("counters")?.get("env_steps")?.as_u64())?;
+        self.truncate_lines(WINDOWS_FILE, env_steps, |v| v.get("end_step")?.as_u64())
+    }
+
+    fn truncate_lines(
+        &self,
+        name: &str,
+        env_steps: u64,
+        step_of: impl Fn(&serde_json::Value) -> Option<u64>,
+    ) -> Result<(), RunDirError> {
+        let p = self.file(name);
         let Ok(s) = std::fs::read_to_string(&p) else { return Ok(()) };
         let mut kept = String::new();
         for line in s.lines() {
             let v: Option<serde_json::Value> = serde_json::from_str(line).ok();
-            let steps = v.as_ref().and_then(|v| v.get("counters")?.get("env_steps")?.as_u64());
-            if steps.is_some_and(|n| n <= env_steps) {
+            if v.as_ref().and_then(&step_of).is_some_and(|n| n <= env_steps) {
                 kept.push_str(line);
                 kept.push('\n');
             }

@@ -18,6 +18,7 @@ fn train_checkpoint_and_evaluate_every_setting() {
         hidden: vec![16, 16],
         replay_capacity: 500,
         checkpoint_every: 60,
+        window_steps: 50,
         ood_calibration_scenes: 2,
         sim: SimConfig { horizon: 80, ..SimConfig::haco() },
         ..LoopConfig::default()
@@ -38,7 +39,7 @@ fn train_checkpoint_and_evaluate_every_setting() {
         EvalConfig { scenes: 2, attacks: vec!["none".into(), "can".into(), "spoof".into()], ..EvalConfig::default() };
     let rep = eval_in(&dir, &ecfg, true).unwrap();
     let names: Vec<&str> = rep.settings.iter().map(|s| s.setting.as_str()).collect();
-    assert_eq!(names, ["nominal", "can", "spoof", "agent-alone"]);
+    assert_eq!(names, ["nominal", "can", "spoof", "agent-alone", "policy-alone"]);
     assert_eq!(rep.training_data_usage, 150);
     assert_eq!(rep.training, counters);
     for s in &rep.settings {
@@ -48,6 +49,12 @@ fn train_checkpoint_and_evaluate_every_setting() {
         assert!(s.mean_steps <= 80.0);
     }
     assert_eq!(rep.setting("agent-alone").unwrap().takeover_rate, 0.0, "no human, no takeover");
+    let alone = rep.setting("policy-alone").unwrap();
+    assert_eq!((alone.takeover_rate, alone.airs), (0.0, 0.0), "no human and no safety layer (no IRS)");
+    // Training wrote one diagnostics window per `window_steps` (here 50).
+    let windows = rail_train::cli::report::read_windows(&dir).unwrap();
+    assert_eq!(windows.iter().map(|w| w.end_step).collect::<Vec<_>>(), [50, 100, 150]);
+    assert!(windows.iter().all(|w| w.steps == 50 && (0.0..=1.0).contains(&w.human_share)));
     assert_eq!(rep.setting("nominal").unwrap().dra, None, "no burst without an attack");
     // Written as JSON and readable back.
     let back: EvalReport = serde_json::from_str(&std::fs::read_to_string(dir.file("eval.json")).unwrap()).unwrap();

@@ -4,7 +4,7 @@
 //! - [`Algorithm`]: a serde config, construction from it, save/load, the statistics of
 //!   an update ([`UpdateStats`], named scalars the runners log), and the auxiliary actor
 //!   losses it accepts ([`aux`]).
-//! - [`OffPolicy`]: a [`Policy`] updated from replayed [`Batch`]es (SAC; HACO, CQL,
+//! - [`OffPolicy`]: a [`Policy`] updated from replayed [`Batch`]es (SAC, HACO; CQL,
 //!   SAC-Lag to come). Offline learners use the same trait on a dataset's batches.
 //! - [`OnPolicy`]: a [`Policy`] with value heads updated from a whole
 //!   [`RolloutBuffer`] (PPO, PPO-Lag, CPO to come).
@@ -14,11 +14,13 @@
 //! [`KNOWN`] lists the names `rail train --algo` accepts.
 
 pub mod aux;
+pub mod haco;
 pub mod sac;
 pub mod settings;
 
-pub use aux::{ActorAuxLoss, BcConfig, BehaviourCloning};
-pub use sac::{Sac, SacConfig, SacError, SacStats};
+pub use aux::{ActorAuxLoss, BcConfig, BcLoss, BehaviourCloning};
+pub use haco::Haco;
+pub use sac::{CostSignal, HitlConfig, Proxy, Sac, SacConfig, SacError, SacStats};
 
 use crate::buffer::{Batch, RolloutBuffer};
 use crate::policy::{ObsNorm, Policy};
@@ -101,6 +103,13 @@ pub trait Algorithm: Sized {
 pub trait OffPolicy: Algorithm + Policy {
     /// One update on `batch`.
     fn update(&mut self, batch: &Batch) -> Self::Stats;
+
+    /// Balanced sampling: the largest fraction of a batch drawn from the rows where the
+    /// human drove (the rest from the agent's rows, as HACO's two buffers); `None`
+    /// samples the way the run's replay is configured.
+    fn human_fraction(&self) -> Option<f32> {
+        None
+    }
 }
 
 /// An on-policy learner: value estimates while acting, then one update (its own epochs
@@ -118,7 +127,7 @@ pub trait OnPolicy: Algorithm + Policy {
 }
 
 /// The names `rail train --algo` accepts.
-pub const KNOWN: &[&str] = &[Sac::NAME];
+pub const KNOWN: &[&str] = &[Sac::NAME, Haco::NAME];
 
 /// `name` if it is a known algorithm, else an error listing the known ones.
 pub fn check_name(name: &str) -> Result<&'static str, String> {
@@ -137,6 +146,6 @@ mod tests {
     fn unknown_names_list_the_known_ones() {
         assert_eq!(check_name("sac"), Ok("sac"));
         let e = check_name("ppo").unwrap_err();
-        assert!(e.contains("`ppo`") && e.contains("known: sac"), "{e}");
+        assert!(e.contains("`ppo`") && e.contains("known: sac, haco"), "{e}");
     }
 }

@@ -30,6 +30,9 @@ pub struct EvalArgs {
     /// Skip the extra `agent-alone` run (nominal, no human) of a supervised evaluation.
     #[arg(long)]
     pub no_agent_alone: bool,
+    /// Skip the extra `policy-alone` run (nominal, no human, no safety layer).
+    #[arg(long)]
+    pub no_policy_alone: bool,
     /// DR comfort bound on |longitudinal acceleration|, m/s^2.
     #[arg(long, default_value_t = 3.0)]
     pub comfort_accel: f32,
@@ -51,6 +54,7 @@ impl EvalArgs {
             attacks,
             human: !self.no_human,
             agent_alone: !self.no_agent_alone,
+            policy_alone: !self.no_policy_alone,
             ..EvalConfig::default()
         };
         e.metrics.comfort_accel = self.comfort_accel;
@@ -70,7 +74,8 @@ pub fn eval_in(dir: &RunDir, ecfg: &EvalConfig, quiet: bool) -> Result<EvalRepor
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
     let rs = ck.join(crate::run_dir::RAIL_STATE_FILE);
     rail.restore_state(saved).map_err(|e| format!("{}: {e}", rs.display()))?;
-    let n = ecfg.scenes * (ecfg.attacks.len() as u64 + u64::from(ecfg.agent_alone && ecfg.human));
+    let n = ecfg.scenes
+        * (ecfg.attacks.len() as u64 + u64::from(ecfg.agent_alone && ecfg.human) + u64::from(ecfg.policy_alone));
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(n) };
     bar.set_style(
         ProgressStyle::with_template("eval  {bar:30} {pos}/{len} episodes eta {eta}").map_err(|e| e.to_string())?,

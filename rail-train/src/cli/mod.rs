@@ -7,6 +7,7 @@
 pub mod demo;
 pub mod eval;
 pub mod pendulum;
+pub mod report;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +37,8 @@ pub enum Command {
     /// Evaluate a run's last checkpoint on held-out test scenes, nominal and under
     /// attack; writes eval.json.
     Eval(eval::EvalArgs),
+    /// Draw a run's training curves (per window of steps) into report.svg.
+    Report(report::ReportArgs),
     /// Train a small RAIL agent in a few minutes, evaluate it nominal and under CAN
     /// injection and LiDAR spoofing, and print the metrics table.
     Demo(demo::DemoArgs),
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Report(args) => report::run(&args),
     }
 }
 

@@ -8,7 +8,7 @@
 //! overrides are saved in the run's `config.json`, so `--resume` keeps them.
 
 use super::CliError;
-use crate::algo::{check_name, settings, Algorithm, Sac};
+use crate::algo::{check_name, settings, Algorithm, Haco, OffPolicy, Sac};
 use crate::rail_loop::{LoopConfig, RailTrainer};
 use crate::run_dir::RunDir;
 use clap::Args;
@@ -19,7 +19,7 @@ use std::path::PathBuf;
 /// 1024, 256x256 networks, lr 1e-4, learning starts 100).
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
-    /// The learner (known: sac). With --resume: the run's unless given.
+    /// The learner (known: sac, haco). With --resume: the run's unless given.
     #[arg(long)]
     pub algo: Option<String>,
     /// TOML file of learner settings (keys of the learner's config; tables for nested
@@ -104,6 +104,10 @@ pub struct TrainArgs {
     /// Weight of the behaviour-cloning term on takeover transitions (0: plain SAC).
     #[arg(long)]
     pub bc_weight: Option<f32>,
+    /// Behaviour-cloning loss: mse (of the mean action) or nll (likelihood of the
+    /// human's action; also trains the log-std).
+    #[arg(long)]
+    pub bc_loss: Option<String>,
     /// Standardise SAC's observations with the expert drive's statistics.
     #[arg(long)]
     pub obs_norm: bool,
@@ -149,6 +153,13 @@ impl TrainArgs {
         }
         if let Some(v) = self.bc_weight {
             c.bc_weight = v;
+        }
+        if let Some(v) = &self.bc_loss {
+            c.bc_loss = match v.as_str() {
+                "mse" => crate::algo::BcLoss::Mse,
+                "nll" => crate::algo::BcLoss::Nll,
+                other => return Err(format!("--bc-loss `{other}`: expected mse or nll").into()),
+            };
         }
         if self.obs_norm {
             c.obs_norm = true;
@@ -213,6 +224,10 @@ pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
             settings::overlay(&Sac::base_config(&c.learner_context(None)), &c.algo_settings, Sac::NAME)?;
             Ok(())
         }
+        Haco::NAME => {
+            settings::overlay(&Haco::base_config(&c.learner_context(None)), &c.algo_settings, Haco::NAME)?;
+            Ok(())
+        }
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
@@ -220,7 +235,7 @@ pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
 /// Train `t` in `dir` up to its config's `steps`: progress lines into `metrics.jsonl`,
 /// a checkpoint at the first episode end after every `checkpoint_every` steps and one at
 /// the end.
-pub fn train_in(dir: &RunDir, mut t: RailTrainer, quiet: bool) -> Result<RailTrainer, CliError> {
+pub fn train_in<A: OffPolicy>(dir: &RunDir, mut t: RailTrainer<A>, quiet: bool) -> Result<RailTrainer<A>, CliError> {
     let total = t.config().steps;
     let every = t.config().checkpoint_every;
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
@@ -232,9 +247,17 @@ pub fn train_in(dir: &RunDir, mut t: RailTrainer, quiet: bool) -> Result<RailTra
     let next_after = |steps: u64| steps.checked_div(every).map_or(u64::MAX, |q| (q + 1) * every);
     let mut next_ck = next_after(t.counters().env_steps);
     let mut err: Option<CliError> = None;
+    let mut werr: Option<CliError> = None;
     t.run_until(
         total,
-        |_| true,
+        |tr| {
+            if let Some(w) = tr.closed_window() {
+                if let Err(e) = dir.append_window(w) {
+                    werr.get_or_insert(e.into());
+                }
+            }
+            true
+        },
         |tr, p| {
             if let Err(e) = dir.append_progress(p) {
                 err.get_or_insert(e.into());
@@ -252,7 +275,7 @@ pub fn train_in(dir: &RunDir, mut t: RailTrainer, quiet: bool) -> Result<RailTra
             ));
         },
     )?;
-    if let Some(e) = err {
+    if let Some(e) = err.or(werr) {
         return Err(e);
     }
     dir.save_checkpoint(&t)?;
@@ -262,6 +285,19 @@ pub fn train_in(dir: &RunDir, mut t: RailTrainer, quiet: bool) -> Result<RailTra
 
 /// `rail train`.
 pub fn run(args: &TrainArgs) -> Result<(), CliError> {
+    let algo = match &args.resume {
+        Some(d) => args.algo.clone().map_or_else(|| RunDir::open(d)?.read_config().map(|c| c.algo), Ok)?,
+        None => args.algo.clone().unwrap_or_else(|| LoopConfig::default().algo),
+    };
+    match check_name(&algo)? {
+        Sac::NAME => run_with::<Sac>(args),
+        Haco::NAME => run_with::<Haco>(args),
+        other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
+    }
+}
+
+/// `rail train` with the learner `A`.
+fn run_with<A: OffPolicy>(args: &TrainArgs) -> Result<(), CliError> {
     let t0 = std::time::Instant::now();
     let (dir, t) = match &args.resume {
         Some(d) => {
@@ -282,12 +318,12 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             let t = match dir.latest_checkpoint()? {
                 Some(ck) => {
                     eprintln!("resuming {} from {}", dir.path().display(), ck.display());
-                    dir.resume(cfg, &ck)?
+                    dir.resume::<A>(cfg, &ck)?
                 }
                 None => {
                     eprintln!("no checkpoint in {}: starting over", dir.path().display());
                     dir.truncate_progress(0)?;
-                    RailTrainer::new(cfg)?
+                    RailTrainer::<A>::build(cfg)?
                 }
             };
             (dir, t)
@@ -296,7 +332,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             let cfg = args.apply(LoopConfig::default())?;
             let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
             dir.write_config(&cfg)?;
-            (dir, RailTrainer::new(cfg)?)
+            (dir, RailTrainer::<A>::build(cfg)?)
         }
     };
     let t = train_in(&dir, t, args.quiet)?;
@@ -365,8 +401,18 @@ mod tests {
 
     #[test]
     fn unknown_learners_and_settings_are_refused_by_name() {
-        let e = args(&["--algo", "haco"]).apply(LoopConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("unknown algorithm `haco`") && e.contains("known: sac"), "{e}");
+        let e = args(&["--algo", "ppo"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown algorithm `ppo`") && e.contains("known: sac, haco"), "{e}");
+        let c = args(&["--algo", "haco", "--set", "hitl.proxy=pvp", "--bc-loss", "nll"])
+            .apply(LoopConfig::default())
+            .unwrap();
+        assert_eq!((c.algo.as_str(), c.bc_loss), ("haco", crate::algo::BcLoss::Nll));
+        let h = settings::overlay(&Haco::base_config(&c.learner_context(None)), &c.algo_settings, "haco").unwrap();
+        assert_eq!(h.hitl.proxy, crate::algo::Proxy::Pvp, "PVP's bounded variant of HACO");
+        let e = args(&["--bc-loss", "l1"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("--bc-loss `l1`"), "{e}");
+        let e = args(&["--set", "hitl.proxy=soft"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("soft"), "{e}");
         let e = args(&["--set", "actor_rate=1"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("unknown sac setting `actor_rate`"), "{e}");
         let e = args(&["--set", "gamma=high"]).apply(LoopConfig::default()).unwrap_err().to_string();

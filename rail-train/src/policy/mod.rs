@@ -36,6 +36,14 @@ pub trait Policy {
     /// `log pi(action | obs)`.
     fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32;
 
+    /// The deterministic action into `mean` and the spread per channel (a Gaussian
+    /// policy's standard deviation before its squashing) into `std`, for diagnostics;
+    /// `false` (and nothing written) for a policy without them.
+    fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) -> bool {
+        let _ = (obs, mean, std);
+        false
+    }
+
     /// The network of the deterministic action on raw observations (`tanh` of its first
     /// `act_dim` outputs), when the policy is one; `None` otherwise.
     fn deterministic_net(&self) -> Option<Mlp> {

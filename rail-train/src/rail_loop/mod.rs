@@ -127,6 +127,9 @@ pub struct LoopConfig {
     pub human_in_training: bool,
     /// Metrics settings (DR comfort bound, ASR window).
     pub metrics: MetricsConfig,
+    /// Steps per window of the per-window training diagnostics
+    /// ([`crate::metrics::WindowReport`], `windows.jsonl`).
+    pub window_steps: u64,
     /// Save a checkpoint at the first episode end after every this many steps (0: only
     /// at the end).
     pub checkpoint_every: u64,
@@ -139,6 +142,10 @@ pub struct LoopConfig {
     /// strongly the policy learns from the human's corrections directly. 0 is the plain
     /// learner on the dual reward.
     pub bc_weight: f32,
+    /// The behaviour-cloning loss: squared error of the mean action, or the
+    /// likelihood of the human's action, which also trains the log-std
+    /// ([`crate::algo::BcLoss`]).
+    pub bc_loss: crate::algo::BcLoss,
     /// Standardise the observation for actor and critics with the mean and deviation
     /// of the expert's drive on the OOD calibration scenes ([`observation_norm`]).
     pub obs_norm: bool,
@@ -172,10 +179,12 @@ impl Default for LoopConfig {
             human: HumanConfig::default(),
             human_in_training: true,
             metrics: MetricsConfig::default(),
+            window_steps: 1_000,
             checkpoint_every: 5_000,
             ood_calibration_scenes: 6,
             threads: 1,
             bc_weight: 0.0,
+            bc_loss: crate::algo::BcLoss::Mse,
             obs_norm: false,
             algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
             algo_settings: Overrides::new(),
@@ -202,6 +211,9 @@ impl LoopConfig {
         }
         if self.replay_capacity < self.batch {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
+        }
+        if self.window_steps == 0 {
+            return Err(bad("window_steps", self.window_steps, "must be >= 1"));
         }
         if self.ood_calibration_scenes < 2 {
             return Err(bad(

@@ -14,7 +14,7 @@ use super::{
 };
 use crate::algo::{settings, Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
 use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
-use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
+use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainWindow, TrainingCounters, WindowReport};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rail_core::state::RailState;
@@ -54,6 +54,9 @@ pub struct LoopState {
     pub policy_rng: RngState,
     /// Replay-sampling RNG.
     pub replay_rng: RngState,
+    /// The diagnostics window in progress.
+    #[serde(default)]
+    pub window: TrainWindow,
 }
 
 /// The RAIL trainer: a [`World`] plus an off-policy learner `A`, replay and the dual
@@ -79,6 +82,8 @@ pub struct RailTrainer<A: OffPolicy = Sac> {
     ep: EpisodeAccumulator,
     ep_dual: f64,
     last_stats: Vec<(&'static str, f32)>,
+    window: TrainWindow,
+    last_window: Option<WindowReport>,
 }
 
 impl RailTrainer {
@@ -120,6 +125,8 @@ impl<A: OffPolicy> RailTrainer<A> {
             ep: EpisodeAccumulator::new(&cfg.metrics, 0),
             ep_dual: 0.0,
             last_stats: Vec::new(),
+            window: TrainWindow::default(),
+            last_window: None,
             world,
             agent,
             replay,
@@ -147,6 +154,7 @@ impl<A: OffPolicy> RailTrainer<A> {
         t.counters = state.counters;
         t.policy_rng = state.policy_rng.restore();
         t.replay_rng = state.replay_rng.restore();
+        t.window = state.window.clone();
         t.need_reset = true;
         Ok(t)
     }
@@ -167,7 +175,13 @@ impl<A: OffPolicy> RailTrainer<A> {
             counters: self.counters,
             policy_rng: RngState::of(&self.policy_rng),
             replay_rng: RngState::of(&self.replay_rng),
+            window: self.window.clone(),
         }
+    }
+
+    /// The diagnostics window that closed on the last step, if one did.
+    pub fn closed_window(&self) -> Option<&WindowReport> {
+        self.last_window.as_ref()
     }
 
     /// No episode is in progress (a checkpoint taken now resumes exactly).
@@ -185,11 +199,18 @@ impl<A: OffPolicy> RailTrainer<A> {
             self.ep_dual = 0.0;
             self.need_reset = false;
         }
+        self.last_window = None;
         let mut a = [0.0f32; 2];
+        let mut policy_stats = None;
         if self.counters.env_steps < self.cfg.learning_starts {
             a = [self.policy_rng.random_range(-1.0..=1.0), self.policy_rng.random_range(-1.0..=1.0)];
         } else {
             self.agent.act(&self.obs, false, &mut self.policy_rng, &mut a);
+            let (mut mean, mut std) = ([0.0f32; 2], [0.0f32; 2]);
+            if self.agent.mean_std(&self.obs, &mut mean, &mut std) {
+                let e = self.world.lp.env.expert_action();
+                policy_stats = Some((std, [(mean[0] - e.steer).abs(), (mean[1] - e.accel).abs()]));
+            }
         }
         let tick = self.world.tick(Action::new(a[0], a[1]), &mut self.next_obs);
         let event = tick.safety_event();
@@ -208,19 +229,38 @@ impl<A: OffPolicy> RailTrainer<A> {
         c.takeovers += u64::from(tick.human.first_step);
         c.shield_ticks += u64::from(tick.audit.alpha > 0.0);
         self.ep.push(&TickRecord::from(&tick));
+        self.window.push_tick(tick.human.takeover, tick.human.first_step, tick.human.reason, event, policy_stats);
         self.ep_dual += f64::from(terms.total());
         if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {
                 let size = self.cfg.batch.min(self.replay.len());
-                self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?;
+                match self.agent.human_fraction() {
+                    Some(f) => {
+                        let max_human = (f * size as f32).round() as usize;
+                        self.replay.sample_balanced(size, max_human, &mut self.batch, &mut self.replay_rng)?
+                    }
+                    None => self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?,
+                }
                 let stats = self.agent.update(&self.batch);
-                self.replay.update_priorities(&self.batch.indices, stats.td_abs());
+                if self.agent.human_fraction().is_none() {
+                    self.replay.update_priorities(&self.batch.indices, stats.td_abs());
+                }
                 self.last_stats = stats.scalars();
                 self.counters.updates += 1;
             }
         }
         core::mem::swap(&mut self.obs, &mut self.next_obs);
-        if tick.outcome.done() {
+        let done = tick.outcome.done();
+        if done {
+            self.window.push_episode(self.ep.stats());
+        }
+        if self.window.steps >= self.cfg.window_steps {
+            let stat = |k: &str| self.last_stats.iter().find(|(n, _)| *n == k).map_or(0.0, |p| p.1);
+            (self.window.alpha, self.window.entropy) = (stat("alpha"), stat("entropy"));
+            self.last_window = Some(self.window.report(self.counters.env_steps));
+            self.window = TrainWindow::default();
+        }
+        if done {
             self.need_reset = true;
             self.counters.episodes += 1;
             let s: EpisodeStats = *self.ep.stats();
@@ -308,7 +348,7 @@ fn attach_run_losses<A: Algorithm>(cfg: &LoopConfig, agent: &mut A) -> Result<()
         why: "must be finite and >= 0",
     })?;
     if bc.weight() > 0.0 {
-        agent.add_actor_loss(Box::new(bc)).map_err(LoopError::Algo)?;
+        agent.add_actor_loss(Box::new(bc.with_loss(cfg.bc_loss))).map_err(LoopError::Algo)?;
     }
     Ok(())
 }

@@ -14,12 +14,20 @@ pub type Tick = rail_sim::closed_loop::Tick<AuditRecord<9>>;
 impl From<&Tick> for TickRecord {
     /// The record the metrics need.
     fn from(tick: &Tick) -> Self {
+        TickRecord::of(tick, tick.audit.irs)
+    }
+}
+
+impl TickRecord {
+    /// The record of a tick of any safety layer, with the IRS `irs` the layer saw (0
+    /// without RAIL's layer).
+    pub fn of<A>(tick: &rail_sim::closed_loop::Tick<A>, irs: f32) -> Self {
         let i = &tick.outcome.info;
         TickRecord {
             env_reward: tick.outcome.reward,
             accel_long: i.accel_long,
             speed: i.speed,
-            irs: tick.audit.irs,
+            irs,
             takeover: tick.human.takeover,
             burst: tick.burst,
             crash: i.crash(),

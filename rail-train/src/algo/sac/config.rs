@@ -39,6 +39,95 @@ pub struct SacConfig {
     /// module docs); `None` feeds them raw.
     #[serde(default)]
     pub obs_norm: Option<ObsNorm>,
+    /// Human-in-the-loop terms (see [`HitlConfig`]); the default has none and is SB3's
+    /// SAC.
+    #[serde(default)]
+    pub hitl: HitlConfig,
+}
+
+/// The value term on takeover rows ([`HitlConfig::proxy`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Proxy {
+    /// No term.
+    #[default]
+    None,
+    /// HACO's: `-beta mean[I (Q(s, a_human) - Q(s, a_agent))]`, unbounded.
+    Haco,
+    /// PVP's bounded form: `(beta / 2) mean[I ((Q(s, a_human) - B)^2 + (Q(s, a_agent) + B)^2)]`.
+    Pvp,
+}
+
+/// What the cost critic learns ([`HitlConfig::cost_critic`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CostSignal {
+    /// The human's takeover cost ([`crate::buffer::Batch::takeover_cost`], HACO's).
+    Takeover,
+    /// The environment's safety cost ([`crate::buffer::Batch::costs`]).
+    Environment,
+}
+
+/// Human-in-the-loop terms of the update (module docs of [`super`]): what HACO, PVP
+/// and RAIL's learner add to SAC. Every field's default leaves SAC unchanged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HitlConfig {
+    /// Train the critics on the batch's reward; `false` sets it to 0 (HACO's
+    /// `no_reward`: the value comes from the proxy term alone).
+    pub reward: bool,
+    /// The value term on takeover rows.
+    pub proxy: Proxy,
+    /// Its weight `beta` (HACO: 10; PVP: 1).
+    pub proxy_weight: f32,
+    /// PVP's target magnitude `B` (PVP: 1).
+    pub proxy_bound: f32,
+    /// A twin cost critic on the *agent's* action `Q_c(s, a_agent)` trained on this
+    /// signal, which the actor minimises (`+ cost_weight min_j Q_c,j(s, a~)`); `None`:
+    /// no cost critic.
+    pub cost_critic: Option<CostSignal>,
+    /// Weight of the cost critic in the actor loss (HACO: 1).
+    pub cost_weight: f32,
+    /// Balanced sampling: this fraction of each batch (at most) from the rows where the
+    /// human drove, the rest from the agent's rows (HACO: 0.5); `None` samples the way
+    /// the replay is configured (uniform or risk-prioritized).
+    pub human_fraction: Option<f32>,
+}
+
+impl Default for HitlConfig {
+    fn default() -> Self {
+        Self {
+            reward: true,
+            proxy: Proxy::None,
+            proxy_weight: 1.0,
+            proxy_bound: 1.0,
+            cost_critic: None,
+            cost_weight: 1.0,
+            human_fraction: None,
+        }
+    }
+}
+
+impl HitlConfig {
+    /// HACO's terms (decisionforce/HACO `haco.py`): no environment reward, the proxy
+    /// term with `beta = 10`, a twin cost critic on the agent's action with the takeover
+    /// cost (weight 1 in the actor), half of each batch from takeover rows.
+    pub fn haco() -> Self {
+        Self {
+            reward: false,
+            proxy: Proxy::Haco,
+            proxy_weight: 10.0,
+            proxy_bound: 1.0,
+            cost_critic: Some(CostSignal::Takeover),
+            cost_weight: 1.0,
+            human_fraction: Some(0.5),
+        }
+    }
+
+    /// Whether any term is on (plain SAC otherwise).
+    pub fn is_plain(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 impl Default for SacConfig {
@@ -61,6 +150,7 @@ impl Default for SacConfig {
             threads: 1,
             seed: 0,
             obs_norm: None,
+            hitl: HitlConfig::default(),
         }
     }
 }
@@ -131,6 +221,21 @@ impl SacConfig {
         if let Some(n) = &self.obs_norm {
             if let Err(why) = n.check(self.obs_dim) {
                 return bad("obs_norm", why, "needs obs_dim columns, shift finite, scale finite and > 0");
+            }
+        }
+        let h = &self.hitl;
+        for (f, v) in [
+            ("hitl.proxy_weight", h.proxy_weight),
+            ("hitl.proxy_bound", h.proxy_bound),
+            ("hitl.cost_weight", h.cost_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(f, v, "must be finite and >= 0");
+            }
+        }
+        if let Some(f) = h.human_fraction {
+            if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
+                return bad("hitl.human_fraction", f, "must be in [0, 1]");
             }
         }
         if !(1..=64).contains(&self.threads) {

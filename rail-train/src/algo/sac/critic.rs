@@ -1,7 +1,47 @@
 //! One critic of SAC's twin pair with its target network, optimiser and buffers.
 
+use super::Proxy;
 use crate::nn::gemm::Par;
 use crate::nn::{Adam, Mlp, Tape};
+
+/// The takeover rows of a critic step's proxy term: input row `rows + k` is
+/// `(s_i, a_agent_i)` for batch row `i = human[k]`, whose TD row `i` holds
+/// `(s_i, a_human_i)`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ProxyRows<'a> {
+    pub(crate) kind: Proxy,
+    pub(crate) weight: f32,
+    pub(crate) bound: f32,
+    pub(crate) human: &'a [usize],
+}
+
+impl ProxyRows<'_> {
+    /// Add `dL/dQ` of the proxy term into `dq` (`q`, `dq`: the TD rows, then the agent
+    /// rows) and return its value; `inv_b` is one over the batch size (the term is a
+    /// mean over the whole batch, zero on rows the human did not drive).
+    pub(crate) fn add(&self, q: &[f32], rows: usize, inv_b: f32, dq: &mut [f32]) -> f32 {
+        let (beta, bound) = (self.weight, self.bound);
+        let mut loss = 0.0f64;
+        for (k, &i) in self.human.iter().enumerate() {
+            let (qh, qa) = (q[i], q[rows + k]);
+            match self.kind {
+                Proxy::None => {}
+                Proxy::Haco => {
+                    loss -= f64::from(beta * (qh - qa));
+                    dq[i] -= beta * inv_b;
+                    dq[rows + k] = beta * inv_b;
+                }
+                Proxy::Pvp => {
+                    let (eh, ea) = (qh - bound, qa + bound);
+                    loss += f64::from(0.5 * beta * (eh * eh + ea * ea));
+                    dq[i] += beta * eh * inv_b;
+                    dq[rows + k] = beta * ea * inv_b;
+                }
+            }
+        }
+        (loss * f64::from(inv_b)) as f32
+    }
+}
 
 /// One critic with its target, optimiser and buffers, so the twin critics can run on two
 /// threads without sharing anything mutable.
@@ -49,11 +89,21 @@ impl CriticSlot {
         self.qt.extend_from_slice(q);
     }
 
-    /// Forward on `(s, a)`, gradient of the weighted TD loss, one Adam step. Leaves
-    /// `Q - y` in `self.q`.
-    pub(crate) fn td_step(&mut self, input: &[f32], rows: usize, y: &[f32], w: &[f32], par: Par) -> f32 {
-        let q = self.net.forward(input, rows, &mut self.tape, par);
-        self.dq.resize(rows, 0.0);
+    /// Forward on `(s, a)`, gradient of the weighted TD loss (plus the proxy term when
+    /// `proxy` is given; its rows follow the `rows` TD rows in `input`), one Adam step.
+    /// Leaves `Q - y` of the TD rows in `self.q`; returns `(TD loss, proxy loss)`.
+    pub(crate) fn td_step(
+        &mut self,
+        input: &[f32],
+        rows: usize,
+        y: &[f32],
+        w: &[f32],
+        proxy: Option<&ProxyRows>,
+        par: Par,
+    ) -> (f32, f32) {
+        let extra = proxy.map_or(0, |p| p.human.len());
+        let q = self.net.forward(input, rows + extra, &mut self.tape, par);
+        self.dq.resize(rows + extra, 0.0);
         self.q.resize(rows, 0.0);
         let inv_b = 1.0 / rows as f32;
         let mut loss = 0.0f64;
@@ -63,9 +113,13 @@ impl CriticSlot {
             *dq = w * d * inv_b;
             loss += (w * d * d) as f64;
         }
-        self.net.backward(input, rows, &mut self.tape, &self.dq, Some(&mut self.grads), None, par);
+        let proxy_loss = match proxy {
+            Some(p) => p.add(q, rows, inv_b, &mut self.dq),
+            None => 0.0,
+        };
+        self.net.backward(input, rows + extra, &mut self.tape, &self.dq, Some(&mut self.grads), None, par);
         self.opt.step(&mut self.net, &self.grads);
-        (0.5 * loss / rows as f64) as f32
+        ((0.5 * loss / rows as f64) as f32, proxy_loss)
     }
 
     pub(crate) fn pi_q(&mut self, input: &[f32], rows: usize, par: Par) {

@@ -51,8 +51,8 @@ mod critic;
 pub(crate) mod tests;
 mod traits;
 
-pub use config::{SacConfig, SacError};
-use critic::CriticSlot;
+pub use config::{CostSignal, HitlConfig, Proxy, SacConfig, SacError};
+use critic::{CriticSlot, ProxyRows};
 
 /// What one [`Sac::update`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -69,6 +69,15 @@ pub struct SacStats {
     pub mean_q: f32,
     /// `-mean(log pi(a_pi|s))`, a sample estimate of the policy entropy.
     pub entropy: f32,
+    /// The proxy term of the critic loss on takeover rows (summed over the twin
+    /// critics; `None` without one).
+    pub proxy_loss: Option<f32>,
+    /// `0.5 sum_j mean(w (Q_c,j(s, a_agent) - y_c)^2)` of the cost critics (`None`
+    /// without them).
+    pub cost_critic_loss: Option<f32>,
+    /// `mean(min_j Q_c,j(s, a~))` under the current policy, the cost term of the actor
+    /// loss before its weight (`None` without cost critics).
+    pub mean_cost_q: Option<f32>,
     /// Each attached auxiliary actor loss by name, in the order attached (included in
     /// `actor_loss`).
     pub aux: Vec<(&'static str, f32)>,
@@ -85,6 +94,8 @@ pub struct Sac {
     pub(crate) actor: Mlp,
     pub(crate) actor_opt: Adam,
     pub(crate) critics: [CriticSlot; 2],
+    /// The twin cost critics on the agent's action ([`HitlConfig::cost_critic`]).
+    pub(crate) cost: Option<Box<[CriticSlot; 2]>>,
     pub(crate) log_alpha: f32,
     pub(crate) alpha_opt: ScalarAdam,
     pub(crate) updates: u64,
@@ -109,6 +120,9 @@ struct Workspace {
     actor_grads: Option<Mlp>,
     norm_obs: Vec<f32>,
     norm_next: Vec<f32>,
+    agent_in: Vec<f32>,
+    yc: Vec<f32>,
+    human_rows: Vec<usize>,
 }
 
 /// Stream ids of the RNGs derived from `SacConfig::seed`.
@@ -128,6 +142,12 @@ impl Sac {
         *sizes.last_mut().expect("sizes has at least two entries") = 1;
         let c0 = Mlp::new(&sizes, &mut init);
         let c1 = Mlp::new(&sizes, &mut init);
+        // Drawn after the reward critics, so plain SAC's initialisation is unchanged.
+        let cost = cfg.hitl.cost_critic.map(|_| {
+            let q0 = Mlp::new(&sizes, &mut init);
+            let q1 = Mlp::new(&sizes, &mut init);
+            Box::new([CriticSlot::new(q0, cfg.critic_lr), CriticSlot::new(q1, cfg.critic_lr)])
+        });
         let pool = if cfg.threads > 1 {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(cfg.threads).build();
             Some(pool.map_err(|e| SacError::ThreadPool(e.to_string()))?)
@@ -137,6 +157,7 @@ impl Sac {
         Ok(Self {
             actor_opt: Adam::new(&actor, cfg.actor_lr),
             critics: [CriticSlot::new(c0, cfg.critic_lr), CriticSlot::new(c1, cfg.critic_lr)],
+            cost,
             log_alpha: cfg.init_alpha.ln(),
             alpha_opt: ScalarAdam::new(cfg.alpha_lr),
             updates: 0,
@@ -222,6 +243,19 @@ impl Sac {
         let obs = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
         act_from(out, deterministic, rng, action);
+    }
+
+    /// `tanh(mean)` into `mean` and `exp(log_std)` (clamped as in the policy) into
+    /// `std`, for one observation.
+    pub fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) {
+        let ad = self.cfg.act_dim;
+        assert!(obs.len() == self.cfg.obs_dim && mean.len() == ad && std.len() == ad, "lengths");
+        let obs = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
+        let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
+        for j in 0..ad {
+            mean[j] = out[j].tanh();
+            std[j] = clamp_log_std(out[ad + j]).exp();
+        }
     }
 
     /// `log pi(action | obs)` under the current actor.
@@ -342,25 +376,84 @@ impl Sac {
             c1.target_q(target_in, b, par);
         }
         ws.y.resize(b, 0.0);
+        let use_reward = self.cfg.hitl.reward;
         for (i, y) in ws.y.iter_mut().enumerate() {
             let next_v = c0.qt[i].min(c1.qt[i]) - alpha * ws.logp[b + i];
-            *y = batch.rewards[i] + gamma * (1.0 - batch.terminated[i]) * next_v;
+            let r = if use_reward { batch.rewards[i] } else { 0.0 };
+            *y = r + gamma * (1.0 - batch.terminated[i]) * next_v;
+        }
+        // Cost target `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as
+        // HACO's), on the agent's action.
+        if let (Some(cc), Some(signal)) = (self.cost.as_deref_mut(), self.cfg.hitl.cost_critic) {
+            let [k0, k1] = cc;
+            if two {
+                rayon::join(|| k0.target_q(target_in, b, Par::Seq), || k1.target_q(target_in, b, Par::Seq));
+            } else {
+                k0.target_q(target_in, b, par);
+                k1.target_q(target_in, b, par);
+            }
+            let c = match signal {
+                CostSignal::Takeover => &batch.takeover_cost,
+                CostSignal::Environment => &batch.costs,
+            };
+            ws.yc.resize(b, 0.0);
+            for (i, y) in ws.yc.iter_mut().enumerate() {
+                *y = c[i] + gamma * (1.0 - batch.terminated[i]) * k0.qt[i].min(k1.qt[i]);
+            }
+            ws.agent_in.resize(b * cd, 0.0);
+            for ((row, s), a) in
+                ws.agent_in.chunks_exact_mut(cd).zip(obs.chunks_exact(od)).zip(batch.agent_actions.chunks_exact(ad))
+            {
+                row[..od].copy_from_slice(s);
+                row[od..].copy_from_slice(a);
+            }
         }
 
-        // 4. Critic step on (s, a).
-        ws.critic_in.resize(b * cd, 0.0);
+        // 4. Critic step on (s, a), with the proxy rows (s, a_agent) of the takeover rows
+        // after the batch's rows.
+        let hitl = &self.cfg.hitl;
+        ws.human_rows.clear();
+        if hitl.proxy != Proxy::None {
+            ws.human_rows.extend((0..b).filter(|&i| batch.takeover[i] > 0.0));
+        }
+        let h = ws.human_rows.len();
+        ws.critic_in.resize((b + h) * cd, 0.0);
         for ((row, s), a) in
             ws.critic_in.chunks_exact_mut(cd).zip(obs.chunks_exact(od)).zip(batch.actions.chunks_exact(ad))
         {
             row[..od].copy_from_slice(s);
             row[od..].copy_from_slice(a);
         }
-        let (critic_in, y, w) = (&ws.critic_in, &ws.y, &batch.weights[..b]);
-        let (l0, l1) = if two {
-            rayon::join(|| c0.td_step(critic_in, b, y, w, Par::Seq), || c1.td_step(critic_in, b, y, w, Par::Seq))
+        for (k, &i) in ws.human_rows.iter().enumerate() {
+            let row = &mut ws.critic_in[(b + k) * cd..(b + k + 1) * cd];
+            row[..od].copy_from_slice(&obs[i * od..(i + 1) * od]);
+            row[od..].copy_from_slice(&batch.agent_actions[i * ad..(i + 1) * ad]);
+        }
+        let proxy = (hitl.proxy != Proxy::None).then_some(ProxyRows {
+            kind: hitl.proxy,
+            weight: hitl.proxy_weight,
+            bound: hitl.proxy_bound,
+            human: &ws.human_rows,
+        });
+        let has_proxy = proxy.is_some();
+        let (critic_in, y, w, p) = (&ws.critic_in, &ws.y, &batch.weights[..b], proxy.as_ref());
+        let ((l0, p0), (l1, p1)) = if two {
+            rayon::join(|| c0.td_step(critic_in, b, y, w, p, Par::Seq), || c1.td_step(critic_in, b, y, w, p, Par::Seq))
         } else {
-            (c0.td_step(critic_in, b, y, w, par), c1.td_step(critic_in, b, y, w, par))
+            (c0.td_step(critic_in, b, y, w, p, par), c1.td_step(critic_in, b, y, w, p, par))
         };
+        let cost_critic_loss = self.cost.as_deref_mut().map(|[k0, k1]| {
+            let (agent_in, yc) = (&ws.agent_in, &ws.yc);
+            let ((m0, _), (m1, _)) = if two {
+                rayon::join(
+                    || k0.td_step(agent_in, b, yc, w, None, Par::Seq),
+                    || k1.td_step(agent_in, b, yc, w, None, Par::Seq),
+                )
+            } else {
+                (k0.td_step(agent_in, b, yc, w, None, par), k1.td_step(agent_in, b, yc, w, None, par))
+            };
+            m0 + m1
+        });
         let mean_q = c0.q.iter().zip(y).map(|(d, y)| d + y).sum::<f32>() * inv_b;
         let td_abs: Vec<f32> = c0.q.iter().zip(&c1.q).map(|(a, b)| 0.5 * (a.abs() + b.abs())).collect();
 
@@ -368,7 +461,7 @@ impl Sac {
         for (row, a) in ws.critic_in.chunks_exact_mut(cd).zip(ws.pi_act[..b * ad].chunks_exact(ad)) {
             row[od..].copy_from_slice(a);
         }
-        let critic_in = &ws.critic_in;
+        let critic_in = &ws.critic_in[..b * cd];
         if two {
             rayon::join(|| c0.pi_q(critic_in, b, Par::Seq), || c1.pi_q(critic_in, b, Par::Seq));
         } else {
@@ -402,6 +495,47 @@ impl Sac {
             c1.pi_grad(critic_in, b, &s1, -inv_b, od, ad, par);
         }
         (c0.sel, c1.sel) = (s0, s1);
+        // The cost term `+ cost_weight min_j Q_c,j(s, a~)`, its gradient routed the same
+        // way, added into the critics' dL/da below.
+        let mut mean_cost_q = None;
+        if let Some([k0, k1]) = self.cost.as_deref_mut() {
+            let wc = self.cfg.hitl.cost_weight;
+            if two {
+                rayon::join(|| k0.pi_q(critic_in, b, Par::Seq), || k1.pi_q(critic_in, b, Par::Seq));
+            } else {
+                k0.pi_q(critic_in, b, par);
+                k1.pi_q(critic_in, b, par);
+            }
+            k0.sel.clear();
+            k1.sel.clear();
+            let mut sum = 0.0f32;
+            for i in 0..b {
+                let first = k0.q[i] <= k1.q[i];
+                sum += if first {
+                    k0.sel.push(i);
+                    k0.q[i]
+                } else {
+                    k1.sel.push(i);
+                    k1.q[i]
+                };
+            }
+            actor_loss += wc * sum * inv_b;
+            mean_cost_q = Some(sum * inv_b);
+            let (s0, s1) = (core::mem::take(&mut k0.sel), core::mem::take(&mut k1.sel));
+            if two {
+                rayon::join(
+                    || k0.pi_grad(critic_in, b, &s0, wc * inv_b, od, ad, Par::Seq),
+                    || k1.pi_grad(critic_in, b, &s1, wc * inv_b, od, ad, Par::Seq),
+                );
+            } else {
+                k0.pi_grad(critic_in, b, &s0, wc * inv_b, od, ad, par);
+                k1.pi_grad(critic_in, b, &s1, wc * inv_b, od, ad, par);
+            }
+            (k0.sel, k1.sel) = (s0, s1);
+            for (d, (&e0, &e1)) in c0.da.iter_mut().zip(k0.da.iter().zip(&k1.da)) {
+                *d += e0 + e1;
+            }
+        }
         // dL/d(mean, log_std) of the tanh-Gaussian sample (see the module docs).
         ws.dactor.resize(b * 2 * ad, 0.0);
         let out = ws.actor_tape.layer_output(self.actor.layers.len() - 1);
@@ -434,7 +568,8 @@ impl Sac {
         self.updates += 1;
         if self.updates.checked_rem(self.cfg.target_update_interval) == Some(0) {
             let tau = self.cfg.tau;
-            for c in self.critics.iter_mut() {
+            let cost = self.cost.as_deref_mut().into_iter().flatten();
+            for c in self.critics.iter_mut().chain(cost) {
                 c.target.polyak_from(&c.net, tau);
             }
         }
@@ -446,6 +581,9 @@ impl Sac {
             alpha_loss: if self.cfg.auto_alpha { alpha_loss } else { 0.0 },
             mean_q,
             entropy: -mean_logp,
+            proxy_loss: has_proxy.then_some(p0 + p1),
+            cost_critic_loss,
+            mean_cost_q,
             aux,
             td_abs,
         }

@@ -18,6 +18,15 @@ impl UpdateStats for SacStats {
             ("mean_q", self.mean_q),
             ("entropy", self.entropy),
         ];
+        for (name, x) in [
+            ("proxy_loss", self.proxy_loss),
+            ("cost_critic_loss", self.cost_critic_loss),
+            ("mean_cost_q", self.mean_cost_q),
+        ] {
+            if let Some(x) = x {
+                v.push((name, x));
+            }
+        }
         v.extend_from_slice(&self.aux);
         v
     }
@@ -91,6 +100,11 @@ impl crate::policy::Policy for Sac {
         Sac::log_prob(self, obs, action)
     }
 
+    fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) -> bool {
+        Sac::mean_std(self, obs, mean, std);
+        true
+    }
+
     fn deterministic_net(&self) -> Option<Mlp> {
         Some(self.policy_net())
     }
@@ -99,5 +113,9 @@ impl crate::policy::Policy for Sac {
 impl OffPolicy for Sac {
     fn update(&mut self, batch: &Batch) -> SacStats {
         Sac::update(self, batch)
+    }
+
+    fn human_fraction(&self) -> Option<f32> {
+        self.cfg.hitl.human_fraction
     }
 }
