@@ -125,15 +125,12 @@ impl ActorAuxLoss for BehaviourCloning {
 /// `human.len()` count as not human). With `a = tanh(mu)`,
 /// `dL/dmu = w_bc * 2 (a - a_h) (1 - a^2) / n_human`; the log-std gets no gradient.
 pub fn bc_term(w_bc: f32, out: &[f32], actions: &[f32], human: &[f32], ad: usize, dactor: &mut [f32]) -> (f32, usize) {
-    let rows = actions.len() / ad;
-    let is_human = |i: usize| human.get(i).is_some_and(|&d| d > 0.0);
-    let n = (0..rows).filter(|&i| is_human(i)).count();
-    if n == 0 || w_bc == 0.0 {
+    let (n, scale, rows) = human_rows(w_bc, human, actions.len() / ad);
+    if scale == 0.0 {
         return (0.0, n);
     }
-    let scale = w_bc / n as f32;
     let mut loss = 0.0f32;
-    for i in (0..rows).filter(|&i| is_human(i)) {
+    for i in rows {
         for j in 0..ad {
             let a = out[i * 2 * ad + j].tanh();
             let d = a - actions[i * ad + j];
@@ -142,6 +139,16 @@ pub fn bc_term(w_bc: f32, out: &[f32], actions: &[f32], human: &[f32], ad: usize
         }
     }
     (scale * loss, n)
+}
+
+/// The human rows among the first `rows` (rows beyond `human.len()` are not human):
+/// their count `n`, the per-row scale `w_bc / n` (0 when `n = 0` or `w_bc = 0`) and the
+/// rows themselves.
+fn human_rows(w_bc: f32, human: &[f32], rows: usize) -> (usize, f32, impl Iterator<Item = usize> + '_) {
+    let is_human = move |i: &usize| human.get(*i).is_some_and(|&d| d > 0.0);
+    let n = (0..rows).filter(is_human).count();
+    let scale = if n == 0 { 0.0 } else { w_bc / n as f32 };
+    (n, scale, (0..rows).filter(is_human))
 }
 
 /// Largest `|a|` whose `atanh` the likelihood term takes: a human action on the bound
@@ -160,15 +167,12 @@ pub fn bc_nll_term(
     dactor: &mut [f32],
 ) -> (f32, usize) {
     use crate::policy::squashed_gaussian::{clamp_log_std, LOG_STD_MAX, LOG_STD_MIN};
-    let rows = actions.len() / ad;
-    let is_human = |i: usize| human.get(i).is_some_and(|&d| d > 0.0);
-    let n = (0..rows).filter(|&i| is_human(i)).count();
-    if n == 0 || w_bc == 0.0 {
+    let (n, scale, rows) = human_rows(w_bc, human, actions.len() / ad);
+    if scale == 0.0 {
         return (0.0, n);
     }
-    let scale = w_bc / n as f32;
     let mut loss = 0.0f32;
-    for i in (0..rows).filter(|&i| is_human(i)) {
+    for i in rows {
         for j in 0..ad {
             let mu = out[i * 2 * ad + j];
             let ls_raw = out[i * 2 * ad + ad + j];

@@ -63,6 +63,66 @@ pub(crate) struct CriticSlot {
     pub(crate) sub_da: Vec<f32>,
 }
 
+/// How a twin pair of critics runs: side by side on two threads, or one after the other
+/// with `par` splitting each product.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Twin {
+    pub(crate) two: bool,
+    pub(crate) par: Par,
+}
+
+impl Twin {
+    /// `f` on both critics of a pair.
+    pub(crate) fn both<R: Send>(
+        self,
+        pair: &mut [CriticSlot; 2],
+        f: impl Fn(&mut CriticSlot, Par) -> R + Sync,
+    ) -> (R, R) {
+        let [a, b] = pair;
+        if self.two {
+            rayon::join(|| f(a, Par::Seq), || f(b, Par::Seq))
+        } else {
+            (f(a, self.par), f(b, self.par))
+        }
+    }
+
+    /// The actor's term `dq * min_j Q_j(s, a~)` through the pair: forward on `input`
+    /// (`rows` rows of `(s, a~)`), route each row to the smaller critic (the first on
+    /// ties), back-propagate `dq` through the selected rows into each critic's `da`.
+    /// `each(row, minimum)` sees every row's minimum, in order.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn min_term(
+        self,
+        pair: &mut [CriticSlot; 2],
+        input: &[f32],
+        rows: usize,
+        dq: f32,
+        obs_dim: usize,
+        act_dim: usize,
+        mut each: impl FnMut(usize, f32),
+    ) {
+        self.both(pair, |c, par| c.pi_q(input, rows, par));
+        let [c0, c1] = pair;
+        c0.sel.clear();
+        c1.sel.clear();
+        for i in 0..rows {
+            let m = if c0.q[i] <= c1.q[i] {
+                c0.sel.push(i);
+                c0.q[i]
+            } else {
+                c1.sel.push(i);
+                c1.q[i]
+            };
+            each(i, m);
+        }
+        self.both(pair, |c, par| {
+            let sel = core::mem::take(&mut c.sel);
+            c.pi_grad(input, rows, &sel, dq, obs_dim, act_dim, par);
+            c.sel = sel;
+        });
+    }
+}
+
 impl CriticSlot {
     pub(crate) fn new(net: Mlp, lr: f32) -> Self {
         Self {

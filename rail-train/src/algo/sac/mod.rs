@@ -22,6 +22,23 @@
 //! its gradient with respect to the actor's raw output before the actor's backward pass.
 //! With none attached the update is Stable-Baselines3's SAC.
 //!
+//! # Human-in-the-loop terms
+//! [`SacConfig::hitl`] ([`HitlConfig`]) adds what HACO, PVP and RAIL's learner need on
+//! top of that update, each off by default (then the update is SB3's bit for bit):
+//! - `reward = false` trains the critics with the reward set to 0 (HACO's `no_reward`);
+//! - a **proxy term** on the batch's takeover rows ([`Proxy`]): the critic input gets
+//!   one extra row `(s, a_agent)` per takeover row, and each critic's loss adds HACO's
+//!   `-beta mean[I (Q(s, a_human) - Q(s, a_agent))]` or PVP's bounded
+//!   `(beta / 2) mean[I ((Q(s, a_human) - B)^2 + (Q(s, a_agent) + B)^2)]` (means over
+//!   the whole batch, not importance-weighted);
+//! - a twin **cost critic on the agent's action** `Q_c(s, a_agent)` with target
+//!   `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term; `c` the takeover cost
+//!   or the environment's cost, [`CostSignal`]), and `+ cost_weight min_j Q_c,j(s, a~)`
+//!   in the actor loss: the takeover is charged to the action that caused it, not to
+//!   the human's correction;
+//! - `human_fraction`, which the runner reads ([`crate::algo::OffPolicy::human_fraction`])
+//!   to sample balanced batches.
+//!
 //! # Observation standardisation
 //! With [`SacConfig::obs_norm`], actor and critics see `(s - shift) / scale` instead of
 //! `s` (fixed statistics, e.g. of an expert drive, chosen once for the run): rail-sim's
@@ -52,7 +69,7 @@ pub(crate) mod tests;
 mod traits;
 
 pub use config::{CostSignal, HitlConfig, Proxy, SacConfig, SacError};
-use critic::{CriticSlot, ProxyRows};
+use critic::{CriticSlot, ProxyRows, Twin};
 
 /// What one [`Sac::update`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -367,14 +384,10 @@ impl Sac {
             row[..od].copy_from_slice(s);
             row[od..].copy_from_slice(a);
         }
-        let [c0, c1] = &mut self.critics;
+        let twin = Twin { two, par };
         let target_in = &ws.target_in;
-        if two {
-            rayon::join(|| c0.target_q(target_in, b, Par::Seq), || c1.target_q(target_in, b, Par::Seq));
-        } else {
-            c0.target_q(target_in, b, par);
-            c1.target_q(target_in, b, par);
-        }
+        twin.both(&mut self.critics, |c, par| c.target_q(target_in, b, par));
+        let [c0, c1] = &self.critics;
         ws.y.resize(b, 0.0);
         let use_reward = self.cfg.hitl.reward;
         for (i, y) in ws.y.iter_mut().enumerate() {
@@ -385,17 +398,12 @@ impl Sac {
         // Cost target `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as
         // HACO's), on the agent's action.
         if let (Some(cc), Some(signal)) = (self.cost.as_deref_mut(), self.cfg.hitl.cost_critic) {
-            let [k0, k1] = cc;
-            if two {
-                rayon::join(|| k0.target_q(target_in, b, Par::Seq), || k1.target_q(target_in, b, Par::Seq));
-            } else {
-                k0.target_q(target_in, b, par);
-                k1.target_q(target_in, b, par);
-            }
+            twin.both(cc, |c, par| c.target_q(target_in, b, par));
             let c = match signal {
                 CostSignal::Takeover => &batch.takeover_cost,
                 CostSignal::Environment => &batch.costs,
             };
+            let [k0, k1] = &*cc;
             ws.yc.resize(b, 0.0);
             for (i, y) in ws.yc.iter_mut().enumerate() {
                 *y = c[i] + gamma * (1.0 - batch.terminated[i]) * k0.qt[i].min(k1.qt[i]);
@@ -437,105 +445,40 @@ impl Sac {
         });
         let has_proxy = proxy.is_some();
         let (critic_in, y, w, p) = (&ws.critic_in, &ws.y, &batch.weights[..b], proxy.as_ref());
-        let ((l0, p0), (l1, p1)) = if two {
-            rayon::join(|| c0.td_step(critic_in, b, y, w, p, Par::Seq), || c1.td_step(critic_in, b, y, w, p, Par::Seq))
-        } else {
-            (c0.td_step(critic_in, b, y, w, p, par), c1.td_step(critic_in, b, y, w, p, par))
-        };
-        let cost_critic_loss = self.cost.as_deref_mut().map(|[k0, k1]| {
+        let ((l0, p0), (l1, p1)) = twin.both(&mut self.critics, |c, par| c.td_step(critic_in, b, y, w, p, par));
+        let cost_critic_loss = self.cost.as_deref_mut().map(|cc| {
             let (agent_in, yc) = (&ws.agent_in, &ws.yc);
-            let ((m0, _), (m1, _)) = if two {
-                rayon::join(
-                    || k0.td_step(agent_in, b, yc, w, None, Par::Seq),
-                    || k1.td_step(agent_in, b, yc, w, None, Par::Seq),
-                )
-            } else {
-                (k0.td_step(agent_in, b, yc, w, None, par), k1.td_step(agent_in, b, yc, w, None, par))
-            };
+            let ((m0, _), (m1, _)) = twin.both(cc, |c, par| c.td_step(agent_in, b, yc, w, None, par));
             m0 + m1
         });
+        let [c0, c1] = &self.critics;
         let mean_q = c0.q.iter().zip(y).map(|(d, y)| d + y).sum::<f32>() * inv_b;
         let td_abs: Vec<f32> = c0.q.iter().zip(&c1.q).map(|(a, b)| 0.5 * (a.abs() + b.abs())).collect();
 
-        // 5. Actor step against the updated critics.
+        // 5. Actor step against the updated critics: `alpha log pi - min_j Q_j` (the min
+        // routes the whole gradient to the smaller critic, the first on ties), plus
+        // `cost_weight min_j Q_c,j` with cost critics.
         for (row, a) in ws.critic_in.chunks_exact_mut(cd).zip(ws.pi_act[..b * ad].chunks_exact(ad)) {
             row[od..].copy_from_slice(a);
         }
         let critic_in = &ws.critic_in[..b * cd];
-        if two {
-            rayon::join(|| c0.pi_q(critic_in, b, Par::Seq), || c1.pi_q(critic_in, b, Par::Seq));
-        } else {
-            c0.pi_q(critic_in, b, par);
-            c1.pi_q(critic_in, b, par);
-        }
-        c0.sel.clear();
-        c1.sel.clear();
         let mut actor_loss = 0.0f32;
-        for i in 0..b {
-            // The min routes the whole gradient to the smaller critic (first on ties).
-            let first = c0.q[i] <= c1.q[i];
-            let qmin = if first {
-                c0.sel.push(i);
-                c0.q[i]
-            } else {
-                c1.sel.push(i);
-                c1.q[i]
-            };
-            actor_loss += alpha * ws.logp[i] - qmin;
-        }
+        let logp = &ws.logp;
+        twin.min_term(&mut self.critics, critic_in, b, -inv_b, od, ad, |i, q| actor_loss += alpha * logp[i] - q);
         actor_loss *= inv_b;
-        let (s0, s1) = (core::mem::take(&mut c0.sel), core::mem::take(&mut c1.sel));
-        if two {
-            rayon::join(
-                || c0.pi_grad(critic_in, b, &s0, -inv_b, od, ad, Par::Seq),
-                || c1.pi_grad(critic_in, b, &s1, -inv_b, od, ad, Par::Seq),
-            );
-        } else {
-            c0.pi_grad(critic_in, b, &s0, -inv_b, od, ad, par);
-            c1.pi_grad(critic_in, b, &s1, -inv_b, od, ad, par);
-        }
-        (c0.sel, c1.sel) = (s0, s1);
-        // The cost term `+ cost_weight min_j Q_c,j(s, a~)`, its gradient routed the same
-        // way, added into the critics' dL/da below.
         let mut mean_cost_q = None;
-        if let Some([k0, k1]) = self.cost.as_deref_mut() {
+        if let Some(cc) = self.cost.as_deref_mut() {
             let wc = self.cfg.hitl.cost_weight;
-            if two {
-                rayon::join(|| k0.pi_q(critic_in, b, Par::Seq), || k1.pi_q(critic_in, b, Par::Seq));
-            } else {
-                k0.pi_q(critic_in, b, par);
-                k1.pi_q(critic_in, b, par);
-            }
-            k0.sel.clear();
-            k1.sel.clear();
             let mut sum = 0.0f32;
-            for i in 0..b {
-                let first = k0.q[i] <= k1.q[i];
-                sum += if first {
-                    k0.sel.push(i);
-                    k0.q[i]
-                } else {
-                    k1.sel.push(i);
-                    k1.q[i]
-                };
-            }
+            twin.min_term(cc, critic_in, b, wc * inv_b, od, ad, |_, q| sum += q);
             actor_loss += wc * sum * inv_b;
             mean_cost_q = Some(sum * inv_b);
-            let (s0, s1) = (core::mem::take(&mut k0.sel), core::mem::take(&mut k1.sel));
-            if two {
-                rayon::join(
-                    || k0.pi_grad(critic_in, b, &s0, wc * inv_b, od, ad, Par::Seq),
-                    || k1.pi_grad(critic_in, b, &s1, wc * inv_b, od, ad, Par::Seq),
-                );
-            } else {
-                k0.pi_grad(critic_in, b, &s0, wc * inv_b, od, ad, par);
-                k1.pi_grad(critic_in, b, &s1, wc * inv_b, od, ad, par);
-            }
-            (k0.sel, k1.sel) = (s0, s1);
-            for (d, (&e0, &e1)) in c0.da.iter_mut().zip(k0.da.iter().zip(&k1.da)) {
+            let [k0, k1] = &*cc;
+            for (d, (&e0, &e1)) in self.critics[0].da.iter_mut().zip(k0.da.iter().zip(&k1.da)) {
                 *d += e0 + e1;
             }
         }
+        let [c0, c1] = &self.critics;
         // dL/d(mean, log_std) of the tanh-Gaussian sample (see the module docs).
         ws.dactor.resize(b * 2 * ad, 0.0);
         let out = ws.actor_tape.layer_output(self.actor.layers.len() - 1);
