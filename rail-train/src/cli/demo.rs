@@ -116,7 +116,7 @@ pub fn run(args: &DemoArgs) -> Result<(), CliError> {
     let c = t.counters();
     drop(t);
     let ecfg = EvalConfig { scenes: args.scenes, ..EvalConfig::default() };
-    eprintln!("evaluating on {} held-out test scenes per setting: nominal, CAN injection, LiDAR spoof (human supervising), and the agent alone", args.scenes);
+    eprintln!("evaluating on {} held-out test scenes per setting: nominal, CAN injection, LiDAR spoof (human supervising), the agent alone (RAIL's layer, no human) and the policy alone (no layer)", args.scenes);
     let report = eval_in(&dir, &ecfg, args.quiet)?;
     println!("{}", report.table().trim_end());
     println!(
