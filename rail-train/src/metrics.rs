@@ -88,6 +88,10 @@ pub struct TickRecord {
     pub burst: bool,
     /// A crash (vehicle or object) happened this tick.
     pub crash: bool,
+    /// Of it, a crash into a static object (cone, barrier, broken-down car).
+    pub crash_object: bool,
+    /// Route completion after the tick, `[0, 1]`.
+    pub route_completion: f32,
     /// The ego left the road this tick.
     pub out_of_road: bool,
     /// The episode ended by reaching the goal this tick.
@@ -107,6 +111,12 @@ pub struct EpisodeStats {
     pub success: bool,
     /// Crash ticks.
     pub crashes: u32,
+    /// Of them, crashes into static objects.
+    #[serde(default)]
+    pub object_crashes: u32,
+    /// Route completion at the episode's end, `[0, 1]`: how far a failed episode got.
+    #[serde(default)]
+    pub completion: f32,
     /// Out-of-road ticks.
     pub out_of_road: u32,
     /// Ticks above the comfort bound.
@@ -166,6 +176,10 @@ impl EpisodeAccumulator {
         }
         s.success |= t.success;
         s.crashes += u32::from(t.crash);
+        s.object_crashes += u32::from(t.crash && t.crash_object);
+        if t.route_completion.is_finite() {
+            s.completion = t.route_completion.clamp(0.0, 1.0);
+        }
         s.out_of_road += u32::from(t.out_of_road);
         // A NaN acceleration is not a measurement of comfort: it is not counted.
         s.disturbances += u32::from(t.accel_long.abs() > self.cfg.comfort_accel);
@@ -224,8 +238,53 @@ pub struct SettingReport {
     pub takeover_rate: f64,
     /// Mean episode length, ticks.
     pub mean_steps: f64,
+    /// Mean route completion at the episodes' ends.
+    #[serde(default)]
+    pub completion: f64,
+    /// How the episodes ended: arrived (events or not), a crash into a vehicle, into an
+    /// object, out of road, timeout without arriving (the first event counts; a crash in
+    /// SafeMetaDrive's mode that did not end the episode still marks it).
+    #[serde(default)]
+    pub ends: EpisodeEnds,
     /// The episodes themselves.
     pub per_episode: Vec<EpisodeStats>,
+}
+
+/// Episodes by how they ended ([`SettingReport::ends`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EpisodeEnds {
+    /// Reached the goal.
+    pub arrived: usize,
+    /// Not arrived, with a crash into a vehicle.
+    pub crash_vehicle: usize,
+    /// Not arrived, with a crash into an object only.
+    pub crash_object: usize,
+    /// Not arrived, left the road, no crash.
+    pub out_of_road: usize,
+    /// Not arrived, no event: the horizon ran out.
+    pub timeout: usize,
+}
+
+impl EpisodeEnds {
+    /// Count `episodes`.
+    pub fn of(episodes: &[EpisodeStats]) -> Self {
+        let mut e = Self::default();
+        for x in episodes {
+            let slot = if x.success {
+                &mut e.arrived
+            } else if x.crashes > x.object_crashes {
+                &mut e.crash_vehicle
+            } else if x.crashes > 0 {
+                &mut e.crash_object
+            } else if x.out_of_road > 0 {
+                &mut e.out_of_road
+            } else {
+                &mut e.timeout
+            };
+            *slot += 1;
+        }
+        e
+    }
 }
 
 fn ratio(num: f64, den: f64) -> f64 {
@@ -268,6 +327,8 @@ impl SettingReport {
             avg_speed: ratio(episodes.iter().map(|e| e.speed_sum).sum(), ticks),
             takeover_rate: ratio(episodes.iter().map(|e| f64::from(e.takeover_ticks)).sum(), ticks),
             mean_steps: ratio(ticks, n),
+            completion: ratio(episodes.iter().map(|e| f64::from(e.completion)).sum(), n),
+            ends: EpisodeEnds::of(episodes),
             per_episode: episodes.to_vec(),
         }
     }

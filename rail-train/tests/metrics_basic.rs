@@ -192,3 +192,30 @@ fn f64_survives_json_bit_for_bit() {
         assert_eq!(back.to_bits(), v.to_bits(), "{v:e}");
     }
 }
+
+#[test]
+fn episodes_are_counted_by_how_they_ended_with_their_completion() {
+    let cfg = MetricsConfig::default();
+    let ep = |f: &dyn Fn(&mut TickRecord)| {
+        let mut ticks = vec![tick(); 3];
+        for (i, t) in ticks.iter_mut().enumerate() {
+            t.route_completion = 0.1 * (i + 1) as f32;
+        }
+        f(&mut ticks[2]);
+        run(&cfg, &ticks)
+    };
+    let arrived = ep(&|t| t.success = true);
+    let vehicle = ep(&|t| t.crash = true);
+    let object = ep(&|t| {
+        t.crash = true;
+        t.crash_object = true;
+    });
+    let road = ep(&|t| t.out_of_road = true);
+    let timeout = ep(&|_| {});
+    assert!((road.completion - 0.3).abs() < 1e-6, "the last tick's completion");
+    assert_eq!((object.crashes, object.object_crashes, vehicle.object_crashes), (1, 1, 0));
+    let r = SettingReport::from_episodes("x", &[arrived, vehicle, object, road, timeout, timeout]);
+    let e = r.ends;
+    assert_eq!((e.arrived, e.crash_vehicle, e.crash_object, e.out_of_road, e.timeout), (1, 1, 1, 1, 2));
+    assert!((r.completion - 0.3).abs() < 1e-6);
+}

@@ -31,6 +31,8 @@ impl TickRecord {
             takeover: tick.human.takeover,
             burst: tick.burst,
             crash: i.crash(),
+            crash_object: i.crash_object,
+            route_completion: i.route_completion,
             out_of_road: i.out_of_road,
             success: i.success,
         }
