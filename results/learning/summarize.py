@@ -28,11 +28,12 @@ def share_curve(d):
     return " ".join(out), "episodes, per ~5k steps"
 
 
-print("| run | policy alone: safe success / arrival | agent + RAIL layer: safe success / arrival | supervised: safe success / arrival | training safety violations | human share over training |")
+print("| run | policy alone: safe success / arrival (ends: arrived, vehicle, object, road, timeout) | agent + RAIL layer: safe success / arrival | supervised: safe success / arrival | training safety violations | human share over training |")
 print("|---|---|---|---|---|---|")
 for d in sorted(p for p in here.iterdir() if (p / "eval.json").exists()):
     r = json.loads((d / "eval.json").read_text())
     s = {x["setting"]: x for x in r["settings"]}
     cell = lambda k: f"{s[k]['tsr']:.2f} / {s[k]['arrival']:.2f}" if k in s else "-"
+    ends = lambda k: " ({arrived}, {crash_vehicle}, {crash_object}, {out_of_road}, {timeout})".format(**s[k]["ends"]) if "ends" in s.get(k, {}) else ""
     curve, how = share_curve(d)
-    print(f"| {d.name} | {cell('policy-alone')} | {cell('agent-alone')} | {cell('nominal')} | {r['training_safety_violations']} | {curve} ({how}) |")
+    print(f"| {d.name} | {cell('policy-alone')}{ends('policy-alone')} | {cell('agent-alone')} | {cell('nominal')} | {r['training_safety_violations']} | {curve} ({how}) |")
