@@ -12,8 +12,10 @@
 //! - [`algo`]: one module per algorithm behind [`Algorithm`] (serde config, build,
 //!   save/load, [`UpdateStats`]), [`OffPolicy`] and [`OnPolicy`]; [`algo::sac`] is Soft
 //!   Actor-Critic over the fused hand-written MLP ([`nn`]), matching Stable-Baselines3's
-//!   update; [`algo::aux`] holds auxiliary actor losses any actor-critic can take
-//!   (behaviour cloning on human rows); [`algo::settings`] lays TOML and `key=value`
+//!   update, with optional human-in-the-loop terms (proxy value term on takeover rows,
+//!   cost critic on the agent's action, no reward, balanced sampling); [`algo::haco`] is
+//!   HACO built from them; [`algo::aux`] holds auxiliary actor losses any actor-critic
+//!   can take (behaviour cloning on human rows, squared error or likelihood); [`algo::settings`] lays TOML and `key=value`
 //!   overrides over an algorithm's config through serde.
 //! - [`runner`]: loops generic over the algorithm: off-policy on any [`rail_sim::Env`],
 //!   on-policy, offline, and the human-in-the-loop RAIL trainer ([`rail_loop`]).
@@ -23,7 +25,8 @@
 //!   for a killed run to resume where it stopped.
 //! - [`export`]: a trained actor as rail-core's allocation-free actor, for the ECU.
 //! - [`rewards`], [`metrics`], [`eval`], [`run_dir`]: the dual reward, the paper's
-//!   metrics, evaluation on held-out scenes, run directories.
+//!   metrics and the per-window training diagnostics, evaluation on held-out scenes
+//!   (supervised, the agent with RAIL's layer alone, the policy alone), run directories.
 //! - [`cli`]: the `rail` command line (`rail train --algo NAME`).
 //!
 //! Everything random takes a seed ([`rng`]); the same seed gives the same run.

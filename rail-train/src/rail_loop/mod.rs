@@ -290,7 +290,7 @@ fn expert_drive(
     Ok(())
 }
 
-/// Fit rail-core's OOD model on clean scans of the expert's drive ([`expert_drive`]; even
+/// Fit rail-core's OOD model on clean scans of the expert's drive (`expert_drive`; even
 /// ticks fit the covariance, odd ticks set the threshold), and return the paper-default
 /// controller config with it and the bandit seeded from `seed`.
 pub fn calibrated_rail_config(
@@ -320,7 +320,7 @@ pub fn calibrated_rail_config(
 pub const OBS_NORM_MIN_SCALE: f32 = 0.01;
 
 /// Mean and deviation of each observation column over the expert's drive
-/// ([`expert_drive`], the OOD calibration's): fixed statistics for standardising SAC's
+/// (`expert_drive`, the OOD calibration's): fixed statistics for standardising SAC's
 /// inputs, deterministic in the config alone.
 pub fn observation_norm(sim: &SimConfig, scenes: u64) -> Result<ObsNorm, LoopError> {
     let mut rows = Vec::new();
