@@ -88,8 +88,15 @@ impl Policy for Haco {
         self.0.log_prob(obs, action)
     }
 
-    fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) -> bool {
-        self.0.mean_std(obs, mean, std);
+    fn act_with_stats<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        rng: &mut R,
+        action: &mut [f32],
+        mean: &mut [f32],
+        std: &mut [f32],
+    ) -> bool {
+        self.0.act_with_stats(obs, rng, action, mean, std);
         true
     }
 

@@ -36,11 +36,21 @@ pub trait Policy {
     /// `log pi(action | obs)`.
     fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32;
 
-    /// The deterministic action into `mean` and the spread per channel (a Gaussian
-    /// policy's standard deviation before its squashing) into `std`, for diagnostics;
-    /// `false` (and nothing written) for a policy without them.
-    fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) -> bool {
-        let _ = (obs, mean, std);
+    /// [`Policy::act`] with `deterministic = false` (the same action, the same draws
+    /// from `rng`), also writing the deterministic action into `mean` and the spread per
+    /// channel (a Gaussian policy's standard deviation before its squashing) into `std`
+    /// from the same forward pass, for diagnostics. Returns `false` (and writes neither)
+    /// for a policy without them.
+    fn act_with_stats<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        rng: &mut R,
+        action: &mut [f32],
+        mean: &mut [f32],
+        std: &mut [f32],
+    ) -> bool {
+        let _ = (mean, std);
+        self.act(obs, false, rng, action);
         false
     }
 

@@ -205,9 +205,8 @@ impl<A: OffPolicy> RailTrainer<A> {
         if self.counters.env_steps < self.cfg.learning_starts {
             a = [self.policy_rng.random_range(-1.0..=1.0), self.policy_rng.random_range(-1.0..=1.0)];
         } else {
-            self.agent.act(&self.obs, false, &mut self.policy_rng, &mut a);
             let (mut mean, mut std) = ([0.0f32; 2], [0.0f32; 2]);
-            if self.agent.mean_std(&self.obs, &mut mean, &mut std) {
+            if self.agent.act_with_stats(&self.obs, &mut self.policy_rng, &mut a, &mut mean, &mut std) {
                 let e = self.world.lp.env.expert_action();
                 policy_stats = Some((std, [(mean[0] - e.steer).abs(), (mean[1] - e.accel).abs()]));
             }
@@ -234,7 +233,8 @@ impl<A: OffPolicy> RailTrainer<A> {
         if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {
                 let size = self.cfg.batch.min(self.replay.len());
-                match self.agent.human_fraction() {
+                let balanced = self.agent.human_fraction();
+                match balanced {
                     Some(f) => {
                         let max_human = (f * size as f32).round() as usize;
                         self.replay.sample_balanced(size, max_human, &mut self.batch, &mut self.replay_rng)?
@@ -242,7 +242,7 @@ impl<A: OffPolicy> RailTrainer<A> {
                     None => self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?,
                 }
                 let stats = self.agent.update(&self.batch);
-                if self.agent.human_fraction().is_none() {
+                if balanced.is_none() {
                     self.replay.update_priorities(&self.batch.indices, stats.td_abs());
                 }
                 self.last_stats = stats.scalars();

@@ -25,7 +25,7 @@ impl ProxyRows<'_> {
         for (k, &i) in self.human.iter().enumerate() {
             let (qh, qa) = (q[i], q[rows + k]);
             match self.kind {
-                Proxy::None => {}
+                Proxy::None => dq[rows + k] = 0.0,
                 Proxy::Haco => {
                     loss -= f64::from(beta * (qh - qa));
                     dq[i] -= beta * inv_b;

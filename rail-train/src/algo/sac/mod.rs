@@ -262,17 +262,27 @@ impl Sac {
         act_from(out, deterministic, rng, action);
     }
 
-    /// `tanh(mean)` into `mean` and `exp(log_std)` (clamped as in the policy) into
-    /// `std`, for one observation.
-    pub fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) {
+    /// [`Sac::act`] with `deterministic = false`, also writing `tanh(mean)` into `mean`
+    /// and `exp(log_std)` (clamped as in the policy) into `std`, from the one forward
+    /// pass.
+    pub fn act_with_stats<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        rng: &mut R,
+        action: &mut [f32],
+        mean: &mut [f32],
+        std: &mut [f32],
+    ) {
         let ad = self.cfg.act_dim;
-        assert!(obs.len() == self.cfg.obs_dim && mean.len() == ad && std.len() == ad, "lengths");
+        assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
+        assert!(action.len() == ad && mean.len() == ad && std.len() == ad, "action lengths");
         let obs = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
         let out = self.actor.forward(obs, 1, &mut self.ws.act_tape, Par::Seq);
         for j in 0..ad {
             mean[j] = out[j].tanh();
             std[j] = clamp_log_std(out[ad + j]).exp();
         }
+        act_from(out, false, rng, action);
     }
 
     /// `log pi(action | obs)` under the current actor.

@@ -203,3 +203,21 @@ fn critic_learns_a_constant_reward() {
     let m1: f32 = last.td_abs.iter().sum();
     assert!(m1 < 0.1 * m0, "{m1} vs {m0}");
 }
+
+#[test]
+fn act_with_stats_is_act_plus_the_mean_and_std_of_the_same_pass() {
+    let norm = ObsNorm { shift: vec![0.5, -0.2, 0.1], scale: vec![0.1, 2.0, 0.02] };
+    let mut s = Sac::new(SacConfig { obs_norm: Some(norm), ..small_cfg() }).unwrap();
+    s.update(&batch(16, 3, 2, 4));
+    let obs = [0.3f32, -0.1, 0.2];
+    let (mut r1, mut r2) = (rng_for(7, 1), rng_for(7, 1));
+    let (mut a1, mut a2, mut mean, mut std, mut det) =
+        ([0.0f32; 2], [0.0f32; 2], [0.0f32; 2], [0.0f32; 2], [0.0f32; 2]);
+    s.act(&obs, false, &mut r1, &mut a1);
+    s.act_with_stats(&obs, &mut r2, &mut a2, &mut mean, &mut std);
+    assert_eq!(a1, a2, "the same sampled action");
+    assert_eq!(r1.random::<u64>(), r2.random::<u64>(), "the same draws from the generator");
+    s.act(&obs, true, &mut r1, &mut det);
+    assert_eq!(mean, det, "the mean is the deterministic action");
+    assert!(std.iter().all(|&x| x > 0.0 && x.is_finite()), "{std:?}");
+}

@@ -100,8 +100,15 @@ impl crate::policy::Policy for Sac {
         Sac::log_prob(self, obs, action)
     }
 
-    fn mean_std(&mut self, obs: &[f32], mean: &mut [f32], std: &mut [f32]) -> bool {
-        Sac::mean_std(self, obs, mean, std);
+    fn act_with_stats<R: Rng + ?Sized>(
+        &mut self,
+        obs: &[f32],
+        rng: &mut R,
+        action: &mut [f32],
+        mean: &mut [f32],
+        std: &mut [f32],
+    ) -> bool {
+        Sac::act_with_stats(self, obs, rng, action, mean, std);
         true
     }
 
