@@ -219,15 +219,13 @@ impl TrainArgs {
 /// Refuse a run whose learner is unknown or whose learner settings do not fit its config
 /// (unknown key, wrong type), naming the key.
 pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
+    fn check<A: Algorithm>(c: &LoopConfig) -> Result<(), CliError> {
+        settings::overlay(&A::base_config(&c.learner_context(None)), &c.algo_settings, A::NAME)?;
+        Ok(())
+    }
     match check_name(&c.algo)? {
-        Sac::NAME => {
-            settings::overlay(&Sac::base_config(&c.learner_context(None)), &c.algo_settings, Sac::NAME)?;
-            Ok(())
-        }
-        Haco::NAME => {
-            settings::overlay(&Haco::base_config(&c.learner_context(None)), &c.algo_settings, Haco::NAME)?;
-            Ok(())
-        }
+        Sac::NAME => check::<Sac>(c),
+        Haco::NAME => check::<Haco>(c),
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
@@ -283,23 +281,11 @@ pub fn train_in<A: OffPolicy>(dir: &RunDir, mut t: RailTrainer<A>, quiet: bool) 
     Ok(t)
 }
 
-/// `rail train`.
+/// `rail train`: the run's config and directory (new, or the one resumed), then the
+/// run with the learner the config names.
 pub fn run(args: &TrainArgs) -> Result<(), CliError> {
-    let algo = match &args.resume {
-        Some(d) => args.algo.clone().map_or_else(|| RunDir::open(d)?.read_config().map(|c| c.algo), Ok)?,
-        None => args.algo.clone().unwrap_or_else(|| LoopConfig::default().algo),
-    };
-    match check_name(&algo)? {
-        Sac::NAME => run_with::<Sac>(args),
-        Haco::NAME => run_with::<Haco>(args),
-        other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
-    }
-}
-
-/// `rail train` with the learner `A`.
-fn run_with<A: OffPolicy>(args: &TrainArgs) -> Result<(), CliError> {
     let t0 = std::time::Instant::now();
-    let (dir, t) = match &args.resume {
+    let (dir, cfg, resume) = match &args.resume {
         Some(d) => {
             let dir = RunDir::open(d)?;
             let old = dir.read_config()?;
@@ -315,27 +301,46 @@ fn run_with<A: OffPolicy>(args: &TrainArgs) -> Result<(), CliError> {
                 .into());
             }
             dir.write_config(&cfg)?;
-            let t = match dir.latest_checkpoint()? {
-                Some(ck) => {
-                    eprintln!("resuming {} from {}", dir.path().display(), ck.display());
-                    dir.resume::<A>(cfg, &ck)?
-                }
-                None => {
-                    eprintln!("no checkpoint in {}: starting over", dir.path().display());
-                    dir.truncate_progress(0)?;
-                    RailTrainer::<A>::build(cfg)?
-                }
-            };
-            (dir, t)
+            (dir, cfg, true)
         }
         None => {
             let cfg = args.apply(LoopConfig::default())?;
             let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
             dir.write_config(&cfg)?;
-            (dir, RailTrainer::<A>::build(cfg)?)
+            (dir, cfg, false)
         }
     };
-    let t = train_in(&dir, t, args.quiet)?;
+    match check_name(&cfg.algo)? {
+        Sac::NAME => run_with::<Sac>(&dir, cfg, resume, args.quiet, t0),
+        Haco::NAME => run_with::<Haco>(&dir, cfg, resume, args.quiet, t0),
+        other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
+    }
+}
+
+/// Train the run in `dir` with the learner `A`: from its last checkpoint when `resume`
+/// (from scratch when it has none), else fresh.
+fn run_with<A: OffPolicy>(
+    dir: &RunDir,
+    cfg: LoopConfig,
+    resume: bool,
+    quiet: bool,
+    t0: std::time::Instant,
+) -> Result<(), CliError> {
+    let ck = if resume { dir.latest_checkpoint()? } else { None };
+    let t = match ck {
+        Some(ck) => {
+            eprintln!("resuming {} from {}", dir.path().display(), ck.display());
+            dir.resume::<A>(cfg, &ck)?
+        }
+        None => {
+            if resume {
+                eprintln!("no checkpoint in {}: starting over", dir.path().display());
+                dir.truncate_progress(0)?;
+            }
+            RailTrainer::<A>::build(cfg)?
+        }
+    };
+    let t = train_in(dir, t, quiet)?;
     let c = t.counters();
     println!(
         "trained {} steps with {} ({} episodes, {} updates) in {:.1} s: {} safety violations, {} takeovers; run directory {}",
