@@ -1,0 +1,239 @@
+//! Diagnostic: the imitation ceiling of the actor network on the learning world. DAgger
+//! with ideal labels: every state the learner visits is labelled with the privileged
+//! expert's action, the data are aggregated and the actor is trained on them by
+//! behaviour cloning alone; after each round the actor drives the test scenes alone (no
+//! human, no safety layer). No human-in-the-loop learner that imitates this expert can
+//! do better than this ceiling with the same observation and network.
+//!
+//! `cargo run --release -p rail-train --example dagger_probe -- [rounds] [ticks_per_round]
+//! [updates_per_round] [width] [mask_last_action 0|1] [observation v1|v2] [seed] [scenes]`
+//! (defaults 6 5000 4000 256 0 v2 0 20). Round 0 executes the expert with a piecewise
+//! constant steering offset (uniform in +-0.3) so recoveries are covered; later rounds
+//! execute the learner's deterministic action. The standardisation uses round 0's data.
+//! The world is the learning loop's default (the HACO preset).
+//!
+//! Environment variables, for ablations: `ACCIDENT=p` and `DENSITY=d` set the accident
+//! probability and the traffic density; `DROP=scan,rates,nearest` holds those observation
+//! blocks at a constant; `SD_FLOOR=x` (default 0.01) floors the standardisation's
+//! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `TRACE=1` prints the
+//! last 12 ticks of every failed test episode of the last round.
+
+use rail_core::Action;
+use rail_sim::{DrivingEnv, Env, ObsVersion, Scenes};
+use rail_train::rail_loop::LoopConfig;
+use rail_train::rng::rng_for;
+use rail_train::{Batch, Sac, SacConfig};
+use rand::Rng;
+
+fn arg<T: std::str::FromStr>(args: &[String], i: usize, d: T) -> T {
+    args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let rounds: usize = arg(&args, 1, 6);
+    let per_round: usize = arg(&args, 2, 5000);
+    let updates: usize = arg(&args, 3, 4000);
+    let width: usize = arg(&args, 4, 256);
+    let mask = arg::<u8>(&args, 5, 0) == 1;
+    let version: String = arg(&args, 6, "v2".to_string());
+    let seed: u64 = arg(&args, 7, 0);
+    let scenes: u64 = arg(&args, 8, 20);
+    let floor: f64 = std::env::var("SD_FLOOR").ok().and_then(|s| s.parse().ok()).unwrap_or(1e-2);
+    let clip: f32 = std::env::var("CLIP").ok().and_then(|s| s.parse().ok()).unwrap_or(f32::INFINITY);
+    let trace_on = std::env::var_os("TRACE").is_some();
+    let mut cfg = LoopConfig::default();
+    if version == "v2" {
+        cfg.sim = cfg.sim.with_obs_v2();
+    }
+    if let Some(p) = std::env::var("ACCIDENT").ok().and_then(|s| s.parse().ok()) {
+        cfg.sim.accident_prob = p;
+    }
+    if std::env::var_os("SAFE").is_some() {
+        cfg.sim = cfg.sim.safe();
+    }
+    if let Some(d) = std::env::var("DENSITY").ok().and_then(|s| s.parse().ok()) {
+        cfg.sim.traffic_density = d;
+    }
+    assert!(version == "v1" || cfg.sim.observation == ObsVersion::V2);
+    let od = cfg.sim.obs_dim();
+    let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
+    let mut obs = vec![0.0f32; od];
+    let mut rng = rng_for(seed, 0);
+    let (mut xs, mut ys): (Vec<f32>, Vec<f32>) = (Vec::new(), Vec::new());
+    let drop = std::env::var("DROP").unwrap_or_default();
+    let lidar_at = cfg.sim.observation.lidar_at();
+    let beams = cfg.sim.beams();
+    let prep = |o: &mut [f32]| {
+        if mask {
+            o[5] = 0.5;
+            o[6] = 0.5;
+        }
+        // Hold a block at a constant: the policy gets no information from it.
+        if drop.contains("scan") {
+            o[lidar_at..lidar_at + beams].fill(1.0);
+        }
+        if drop.contains("rates") && od > lidar_at + beams {
+            o[lidar_at + beams..].fill(0.5);
+        }
+        if drop.contains("nearest") && lidar_at > rail_sim::observation::STATE {
+            o[rail_sim::observation::STATE..lidar_at].fill(0.5);
+        }
+    };
+    let mut sac = Sac::new(SacConfig {
+        obs_dim: od,
+        act_dim: 2,
+        hidden: vec![width, width],
+        actor_lr: 1e-3,
+        seed,
+        ..SacConfig::default()
+    })
+    .unwrap();
+    sac.add_actor_loss(Box::new(rail_train::algo::BehaviourCloning::new(1000.0).unwrap()));
+    let (mut mu, mut sd) = (vec![0.0f32; od], vec![1.0f32; od]);
+    let mut episode = 0u64;
+    let mut a = [0.0f32; 2];
+    for round in 0..=rounds {
+        // Collect.
+        let start = ys.len() / 2;
+        while ys.len() / 2 < start + per_round {
+            env.reset(Scenes::train().seed(episode), &mut obs);
+            episode += 1;
+            let mut off = 0.0f32;
+            loop {
+                let e = env.expert_action();
+                let mut o = obs.clone();
+                prep(&mut o);
+                let exec = if round == 0 {
+                    if rng.random::<f32>() < 0.05 {
+                        off = rng.random_range(-0.3..=0.3);
+                    }
+                    if rng.random::<f32>() < 0.1 {
+                        off = 0.0;
+                    }
+                    Action::new((e.steer + off).clamp(-1.0, 1.0), e.accel)
+                } else {
+                    let mut n = o.clone();
+                    for j in 0..od {
+                        n[j] = ((n[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                    }
+                    sac.act(&n, true, &mut rng, &mut a);
+                    Action::new(a[0], a[1])
+                };
+                xs.extend_from_slice(&o);
+                ys.extend_from_slice(&[e.steer, e.accel]);
+                if env.step_action(exec, Some(&mut obs)).done() {
+                    break;
+                }
+            }
+        }
+        let n = ys.len() / 2;
+        if round == 0 {
+            let (mut m, mut v) = (vec![0.0f64; od], vec![0.0f64; od]);
+            for r in xs.chunks_exact(od) {
+                for j in 0..od {
+                    m[j] += r[j] as f64 / n as f64;
+                }
+            }
+            for r in xs.chunks_exact(od) {
+                for j in 0..od {
+                    v[j] += (r[j] as f64 - m[j]).powi(2) / n as f64;
+                }
+            }
+            mu = m.iter().map(|&x| x as f32).collect();
+            sd = v.iter().map(|x| x.sqrt().max(floor) as f32).collect();
+        }
+        // Train on the aggregate.
+        let bs = 128;
+        let mut b = Batch::with_capacity(bs, od, 2);
+        b.takeover.fill(1.0);
+        let mut last = 0.0;
+        for _ in 0..updates {
+            for k in 0..bs {
+                let i = rng.random_range(0..n);
+                let row = &mut b.obs[k * od..(k + 1) * od];
+                row.copy_from_slice(&xs[i * od..(i + 1) * od]);
+                for j in 0..od {
+                    row[j] = ((row[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                }
+                let (o, no) = (b.obs[k * od..(k + 1) * od].to_vec(), &mut b.next_obs[k * od..(k + 1) * od]);
+                no.copy_from_slice(&o);
+                b.actions[2 * k..2 * k + 2].copy_from_slice(&ys[2 * i..2 * i + 2]);
+            }
+            last = sac.update(&b).aux[0].1 / 1000.0;
+        }
+        // Evaluate alone.
+        let mut ends = [0u32; 5];
+        let mut comp = 0.0f64;
+        let mut kinds = std::collections::BTreeMap::new();
+        let mut arrived_after_crash = 0u32;
+        for i in 0..scenes {
+            env.reset(Scenes::test().seed(i), &mut obs);
+            let mut trace = std::collections::VecDeque::new();
+            let mut crashed = false;
+            loop {
+                if trace_on {
+                    let l = env.ego_location();
+                    let e = env.expert_action();
+                    trace.push_back(format!(
+                        "  t{} {:?} lane {} s {:.1} l {:.2} v {:.1} last ({:.2},{:.2}) expert ({:.2},{:.2}) obs0-1 ({:.2},{:.2}) herr {:.2} kappa {:.2}",
+                        env.steps(), env.ego_lane_kind(), l.lane, l.s, l.l, env.ego().speed, env.ego().last_action.steer, env.ego().last_action.accel, e.steer, e.accel, obs[0], obs[1], obs[2], obs[19]
+                    ));
+                    if trace.len() > 12 {
+                        trace.pop_front();
+                    }
+                }
+                let mut o = obs.clone();
+                prep(&mut o);
+                for j in 0..od {
+                    o[j] = ((o[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                }
+                sac.act(&o, true, &mut rng, &mut a);
+                let out = env.step_action(Action::new(a[0], a[1]), Some(&mut obs));
+                // In the safe world a crash does not end the episode: an arrival may
+                // follow an event (arrival, not safe success).
+                crashed |= out.info.crash() || out.info.out_of_road;
+                if out.info.success && crashed {
+                    arrived_after_crash += 1;
+                }
+                if out.done() {
+                    let f = &out.info;
+                    let k = if f.success {
+                        0
+                    } else if f.crash_vehicle {
+                        1
+                    } else if f.crash_object {
+                        2
+                    } else if f.out_of_road {
+                        3
+                    } else {
+                        4
+                    };
+                    ends[k] += 1;
+                    comp += f.route_completion as f64;
+                    if k != 0 && trace_on && round == rounds {
+                        println!("scene {i} ends {k}, last action ({:.2},{:.2})", a[0], a[1]);
+                        for t in &trace {
+                            println!("{t}");
+                        }
+                    }
+                    if k != 0 {
+                        *kinds
+                            .entry(format!("{}@{:?}", ["", "veh", "obj", "oor", "time"][k], env.ego_lane_kind()))
+                            .or_insert(0u32) += 1;
+                    }
+                    break;
+                }
+            }
+        }
+        println!(
+            "round {round}: {n} labels, bc {last:.4}; {scenes} test scenes alone: arrived {} crash-vehicle {} crash-object {} out-of-road {} timeout {}; completion {:.2}; failures {kinds:?}; arrived after an event {arrived_after_crash}",
+            ends[0],
+            ends[1],
+            ends[2],
+            ends[3],
+            ends[4],
+            comp / scenes as f64
+        );
+    }
+}
