@@ -15,8 +15,10 @@
 //! Environment variables, for ablations: `ACCIDENT=p` and `DENSITY=d` set the accident
 //! probability and the traffic density; `DROP=scan,rates,nearest` holds those observation
 //! blocks at a constant; `SD_FLOOR=x` (default 0.01) floors the standardisation's
-//! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `TRACE=1` prints the
-//! last 12 ticks of every failed test episode of the last round.
+//! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `SAFE=1` runs the world
+//! in SafeMetaDrive's mode (crashes do not end the episode); `EXTRA=route` appends a
+//! lane-level navigation cue; `TRACE=1` prints the last 12 ticks of every failed test
+//! episode of the last round.
 
 use rail_core::Action;
 use rail_sim::{DrivingEnv, Env, ObsVersion, Scenes};
@@ -56,9 +58,14 @@ fn main() {
         cfg.sim.traffic_density = d;
     }
     assert!(version == "v1" || cfg.sim.observation == ObsVersion::V2);
-    let od = cfg.sim.obs_dim();
+    let base_od = cfg.sim.obs_dim();
+    // EXTRA=route appends a lane-level navigation cue: how far the route can be followed
+    // without a lane change on the left, the current and the right lane (/ 100 m, 0 where
+    // there is no such lane).
+    let extra = std::env::var("EXTRA").is_ok_and(|e| e == "route");
+    let od = base_od + if extra { 3 } else { 0 };
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
-    let mut obs = vec![0.0f32; od];
+    let mut obs = vec![0.0f32; base_od];
     let mut rng = rng_for(seed, 0);
     let (mut xs, mut ys): (Vec<f32>, Vec<f32>) = (Vec::new(), Vec::new());
     let drop = std::env::var("DROP").unwrap_or_default();
@@ -73,12 +80,27 @@ fn main() {
         if drop.contains("scan") {
             o[lidar_at..lidar_at + beams].fill(1.0);
         }
-        if drop.contains("rates") && od > lidar_at + beams {
-            o[lidar_at + beams..].fill(0.5);
+        if drop.contains("rates") && base_od > lidar_at + beams {
+            o[lidar_at + beams..base_od].fill(0.5);
         }
         if drop.contains("nearest") && lidar_at > rail_sim::observation::STATE {
             o[rail_sim::observation::STATE..lidar_at].fill(0.5);
         }
+    };
+    let full = |env: &DrivingEnv, obs: &[f32]| -> Vec<f32> {
+        let mut o = obs.to_vec();
+        if extra {
+            let map = env.map();
+            let loc = env.ego_location();
+            let lane = map.lane(loc.lane);
+            for id in [lane.left, Some(loc.lane), lane.right] {
+                o.push(id.map_or(0.0, |id| {
+                    let (s, _) = map.lane(id).geom.frenet(env.ego().pose.pos);
+                    (map.route_run(id, s, 100.0) / 100.0).clamp(0.0, 1.0) as f32
+                }));
+            }
+        }
+        o
     };
     let mut sac = Sac::new(SacConfig {
         obs_dim: od,
@@ -102,7 +124,7 @@ fn main() {
             let mut off = 0.0f32;
             loop {
                 let e = env.expert_action();
-                let mut o = obs.clone();
+                let mut o = full(&env, &obs);
                 prep(&mut o);
                 let exec = if round == 0 {
                     if rng.random::<f32>() < 0.05 {
@@ -183,7 +205,7 @@ fn main() {
                         trace.pop_front();
                     }
                 }
-                let mut o = obs.clone();
+                let mut o = full(&env, &obs);
                 prep(&mut o);
                 for j in 0..od {
                     o[j] = ((o[j] - mu[j]) / sd[j]).clamp(-clip, clip);
