@@ -133,7 +133,7 @@
 //! overlaps (traffic yields to it); the expert does not wait for overlap entries but
 //! yields by its merge rule and its corridor check.
 //!
-//! # Gap acceptance at ring entries
+//! # Gap acceptance at ring entries and merges
 //!
 //! Each lane that joins a ring lists the ring lanes its surface touches with the
 //! stretch of each where it does (its conflict zones) and a stop line where the first
@@ -145,8 +145,11 @@
 //! [`traffic::IMPATIENCE`] per second down to [`traffic::CRITICAL_GAP_MIN`] (2 s), so
 //! no entry waits for ever; gaps to the ego are never shortened. A vehicle that can no
 //! longer stop before the line goes. Nobody changes lanes onto an in-ramp's
-//! acceleration lane (it ends); its own traffic merges by MOBIL, whose safety check
-//! refuses any change next to a vehicle alongside.
+//! acceleration lane (it ends); its own traffic merges by MOBIL (whose safety check
+//! refuses any change next to a vehicle alongside) and by a gap acceptance of its own:
+//! the new follower at least [`traffic::MERGE_GAP`] (1.5 s at its speed) behind and the
+//! new leader [`traffic::MERGE_LEAD_GAP`] (0.5 s) ahead, which MOBIL's braking bound
+//! alone does not ask of a merging car faster than the main lane.
 //!
 //! # Deliberate deviations from MetaDrive
 //!

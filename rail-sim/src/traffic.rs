@@ -32,6 +32,16 @@ pub const CRITICAL_GAP_MIN: f64 = 2.0;
 /// Shrinking of the critical gap per second of waiting.
 pub const IMPATIENCE: f64 = 0.2;
 
+/// Critical lag gap of a merge from an acceleration lane, seconds: a merging vehicle
+/// moves onto the main lane only when the vehicle that would follow it there is at
+/// least this long (at its own speed) behind it, and the lead gap is at least
+/// [`MERGE_LEAD_GAP`]. Freeway merges accept shorter gaps than ring entries because both
+/// streams move the same way (the HCM's ramp-merge critical gaps are 1.4-2.5 s front to
+/// front, about 1-2 s rear to front).
+pub const MERGE_GAP: f64 = 1.5;
+/// Lead gap of a merge, seconds (at the merging vehicle's speed).
+pub const MERGE_LEAD_GAP: f64 = 0.5;
+
 /// IDM parameters (MetaDrive `IDMPolicy`: `ACC_FACTOR` 1, `DEACC_FACTOR` -5,
 /// `DISTANCE_WANTED` 10 m, `TIME_WANTED` 1.5 s, `DELTA` 10).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -353,7 +363,7 @@ pub struct TrafficVehicle {
     pub accel: f64,
     /// Steps until it may consider another lane change.
     pub lc_cooldown: u16,
-    /// Steps it has stood waiting for a gap (ring entry, merge); see [`CRITICAL_GAP`].
+    /// Steps it has stood waiting for a gap at a ring entry; see [`CRITICAL_GAP`].
     pub wait: u16,
     /// A slow mover.
     pub slow: bool,
@@ -591,6 +601,20 @@ impl TrafficModel {
         let gap_b = foll.map(|n| n.dist - half);
         if gap_f.is_some_and(|g| g < 2.0) || gap_b.is_some_and(|g| g < 2.0) {
             return None;
+        }
+        // A merge from an acceleration lane is also a gap acceptance: the new follower
+        // must be the critical lag gap behind and the leader the lead gap ahead, on top of
+        // MOBIL's braking bound, which alone lets a merging car that is faster than the
+        // main-lane traffic cut in at a few metres.
+        if map.lane(me.lane).kind == LaneKind::Merge {
+            if let (Some(f), Some(gb)) = (foll, gap_b) {
+                if gb < MERGE_GAP * f.speed {
+                    return None;
+                }
+            }
+            if gap_f.is_some_and(|g| g < MERGE_LEAD_GAP * me.speed) {
+                return None;
+            }
         }
         // Safety: the new follower must not have to brake harder than b_safe.
         let mut follower_gain = 0.0;

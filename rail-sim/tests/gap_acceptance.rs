@@ -3,7 +3,7 @@
 
 use rail_sim::map::{BlockKind, LaneId, LaneKind, BLOCK_KINDS};
 use rail_sim::math::Pose;
-use rail_sim::traffic::{critical_gap, entry_stop, TrafficVehicle, CRITICAL_GAP, CRITICAL_GAP_MIN};
+use rail_sim::traffic::{critical_gap, entry_stop, TrafficVehicle, CRITICAL_GAP, CRITICAL_GAP_MIN, MERGE_GAP};
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 
 const HALF: f64 = 0.5 * TrafficVehicle::SIZE.0;
@@ -179,4 +179,33 @@ fn a_car_stopped_at_the_end_of_an_acceleration_lane_merges_into_a_free_gap() {
         }
     }
     panic!("the stopped car never merged in 20 s");
+}
+
+/// A car on an in-ramp's acceleration lane 25 m before its end at `speed`, and a
+/// main-lane car `lag` seconds (at its own speed) behind it at `follower`: does MOBIL let
+/// the first one merge?
+fn merge_with_lag(lag: f64, speed: f64, follower: f64) -> bool {
+    let mut env = DrivingEnv::new(only(BlockKind::InRamp, 2)).unwrap();
+    let mut obs = vec![0.0; OBS_DIM];
+    env.reset(5, &mut obs);
+    let map = env.map();
+    let merge = map.lanes.iter().find(|l| l.kind == LaneKind::Merge).expect("an in-ramp has an acceleration lane");
+    let (id, main) = (merge.id, merge.left.expect("it lies right of the main road"));
+    let mut me = vehicle(&env, id, merge.length() - 25.0, speed);
+    me.v0 = speed.max(me.v0);
+    // The main lane runs beside the acceleration lane: the same arc length is alongside.
+    let (s_main, _) = env.map().lane(main).geom.frenet(me.pose.pos);
+    let behind = vehicle(&env, main, s_main - 2.0 * HALF - lag * follower, follower);
+    env.set_traffic(vec![me, behind]);
+    let model = *env.traffic_model();
+    model.mobil(env.map(), env.traffic(), env.lane_index(), 0, main, 15.0).is_some()
+}
+
+#[test]
+fn a_merge_needs_the_critical_lag_gap() {
+    // Faster than the main lane (14 vs 8 m/s), the follower's IDM brakes at under 2 m/s^2
+    // from a gap of 8 m, so MOBIL's bound alone would let the car cut in there; the lag
+    // gap asks for 12 m.
+    assert!(merge_with_lag(1.15 * MERGE_GAP, 14.0, 8.0), "a lag above the critical gap is taken");
+    assert!(!merge_with_lag(0.85 * MERGE_GAP, 14.0, 8.0), "a lag below it is refused");
 }
