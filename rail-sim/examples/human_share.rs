@@ -11,7 +11,8 @@
 //! "judge mean" rows judge, is `sat(expert + (bias, 0))`. Per agent and rule it prints
 //! the human's share of the ticks, takeovers per episode, both split by the reason each
 //! takeover started with, and how the episodes ended (arrivals, crash or out-of-road
-//! endings, timeouts).
+//! endings, timeouts). `DEBUG=1` also prints where each takeover of the expert agent
+//! itself starts (there should be none).
 
 use rail_core::Action;
 use rail_sim::closed_loop::{ClosedLoop, NoLayer};
@@ -37,6 +38,7 @@ struct Tally {
 
 fn main() {
     let n: u64 = std::env::args().nth(1).map_or(100, |s| s.parse().expect("SCENES is a number"));
+    let debug = std::env::var_os("DEBUG").is_some();
     let seeds: Vec<u64> = Scenes::test().seeds().take(n as usize).collect();
     let agents = [
         Agent { name: "expert", sigma: 0.0, bias: 0.0 },
@@ -76,6 +78,19 @@ fn main() {
                     let mean = Action::new(e.steer + agent.bias, e.accel).saturate();
                     let a = Action::new(e.steer + (s * zs) as f32 + agent.bias, e.accel + (s * za) as f32).saturate();
                     let tick = lp.tick_with_mean(a, Some(mean), None);
+                    if debug && agent.sigma == 0.0 && agent.bias == 0.0 && tick.human.first_step {
+                        let l = lp.env.ego_location();
+                        println!(
+                            "seed {seed} t{} {:?} reason {:?} lane {} l {:.2} v {:.2} kind {:?}",
+                            tick.t,
+                            rule,
+                            tick.human.reason,
+                            l.lane,
+                            l.l,
+                            lp.env.ego().speed,
+                            lp.env.ego_lane_kind()
+                        );
+                    }
                     if tick.outcome.done() {
                         break tick.outcome;
                     }

@@ -60,7 +60,9 @@
 //! ([`Expert::target_lane`]). Three measurements, each against its threshold:
 //! - **lane offset**: the ego's distance from the target lane's centre line; during a
 //!   lane change (target lane not the current one) an ego between the two centre lines
-//!   has offset 0, otherwise the nearer centre line counts;
+//!   has offset 0, otherwise the nearer centre line counts; the same holds on the way
+//!   back when the expert gives a change up half way (its target returns to the lane
+//!   the ego is still on), until the ego is back on that lane's centre line;
 //! - **heading error**: the ego's heading against the direction the plan wants, the
 //!   target lane's tangent at the ego turned toward its centre line at the expert's
 //!   look-ahead distance (`atan(-l / ld)`), so a planned lane change is no error; only
@@ -537,6 +539,8 @@ struct MotionMemory {
     /// The lane a lane change of the plan started from, until the ego reaches the
     /// target's centre line.
     change_from: Option<crate::map::LaneId>,
+    /// The plan's target lane at the last `poll`.
+    last_target: Option<crate::map::LaneId>,
     /// This tick's measurements.
     now: MotionError,
 }
@@ -708,6 +712,14 @@ impl SimulatedHuman {
         if target == loc.lane {
             if l_t.abs() < 0.25 {
                 m.change_from = None;
+            } else if let Some(prev) =
+                m.last_target.filter(|&p| p != target && consecutive && map.lane(p).road == map.lane(target).road)
+            {
+                // A change given up half way: the ego may come back from the lane it was
+                // heading to (or still from where a chained change started).
+                if m.change_from.is_none_or(|f| band(prev).0 < band(f).0) {
+                    m.change_from = Some(prev);
+                }
             }
         } else {
             m.change_from = match m.change_from {
@@ -715,6 +727,7 @@ impl SimulatedHuman {
                 _ => Some(loc.lane),
             };
         }
+        m.last_target = Some(target);
         let (mut lane_offset, mut heading) = band(loc.lane);
         if let Some(f) = m.change_from {
             let (o, h) = band(f);

@@ -473,3 +473,24 @@ fn new_fields_are_validated_by_name() {
     }
     assert!(HumanConfig::legacy().validate().is_ok());
 }
+
+#[test]
+fn the_expert_itself_is_never_taken_over() {
+    // Test scenes where the motion trigger once took over from the expert: a lane change
+    // the expert gave up half way (1001, 1004, 1016, 1035, 1047, 1073, 1084: its target
+    // went back to the lane it was leaving) and one where the lane ahead cleared (1036).
+    let mut env = DrivingEnv::new(SimConfig::default()).unwrap();
+    let mut obs = [0.0f32; OBS_DIM];
+    for seed in [1001, 1004, 1016, 1035, 1036, 1047, 1073, 1084] {
+        env.reset(seed, &mut obs);
+        let mut op = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+        loop {
+            let a = env.expert_action();
+            let d = op.observe(&env, a);
+            assert!(!d.takeover, "scene {seed}, tick {}: took over from the expert ({:?})", env.steps(), d.reason);
+            if env.step_action(a, None).done() {
+                break;
+            }
+        }
+    }
+}
