@@ -1,7 +1,8 @@
 //! Drive the privileged expert over a scene split and print its success rate.
 //!
 //! `cargo run --release -p rail-sim --example expert_eval -- [test|train|validation] [density|haco]`
-//! (`haco`: `SimConfig::haco()`, density 0.06 and the ego capped at 40 km/h).
+//! (`haco`: `SimConfig::haco()`, density 0.06 and the ego capped at 40 km/h). `SLOW=p`
+//! sets the share of slow movers (`SimConfig::slow_mover_prob`).
 
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
 
@@ -17,6 +18,9 @@ fn main() {
         Some("haco") => cfg = SimConfig::haco(),
         Some(d) => cfg.traffic_density = d.parse().expect("density is a number or `haco`"),
         None => {}
+    }
+    if let Some(p) = std::env::var("SLOW").ok().and_then(|s| s.parse().ok()) {
+        cfg.slow_mover_prob = p;
     }
     let verbose = std::env::var("VERBOSE").is_ok();
     let mut env = DrivingEnv::new(cfg).expect("valid config");

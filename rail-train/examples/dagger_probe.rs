@@ -12,13 +12,23 @@
 //! execute the learner's deterministic action. The standardisation uses round 0's data.
 //! The world is the learning loop's default (the HACO preset).
 //!
-//! Environment variables, for ablations: `ACCIDENT=p` and `DENSITY=d` set the accident
-//! probability and the traffic density; `DROP=scan,rates,nearest` holds those observation
+//! Environment variables, for ablations: `ACCIDENT=p`, `DENSITY=d` and `SLOW=p` set the
+//! accident probability, the traffic density and the share of slow movers; `DROP=scan,rates,nearest` holds those observation
 //! blocks at a constant; `SD_FLOOR=x` (default 0.01) floors the standardisation's
 //! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `SAFE=1` runs the world
 //! in SafeMetaDrive's mode (crashes do not end the episode); `EXTRA=route` appends a
-//! lane-level navigation cue; `TRACE=1` prints the last 12 ticks of every failed test
-//! episode of the last round.
+//! lane-level navigation cue and `EXTRA=lanes` the expert's own lane-choice inputs
+//! (see `main`); `NORM=none|block` replaces the per-entry standardisation
+//! by none (raw entries in `[0, 1]`) or by one mean and deviation per block (each state
+//! entry, the nearest objects, the scan, the range rates); `TRACE=1` prints the last 12
+//! ticks of every failed test episode of the last round.
+//!
+//! From round 1 on, each round also prints the learner's on-policy imitation error on the
+//! states it visited (squared steering error against the expert's label, before training
+//! on them), split by whether the expert is changing lanes there (its target lane is not
+//! the current one) and by speed, and the lane-change states by why the expert changes:
+//! the current lane does not keep the route (`route`), it is finishing a change it is half
+//! way through (`half-way`), or it prefers a freer lane (`discretionary`).
 
 use rail_core::Action;
 use rail_sim::{DrivingEnv, Env, ObsVersion, Scenes};
@@ -44,6 +54,7 @@ fn main() {
     let floor: f64 = std::env::var("SD_FLOOR").ok().and_then(|s| s.parse().ok()).unwrap_or(1e-2);
     let clip: f32 = std::env::var("CLIP").ok().and_then(|s| s.parse().ok()).unwrap_or(f32::INFINITY);
     let trace_on = std::env::var_os("TRACE").is_some();
+    let norm = std::env::var("NORM").unwrap_or_default();
     let mut cfg = LoopConfig::default();
     if version == "v2" {
         cfg.sim = cfg.sim.with_obs_v2();
@@ -57,13 +68,31 @@ fn main() {
     if let Some(d) = std::env::var("DENSITY").ok().and_then(|s| s.parse().ok()) {
         cfg.sim.traffic_density = d;
     }
+    if let Some(p) = std::env::var("SLOW").ok().and_then(|s| s.parse().ok()) {
+        cfg.sim.slow_mover_prob = p;
+    }
     assert!(version == "v1" || cfg.sim.observation == ObsVersion::V2);
     let base_od = cfg.sim.obs_dim();
     // EXTRA=route appends a lane-level navigation cue: how far the route can be followed
     // without a lane change on the left, the current and the right lane (/ 100 m, 0 where
     // there is no such lane).
-    let extra = std::env::var("EXTRA").is_ok_and(|e| e == "route");
-    let od = base_od + if extra { 3 } else { 0 };
+    // EXTRA=lanes appends the expert's own lane-choice inputs instead (an upper bound on
+    // what lane-level perception could give): for the left, current and right lane the
+    // free distance before a standing or slow occupant and the route run on it
+    // (`Expert::lane_prospect`, / 200 m), and whether a change to the left / right lane
+    // is safe now (`Expert::gap_ok`); 0 where there is no such lane.
+    let extra_kind = std::env::var("EXTRA").unwrap_or_default();
+    let extra = extra_kind == "route";
+    let lanes_cue = extra_kind == "lanes";
+    let od = base_od
+        + if extra {
+            3
+        } else if lanes_cue {
+            8
+        } else {
+            0
+        };
+    let cue_expert = rail_sim::Expert::default();
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; base_od];
     let mut rng = rng_for(seed, 0);
@@ -100,7 +129,35 @@ fn main() {
                 }));
             }
         }
+        if lanes_cue {
+            let map = env.map();
+            let lane = map.lane(env.ego_location().lane);
+            let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
+            let cruise = cue_expert.cruise.min(v_cap);
+            let same_road = |id: Option<rail_sim::map::LaneId>| id.filter(|&id| map.lane(id).road == lane.road);
+            for id in [same_road(lane.left), Some(env.ego_location().lane), same_road(lane.right)] {
+                let (free, feasible) = id.map_or((0.0, 0.0), |id| cue_expert.lane_prospect(env, id, cruise));
+                o.push((free / 200.0).clamp(0.0, 1.0) as f32);
+                o.push((feasible / 200.0).clamp(0.0, 1.0) as f32);
+            }
+            for id in [same_road(lane.left), same_road(lane.right)] {
+                o.push(id.map_or(0.0, |id| f32::from(u8::from(cue_expert.gap_ok(env, id)))));
+            }
+        }
         o
+    };
+    let nearest_at = rail_sim::observation::STATE;
+    let block_ranges = |od: usize| -> Vec<(usize, usize)> {
+        let mut r: Vec<(usize, usize)> = (0..nearest_at).map(|j| (j, j + 1)).collect();
+        if lidar_at > nearest_at {
+            r.push((nearest_at, lidar_at));
+        }
+        r.push((lidar_at, lidar_at + beams));
+        if base_od > lidar_at + beams {
+            r.push((lidar_at + beams, base_od));
+        }
+        r.extend((base_od..od).map(|j| (j, j + 1)));
+        r
     };
     let mut sac = Sac::new(SacConfig {
         obs_dim: od,
@@ -118,6 +175,13 @@ fn main() {
     for round in 0..=rounds {
         // Collect.
         let start = ys.len() / 2;
+        // On-policy imitation error of the round's new states, split by whether the
+        // expert is changing lanes there and by speed: [count, sum of squared steer error]
+        // for (keeping, changing) x (v < 5, 5..9, >= 9 m/s).
+        let mut err = [[[0.0f64; 2]; 3]; 2];
+        // Change states by why the expert changes: [route, half-way, discretionary] x [n, sq err].
+        let mut why = [[0.0f64; 2]; 3];
+        let expert = rail_sim::Expert::default();
         while ys.len() / 2 < start + per_round {
             env.reset(Scenes::train().seed(episode), &mut obs);
             episode += 1;
@@ -140,6 +204,38 @@ fn main() {
                         n[j] = ((n[j] - mu[j]) / sd[j]).clamp(-clip, clip);
                     }
                     sac.act(&n, true, &mut rng, &mut a);
+                    let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
+                    let (target, _) = expert.target_lane(&env, expert.cruise.min(v_cap));
+                    let changing = usize::from(target != env.ego_location().lane);
+                    let v = env.ego().speed;
+                    let bin = if v < 5.0 {
+                        0
+                    } else if v < 9.0 {
+                        1
+                    } else {
+                        2
+                    };
+                    err[changing][bin][0] += 1.0;
+                    let e2 = ((a[0] - e.steer) as f64).powi(2);
+                    err[changing][bin][1] += e2;
+                    if changing == 1 {
+                        let map = env.map();
+                        let loc = env.ego_location();
+                        let lane = map.lane(loc.lane);
+                        let here = expert.lane_score(&env, loc.lane, expert.cruise.min(v_cap));
+                        let s_here = loc.s.clamp(0.0, lane.length());
+                        let herr = rail_sim::math::wrap(env.ego().pose.heading - lane.geom.heading(s_here));
+                        let side = if Some(target) == lane.left { 1.0 } else { -1.0 };
+                        let k = if here < 1000.0 {
+                            0
+                        } else if loc.l * side > 0.3 * lane.width && herr * side > 0.01 {
+                            1
+                        } else {
+                            2
+                        };
+                        why[k][0] += 1.0;
+                        why[k][1] += e2;
+                    }
                     Action::new(a[0], a[1])
                 };
                 xs.extend_from_slice(&o);
@@ -148,6 +244,31 @@ fn main() {
                     break;
                 }
             }
+        }
+        if round > 0 {
+            let total: f64 = err.iter().flatten().map(|c| c[1]).sum();
+            let mut line = format!("round {round} on-policy steer sq error {:.4}:", total / per_round as f64);
+            for (c, name) in ["keep", "change"].iter().enumerate() {
+                for (b, vname) in ["v<5", "v5-9", "v>=9"].iter().enumerate() {
+                    let [k, e2] = err[c][b];
+                    line += &format!(
+                        " {name}/{vname} n {k} mse {:.4} share {:.2};",
+                        e2 / k.max(1.0),
+                        e2 / total.max(1e-12)
+                    );
+                }
+            }
+            println!("{line}");
+            let mut line = format!("round {round} change states by reason:");
+            for (k, name) in ["route", "half-way", "discretionary"].iter().enumerate() {
+                line += &format!(
+                    " {name} n {} mse {:.4} share {:.2};",
+                    why[k][0],
+                    why[k][1] / why[k][0].max(1.0),
+                    why[k][1] / total.max(1e-12)
+                );
+            }
+            println!("{line}");
         }
         let n = ys.len() / 2;
         if round == 0 {
@@ -162,8 +283,33 @@ fn main() {
                     v[j] += (r[j] as f64 - m[j]).powi(2) / n as f64;
                 }
             }
-            mu = m.iter().map(|&x| x as f32).collect();
-            sd = v.iter().map(|x| x.sqrt().max(floor) as f32).collect();
+            match norm.as_str() {
+                // Raw entries in [0, 1], as MetaDrive's policies see them.
+                "none" => {}
+                // One mean and deviation per block (state entries each, the nearest
+                // objects, the scan, the range rates): a beam that almost never sees
+                // anything is not amplified when it does.
+                "block" => {
+                    let blocks = block_ranges(od);
+                    for (a, b) in blocks {
+                        let (bm, bv) = if b - a == 1 {
+                            (m[a], v[a])
+                        } else {
+                            let bm = m[a..b].iter().sum::<f64>() / (b - a) as f64;
+                            let bv = (a..b).map(|j| v[j] + (m[j] - bm).powi(2)).sum::<f64>() / (b - a) as f64;
+                            (bm, bv)
+                        };
+                        for j in a..b {
+                            mu[j] = bm as f32;
+                            sd[j] = bv.sqrt().max(floor) as f32;
+                        }
+                    }
+                }
+                _ => {
+                    mu = m.iter().map(|&x| x as f32).collect();
+                    sd = v.iter().map(|x| x.sqrt().max(floor) as f32).collect();
+                }
+            }
         }
         // Train on the aggregate.
         let bs = 128;
