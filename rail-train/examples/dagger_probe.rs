@@ -17,8 +17,9 @@
 //! blocks at a constant; `SD_FLOOR=x` (default 0.01) floors the standardisation's
 //! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `SAFE=1` runs the world
 //! in SafeMetaDrive's mode (crashes do not end the episode); `EXTRA=route` appends a
-//! lane-level navigation cue and `EXTRA=lanes` the expert's own lane-choice inputs
-//! (see `main`); `NORM=none|block` replaces the per-entry standardisation
+//! lane-level navigation cue, `EXTRA=lanes` the expert's own lane-choice inputs,
+//! `EXTRA=intent` an oracle of the expert's lane intent and `EXTRA=intent_learned` the
+//! same intent predicted by a classifier the probe trains beside the actor (see `main`); `NORM=none|block` replaces the per-entry standardisation
 //! by none (raw entries in `[0, 1]`) or by one mean and deviation per block (each state
 //! entry, the nearest objects, the scan, the range rates); `TRACE=1` prints the last 12
 //! ticks of every failed test episode of the last round.
@@ -84,13 +85,21 @@ fn main() {
     let extra_kind = std::env::var("EXTRA").unwrap_or_default();
     let extra = extra_kind == "route";
     let lanes_cue = extra_kind == "lanes";
+    // EXTRA=intent appends an oracle: which way the expert's target lane lies (left, the
+    // current lane, right; one-hot), in training and at test time alike. It bounds what
+    // a policy that first decides its lane and then steers could reach.
+    // EXTRA=intent_learned: the same one-hot, but the policy predicts it: a classifier
+    // of the same shape as the actor is trained (cross-entropy) on the expert's intent of
+    // every labelled state; the actor trains on the expert's intent and acts on the
+    // classifier's argmax (rollouts and test scenes).
+    let learned_intent = extra_kind == "intent_learned";
+    let intent_cue = extra_kind == "intent" || learned_intent;
     let od = base_od
-        + if extra {
-            3
-        } else if lanes_cue {
-            8
-        } else {
-            0
+        + match (extra, lanes_cue, intent_cue) {
+            (true, _, _) => 3,
+            (_, true, _) => 8,
+            (_, _, true) => 3,
+            _ => 0,
         };
     let cue_expert = rail_sim::Expert::default();
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
@@ -127,6 +136,21 @@ fn main() {
                     let (s, _) = map.lane(id).geom.frenet(env.ego().pose.pos);
                     (map.route_run(id, s, 100.0) / 100.0).clamp(0.0, 1.0) as f32
                 }));
+            }
+        }
+        if intent_cue {
+            let lane = env.map().lane(env.ego_location().lane);
+            let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
+            let (target, _) = cue_expert.target_lane(env, cue_expert.cruise.min(v_cap));
+            let way = if Some(target) == lane.left {
+                0
+            } else if Some(target) == lane.right {
+                2
+            } else {
+                1
+            };
+            for k in 0..3 {
+                o.push(f32::from(u8::from(k == way)));
             }
         }
         if lanes_cue {
@@ -169,6 +193,22 @@ fn main() {
     })
     .unwrap();
     sac.add_actor_loss(Box::new(rail_train::algo::BehaviourCloning::new(1000.0).unwrap()));
+    let mut clf = rail_train::nn::Mlp::new(&[base_od, width, width, 3], &mut rng_for(seed, 7));
+    let mut clf_opt = rail_train::nn::Adam::new(&clf, 1e-3);
+    let mut clf_grads = clf.zeros_like();
+    let mut clf_tape = rail_train::nn::Tape::new(&clf, 128);
+    let seq = rail_train::nn::gemm::Par::Seq;
+    // Overwrite the intent entries of a standardised actor input with the classifier's
+    // choice (standardised the same way).
+    let predict_intent =
+        |clf: &rail_train::nn::Mlp, tape: &mut rail_train::nn::Tape, x: &mut [f32], mu: &[f32], sd: &[f32]| {
+            let logits = clf.forward(&x[..base_od], 1, tape, seq);
+            let way = (0..3).max_by(|&i, &j| logits[i].total_cmp(&logits[j])).unwrap_or(1);
+            for k in 0..3 {
+                let j = base_od + k;
+                x[j] = (f32::from(u8::from(k == way)) - mu[j]) / sd[j];
+            }
+        };
     let (mut mu, mut sd) = (vec![0.0f32; od], vec![1.0f32; od]);
     let mut episode = 0u64;
     let mut a = [0.0f32; 2];
@@ -202,6 +242,9 @@ fn main() {
                     let mut n = o.clone();
                     for j in 0..od {
                         n[j] = ((n[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                    }
+                    if learned_intent {
+                        predict_intent(&clf, &mut clf_tape, &mut n, &mu, &sd);
                     }
                     sac.act(&n, true, &mut rng, &mut a);
                     let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
@@ -330,6 +373,40 @@ fn main() {
             }
             last = sac.update(&b).aux[0].1 / 1000.0;
         }
+        if learned_intent {
+            // Softmax cross-entropy on the expert's intent, the same batches' size and
+            // number of updates as the actor's.
+            let mut x = vec![0.0f32; bs * base_od];
+            let mut dy = vec![0.0f32; bs * 3];
+            let mut correct = 0usize;
+            for u in 0..updates {
+                let mut labels = vec![0usize; bs];
+                for (k, label) in labels.iter_mut().enumerate() {
+                    let i = rng.random_range(0..n);
+                    let row = &xs[i * od..(i + 1) * od];
+                    for j in 0..base_od {
+                        x[k * base_od + j] = ((row[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                    }
+                    *label = (0..3).find(|&c| row[base_od + c] > 0.5).unwrap_or(1);
+                }
+                let logits = clf.forward(&x, bs, &mut clf_tape, seq).to_vec();
+                for k in 0..bs {
+                    let l = &logits[3 * k..3 * k + 3];
+                    let m = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let e: Vec<f32> = l.iter().map(|v| (v - m).exp()).collect();
+                    let z: f32 = e.iter().sum();
+                    for c in 0..3 {
+                        dy[3 * k + c] = (e[c] / z - f32::from(u8::from(c == labels[k]))) / bs as f32;
+                    }
+                    if u + 1 == updates && (0..3).max_by(|&i, &j| l[i].total_cmp(&l[j])) == Some(labels[k]) {
+                        correct += 1;
+                    }
+                }
+                clf.backward(&x, bs, &mut clf_tape, &dy, Some(&mut clf_grads), None, seq);
+                clf_opt.step(&mut clf, &clf_grads);
+            }
+            println!("round {round}: intent classifier, last batch accuracy {:.2}", correct as f64 / bs as f64);
+        }
         // Evaluate alone.
         let mut ends = [0u32; 5];
         let mut comp = 0.0f64;
@@ -355,6 +432,9 @@ fn main() {
                 prep(&mut o);
                 for j in 0..od {
                     o[j] = ((o[j] - mu[j]) / sd[j]).clamp(-clip, clip);
+                }
+                if learned_intent {
+                    predict_intent(&clf, &mut clf_tape, &mut o, &mu, &sd);
                 }
                 sac.act(&o, true, &mut rng, &mut a);
                 let out = env.step_action(Action::new(a[0], a[1]), Some(&mut obs));
