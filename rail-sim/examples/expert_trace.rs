@@ -40,8 +40,7 @@ fn main() {
             let l = env.ego_location();
             let e = env.ego();
             let ex = rail_sim::Expert::default();
-            let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-            let (target, here) = ex.target_lane(&env, ex.cruise.min(v_cap));
+            let (target, here) = ex.target_lane(&env, ex.cruise_in(&env));
             print!(
                 "t{} {:?} lane {} -> {target} ({here:.0}) s {:.1} l {:.2} v {:.1} a ({:.2},{:.2}) |",
                 env.steps(),

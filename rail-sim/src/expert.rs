@@ -60,6 +60,12 @@ fn pow4(x: f64) -> f64 {
 }
 
 impl Expert {
+    /// The speed it cruises at in `env`: [`Expert::cruise`], capped at 95 % of the ego's
+    /// top speed. The speed [`Expert::target_lane`] and [`Expert::lane_prospect`] take.
+    pub fn cruise_in(&self, env: &DrivingEnv) -> f64 {
+        self.cruise.min(0.95 * env.config().ego_max_speed_kmh / 3.6)
+    }
+
     /// How far one can drive along the route staying on lane `id` from `s`.
     fn feasible(&self, map: &Map, id: LaneId, s: f64) -> f64 {
         map.route_run(id, s, FAR)
@@ -371,8 +377,7 @@ impl Expert {
         let ego = env.ego();
         let p = env.params();
         let v = ego.speed;
-        let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-        let cruise = self.cruise.min(v_cap);
+        let cruise = self.cruise_in(env);
         let (target, here_free) = self.target_lane(env, cruise);
 
         // Lateral: pure pursuit on the target lane's centre line.

@@ -675,8 +675,7 @@ impl SimulatedHuman {
         m.last_tick = Some(tick);
         m.plan_steer = expert.steer;
 
-        let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-        let (target, _) = self.expert.target_lane(env, self.expert.cruise.min(v_cap));
+        let (target, _) = self.expert.target_lane(env, self.expert.cruise_in(env));
         let loc = env.ego_location();
         // The expert's pure-pursuit look-ahead distance.
         let ld = (4.0 + 0.5 * ego.speed).clamp(5.0, 18.0);

@@ -476,9 +476,9 @@ fn new_fields_are_validated_by_name() {
 
 #[test]
 fn the_expert_itself_is_never_taken_over() {
-    // Test scenes where the motion trigger once took over from the expert: a lane change
-    // the expert gave up half way (1001, 1004, 1016, 1035, 1047, 1073, 1084: its target
-    // went back to the lane it was leaving) and one where the lane ahead cleared (1036).
+    // The test scenes where the motion trigger once took over from the expert driving
+    // alone; in 1001 (tick 555) the expert gave a lane change up half way as the lane
+    // ahead cleared, and the trigger judged the ego against the lane it was leaving.
     let mut env = DrivingEnv::new(SimConfig::default()).unwrap();
     let mut obs = [0.0f32; OBS_DIM];
     for seed in [1001, 1004, 1016, 1035, 1036, 1047, 1073, 1084] {

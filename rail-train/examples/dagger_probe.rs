@@ -13,16 +13,17 @@
 //! The world is the learning loop's default (the HACO preset).
 //!
 //! Environment variables, for ablations: `ACCIDENT=p`, `DENSITY=d` and `SLOW=p` set the
-//! accident probability, the traffic density and the share of slow movers; `DROP=scan,rates,nearest` holds those observation
-//! blocks at a constant; `SD_FLOOR=x` (default 0.01) floors the standardisation's
-//! deviation and `CLIP=c` clips standardised entries to `[-c, c]`; `SAFE=1` runs the world
-//! in SafeMetaDrive's mode (crashes do not end the episode); `EXTRA=route` appends a
-//! lane-level navigation cue, `EXTRA=lanes` the expert's own lane-choice inputs,
-//! `EXTRA=intent` an oracle of the expert's lane intent and `EXTRA=intent_learned` the
-//! same intent predicted by a classifier the probe trains beside the actor (see `main`); `NORM=none|block` replaces the per-entry standardisation
-//! by none (raw entries in `[0, 1]`) or by one mean and deviation per block (each state
-//! entry, the nearest objects, the scan, the range rates); `TRACE=1` prints the last 12
-//! ticks of every failed test episode of the last round.
+//! accident probability, the traffic density and the share of slow movers;
+//! `DROP=scan,rates,nearest` holds those observation blocks at a constant; `SD_FLOOR=x`
+//! (default 0.01) floors the standardisation's deviation and `CLIP=c` clips standardised
+//! entries to `[-c, c]`; `SAFE=1` runs the world in SafeMetaDrive's mode (crashes do not
+//! end the episode); `EXTRA=route` appends a lane-level navigation cue, `EXTRA=lanes` the
+//! expert's own lane-choice inputs, `EXTRA=intent` an oracle of the expert's lane intent
+//! and `EXTRA=intent_learned` the same intent predicted by a classifier the probe trains
+//! beside the actor (see `main`); `NORM=none|block` replaces the per-entry
+//! standardisation by none (raw entries in `[0, 1]`) or by one mean and deviation per
+//! block (each state entry, the nearest objects, the scan, the range rates); `TRACE=1`
+//! prints the last 12 ticks of every failed test episode of the last round.
 //!
 //! From round 1 on, each round also prints the learner's on-policy imitation error on the
 //! states it visited (squared steering error against the expert's label, before training
@@ -101,7 +102,7 @@ fn main() {
             (_, _, true) => 3,
             _ => 0,
         };
-    let cue_expert = rail_sim::Expert::default();
+    let expert = rail_sim::Expert::default();
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; base_od];
     let mut rng = rng_for(seed, 0);
@@ -140,8 +141,7 @@ fn main() {
         }
         if intent_cue {
             let lane = env.map().lane(env.ego_location().lane);
-            let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-            let (target, _) = cue_expert.target_lane(env, cue_expert.cruise.min(v_cap));
+            let (target, _) = expert.target_lane(env, expert.cruise_in(env));
             let way = if Some(target) == lane.left {
                 0
             } else if Some(target) == lane.right {
@@ -156,16 +156,15 @@ fn main() {
         if lanes_cue {
             let map = env.map();
             let lane = map.lane(env.ego_location().lane);
-            let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-            let cruise = cue_expert.cruise.min(v_cap);
+            let cruise = expert.cruise_in(env);
             let same_road = |id: Option<rail_sim::map::LaneId>| id.filter(|&id| map.lane(id).road == lane.road);
             for id in [same_road(lane.left), Some(env.ego_location().lane), same_road(lane.right)] {
-                let (free, feasible) = id.map_or((0.0, 0.0), |id| cue_expert.lane_prospect(env, id, cruise));
+                let (free, feasible) = id.map_or((0.0, 0.0), |id| expert.lane_prospect(env, id, cruise));
                 o.push((free / 200.0).clamp(0.0, 1.0) as f32);
                 o.push((feasible / 200.0).clamp(0.0, 1.0) as f32);
             }
             for id in [same_road(lane.left), same_road(lane.right)] {
-                o.push(id.map_or(0.0, |id| f32::from(u8::from(cue_expert.gap_ok(env, id)))));
+                o.push(id.map_or(0.0, |id| f32::from(u8::from(expert.gap_ok(env, id)))));
             }
         }
         o
@@ -221,7 +220,6 @@ fn main() {
         let mut err = [[[0.0f64; 2]; 3]; 2];
         // Change states by why the expert changes: [route, half-way, discretionary] x [n, sq err].
         let mut why = [[0.0f64; 2]; 3];
-        let expert = rail_sim::Expert::default();
         while ys.len() / 2 < start + per_round {
             env.reset(Scenes::train().seed(episode), &mut obs);
             episode += 1;
@@ -247,8 +245,8 @@ fn main() {
                         predict_intent(&clf, &mut clf_tape, &mut n, &mu, &sd);
                     }
                     sac.act(&n, true, &mut rng, &mut a);
-                    let v_cap = 0.95 * env.config().ego_max_speed_kmh / 3.6;
-                    let (target, _) = expert.target_lane(&env, expert.cruise.min(v_cap));
+                    let cruise = expert.cruise_in(&env);
+                    let (target, _) = expert.target_lane(&env, cruise);
                     let changing = usize::from(target != env.ego_location().lane);
                     let v = env.ego().speed;
                     let bin = if v < 5.0 {
@@ -265,7 +263,7 @@ fn main() {
                         let map = env.map();
                         let loc = env.ego_location();
                         let lane = map.lane(loc.lane);
-                        let here = expert.lane_score(&env, loc.lane, expert.cruise.min(v_cap));
+                        let here = expert.lane_score(&env, loc.lane, cruise);
                         let s_here = loc.s.clamp(0.0, lane.length());
                         let herr = rail_sim::math::wrap(env.ego().pose.heading - lane.geom.heading(s_here));
                         let side = if Some(target) == lane.left { 1.0 } else { -1.0 };
@@ -378,9 +376,9 @@ fn main() {
             // number of updates as the actor's.
             let mut x = vec![0.0f32; bs * base_od];
             let mut dy = vec![0.0f32; bs * 3];
+            let mut labels = vec![0usize; bs];
             let mut correct = 0usize;
             for u in 0..updates {
-                let mut labels = vec![0usize; bs];
                 for (k, label) in labels.iter_mut().enumerate() {
                     let i = rng.random_range(0..n);
                     let row = &xs[i * od..(i + 1) * od];
