@@ -1,5 +1,6 @@
 //! The one place that calls the GEMM kernel: a safe, bounds-checked wrapper around
-//! `gemm::gemm` (faer's matrix-multiply crate, runtime-dispatched AVX2/AVX-512 kernels).
+//! `gemm::gemm` (faer's matrix-multiply crate, runtime-dispatched kernels), with the inner
+//! dimension cut into fixed blocks so that results do not depend on the CPU's caches.
 //!
 //! `gemm::gemm` takes raw pointers and strides. Every view here is built from a slice and
 //! checked once, so that the farthest element the kernel can touch lies inside that slice;
@@ -75,8 +76,18 @@ impl<'a> MatRef<'a> {
     }
 }
 
+/// The longest inner dimension handed to one `gemm::gemm` call.
+///
+/// `gemm` splits the inner dimension into blocks sized from the L1 cache it reads from
+/// the machine (never below 512), and each block's partial sums are added to the output
+/// in turn: the same product rounds differently on CPUs with different caches (a batch of
+/// 1024 rows is one block with a 48 KiB, 12-way L1 and two with a 32 KiB, 8-way one).
+/// Splitting the inner dimension here into blocks of at most this length fixes the order
+/// of summation, so a seeded run gives the same bits on any x86-64 CPU with FMA.
+pub const K_BLOCK: usize = 512;
+
 /// `c = a * b` (or `c += a * b` when `accumulate`), `c` row-major `m x n` at the start of
-/// its slice.
+/// its slice. The inner dimension is summed in blocks of [`K_BLOCK`], in order.
 ///
 /// # Panics
 /// On mismatched shapes or a too-short `c` (programming errors in the caller).
@@ -93,6 +104,22 @@ pub fn matmul(c: &mut [f32], a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par
         }
         return;
     }
+    let mut k0 = 0;
+    while k0 < k {
+        let kb = K_BLOCK.min(k - k0);
+        // Columns k0..k0+kb of `a` and rows k0..k0+kb of `b`: the same strides, starting
+        // k0 steps in (re-checked against the shortened slices).
+        let ab = MatRef::strided(&a.data[k0 * a.cs..], m, kb, a.rs, a.cs);
+        let bb = MatRef::strided(&b.data[k0 * b.rs..], kb, n, b.rs, b.cs);
+        gemm_block(c, ab, bb, accumulate || k0 > 0, par);
+        k0 += kb;
+    }
+}
+
+/// One `gemm::gemm` call on views checked by [`matmul`] (inner dimension <= [`K_BLOCK`]).
+fn gemm_block(c: &mut [f32], a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par: Par) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    debug_assert!(k <= K_BLOCK && c.len() >= m * n);
     // SAFETY: `MatRef::strided` checked that (rows-1)*rs + (cols-1)*cs is inside each input
     // slice, and `c` holds at least m*n elements laid out row-major (rs = n, cs = 1), so
     // every element gemm reads or writes is in bounds. `c` is borrowed mutably, so it does
@@ -156,6 +183,38 @@ mod tests {
             matmul(&mut acc, x, y, true, Par::Threads(2));
             for (u, v) in acc.iter().zip(naive(x, y)) {
                 assert!((u - 1.0 - v).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn long_inner_dimensions_sum_in_fixed_blocks() {
+        // k = 1300: gemm alone picks its blocks from the machine's L1 cache (at this size
+        // it does block); the product must equal, bit for bit, the sum of the
+        // K_BLOCK-long pieces taken in order, whatever the machine.
+        let (m, k, n) = (128, 1300, 96);
+        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.013).sin() * 1e3).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.007).cos()).collect();
+        let (av, bv) = (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n));
+        let mut whole = vec![0.0; m * n];
+        matmul(&mut whole, av, bv, false, Par::Seq);
+        let mut pieces = vec![0.0; m * n];
+        for (i, k0) in (0..k).step_by(K_BLOCK).enumerate() {
+            let kb = K_BLOCK.min(k - k0);
+            let ab = MatRef::strided(&a[k0..], m, kb, k, 1);
+            let bb = MatRef::strided(&b[k0 * n..], kb, n, n, 1);
+            gemm_block(&mut pieces, ab, bb, i > 0, Par::Seq);
+        }
+        assert_eq!(whole, pieces);
+        for (u, v) in whole.iter().zip(naive(av, bv)) {
+            assert!((u - v).abs() < 1e-2 * v.abs().max(1.0), "{u} vs {v}");
+        }
+        // Transposed views take the same path (the weight gradients: X^T dY).
+        let mut t = vec![0.0; n * m];
+        matmul(&mut t, bv.t(), av.t(), false, Par::Threads(2));
+        for i in 0..m {
+            for j in 0..n {
+                assert!((t[j * m + i] - whole[i * n + j]).abs() < 1e-3 * whole[i * n + j].abs().max(1.0));
             }
         }
     }
