@@ -25,6 +25,12 @@
 //! block (each state entry, the nearest objects, the scan, the range rates); `TRACE=1`
 //! prints the last 12 ticks of every failed test episode of the last round.
 //!
+//! `HUMAN=1` limits the labels to what a human in the loop gives, as HG-DAgger gets them:
+//! from round 0 on the learner drives under the simulated human (the training default,
+//! `HumanConfig::default()`), the human's action executes while it has taken over, and
+//! only those ticks are labelled (with the intent cues, the human's own intent); a round
+//! is then `ticks_per_round` environment steps, so 6 rounds are the 30K-step budget.
+//!
 //! From round 1 on, each round also prints the learner's on-policy imitation error on the
 //! states it visited (squared steering error against the expert's label, before training
 //! on them), split by whether the expert is changing lanes there (its target lane is not
@@ -33,11 +39,15 @@
 //! way through (`half-way`), or it prefers a freer lane (`discretionary`).
 
 use rail_core::Action;
+use rail_sim::human::{HumanInput, HumanView, SimulatedHuman};
 use rail_sim::{DrivingEnv, Env, ObsVersion, Scenes};
 use rail_train::rail_loop::LoopConfig;
 use rail_train::rng::rng_for;
 use rail_train::{Batch, Sac, SacConfig};
 use rand::Rng;
+
+/// Longest hold of a committed lane-change intent (`COMMIT=1`), ticks (4 s).
+const COMMIT_TICKS: u32 = 40;
 
 fn arg<T: std::str::FromStr>(args: &[String], i: usize, d: T) -> T {
     args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d)
@@ -103,6 +113,9 @@ fn main() {
             _ => 0,
         };
     let expert = rail_sim::Expert::default();
+    // HUMAN=1 (see the docs above).
+    let hitl = std::env::var_os("HUMAN").is_some();
+    let mut human = SimulatedHuman::new(cfg.human).unwrap();
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; base_od];
     let mut rng = rng_for(seed, 0);
@@ -199,16 +212,36 @@ fn main() {
     let seq = rail_train::nn::gemm::Par::Seq;
     // Overwrite the intent entries of a standardised actor input with the classifier's
     // choice (standardised the same way).
-    let predict_intent =
-        |clf: &rail_train::nn::Mlp, tape: &mut rail_train::nn::Tape, x: &mut [f32], mu: &[f32], sd: &[f32]| {
-            let logits = clf.forward(&x[..base_od], 1, tape, seq);
-            let way = (0..3).max_by(|&i, &j| logits[i].total_cmp(&logits[j])).unwrap_or(1);
-            for k in 0..3 {
-                let j = base_od + k;
-                x[j] = (f32::from(u8::from(k == way)) - mu[j]) / sd[j];
+    // COMMIT=1 holds a predicted change, as a driver's indicator stays on: once the
+    // classifier picks left or right, that intent stays until the ego is on another lane
+    // (the change happened, or a new road began) or for at most `COMMIT_TICKS` ticks.
+    let commit = std::env::var_os("COMMIT").is_some();
+    let balance = std::env::var_os("BALANCE").is_some();
+    let predict_intent = |clf: &rail_train::nn::Mlp,
+                          tape: &mut rail_train::nn::Tape,
+                          x: &mut [f32],
+                          mu: &[f32],
+                          sd: &[f32],
+                          hold: &mut Option<(usize, u32, u32)>,
+                          lane: u32| {
+        let logits = clf.forward(&x[..base_od], 1, tape, seq);
+        let mut way = (0..3).max_by(|&i, &j| logits[i].total_cmp(&logits[j])).unwrap_or(1);
+        if commit {
+            match *hold {
+                Some((w, l0, k)) if l0 == lane && k < COMMIT_TICKS => {
+                    way = w;
+                    *hold = Some((w, l0, k + 1));
+                }
+                _ => *hold = if way == 1 { None } else { Some((way, lane, 1)) },
             }
-        };
+        }
+        for k in 0..3 {
+            let j = base_od + k;
+            x[j] = (f32::from(u8::from(k == way)) - mu[j]) / sd[j];
+        }
+    };
     let (mut mu, mut sd) = (vec![0.0f32; od], vec![1.0f32; od]);
+    let mut hold: Option<(usize, u32, u32)>;
     let mut episode = 0u64;
     let mut a = [0.0f32; 2];
     for round in 0..=rounds {
@@ -220,15 +253,20 @@ fn main() {
         let mut err = [[[0.0f64; 2]; 3]; 2];
         // Change states by why the expert changes: [route, half-way, discretionary] x [n, sq err].
         let mut why = [[0.0f64; 2]; 3];
-        while ys.len() / 2 < start + per_round {
+        let mut ticks = 0usize;
+        let mut human_ticks = 0usize;
+        while if hitl { ticks < per_round } else { ys.len() / 2 < start + per_round } {
             env.reset(Scenes::train().seed(episode), &mut obs);
+            human.reset();
+            hold = None;
             episode += 1;
             let mut off = 0.0f32;
             loop {
                 let e = env.expert_action();
                 let mut o = full(&env, &obs);
                 prep(&mut o);
-                let exec = if round == 0 {
+                let mut label = true;
+                let exec = if round == 0 && !hitl {
                     if rng.random::<f32>() < 0.05 {
                         off = rng.random_range(-0.3..=0.3);
                     }
@@ -242,7 +280,7 @@ fn main() {
                         n[j] = ((n[j] - mu[j]) / sd[j]).clamp(-clip, clip);
                     }
                     if learned_intent {
-                        predict_intent(&clf, &mut clf_tape, &mut n, &mu, &sd);
+                        predict_intent(&clf, &mut clf_tape, &mut n, &mu, &sd, &mut hold, env.ego_location().lane);
                     }
                     sac.act(&n, true, &mut rng, &mut a);
                     let cruise = expert.cruise_in(&env);
@@ -277,10 +315,28 @@ fn main() {
                         why[k][0] += 1.0;
                         why[k][1] += e2;
                     }
-                    Action::new(a[0], a[1])
+                    let agent = Action::new(a[0], a[1]);
+                    if hitl {
+                        let view = HumanView { env: &env, action: agent, mean: Some(agent), tick: env.steps() };
+                        match human.poll(&view) {
+                            Some(h) => {
+                                human_ticks += 1;
+                                h
+                            }
+                            None => {
+                                label = false;
+                                agent
+                            }
+                        }
+                    } else {
+                        agent
+                    }
                 };
-                xs.extend_from_slice(&o);
-                ys.extend_from_slice(&[e.steer, e.accel]);
+                ticks += 1;
+                if label {
+                    xs.extend_from_slice(&o);
+                    ys.extend_from_slice(&[e.steer, e.accel]);
+                }
                 if env.step_action(exec, Some(&mut obs)).done() {
                     break;
                 }
@@ -310,6 +366,9 @@ fn main() {
                 );
             }
             println!("{line}");
+        }
+        if hitl {
+            println!("round {round}: {ticks} ticks, human share {:.3}", human_ticks as f64 / ticks.max(1) as f64);
         }
         let n = ys.len() / 2;
         if round == 0 {
@@ -388,13 +447,21 @@ fn main() {
                     *label = (0..3).find(|&c| row[base_od + c] > 0.5).unwrap_or(1);
                 }
                 let logits = clf.forward(&x, bs, &mut clf_tape, seq).to_vec();
+                // BALANCE=1 weighs each row by the inverse frequency of its class in the
+                // batch (changes are rare next to keeping the lane).
+                let mut count = [0usize; 3];
+                for &l in &labels {
+                    count[l] += 1;
+                }
+                let weight = |c: usize| if balance { bs as f32 / (3.0 * count[c] as f32) } else { 1.0 };
                 for k in 0..bs {
                     let l = &logits[3 * k..3 * k + 3];
                     let m = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                     let e: Vec<f32> = l.iter().map(|v| (v - m).exp()).collect();
                     let z: f32 = e.iter().sum();
                     for c in 0..3 {
-                        dy[3 * k + c] = (e[c] / z - f32::from(u8::from(c == labels[k]))) / bs as f32;
+                        dy[3 * k + c] =
+                            weight(labels[k]) * (e[c] / z - f32::from(u8::from(c == labels[k]))) / bs as f32;
                     }
                     if u + 1 == updates && (0..3).max_by(|&i, &j| l[i].total_cmp(&l[j])) == Some(labels[k]) {
                         correct += 1;
@@ -412,6 +479,7 @@ fn main() {
         let mut arrived_after_crash = 0u32;
         for i in 0..scenes {
             env.reset(Scenes::test().seed(i), &mut obs);
+            hold = None;
             let mut trace = std::collections::VecDeque::new();
             let mut crashed = false;
             loop {
@@ -432,7 +500,7 @@ fn main() {
                     o[j] = ((o[j] - mu[j]) / sd[j]).clamp(-clip, clip);
                 }
                 if learned_intent {
-                    predict_intent(&clf, &mut clf_tape, &mut o, &mu, &sd);
+                    predict_intent(&clf, &mut clf_tape, &mut o, &mu, &sd, &mut hold, env.ego_location().lane);
                 }
                 sac.act(&o, true, &mut rng, &mut a);
                 let out = env.step_action(Action::new(a[0], a[1]), Some(&mut obs));
