@@ -37,6 +37,32 @@ impl Default for Expert {
     }
 }
 
+/// Which way the lane a driver steers to lies from the lane it is on: the decision a lane
+/// change starts from, what a turn indicator shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum LaneIntent {
+    /// Toward the left neighbour.
+    Left,
+    /// Stay on the current lane (or follow the road onto its successor).
+    Keep,
+    /// Toward the right neighbour.
+    Right,
+}
+
+impl LaneIntent {
+    /// The three, in [`LaneIntent::index`] order.
+    pub const ALL: [LaneIntent; 3] = [LaneIntent::Left, LaneIntent::Keep, LaneIntent::Right];
+
+    /// 0 left, 1 keep, 2 right: its position in a one-hot encoding.
+    pub fn index(self) -> usize {
+        match self {
+            LaneIntent::Left => 0,
+            LaneIntent::Keep => 1,
+            LaneIntent::Right => 2,
+        }
+    }
+}
+
 /// Distance it treats as "as good as unlimited", metres.
 const FAR: f64 = 200.0;
 /// A lane that keeps the route for this long needs no lane change soon, metres.
@@ -182,6 +208,21 @@ impl Expert {
         match nb {
             Some(nb) if roomy(nb) && self.gap_ok(env, nb) => (nb, here),
             _ => (loc.lane, here),
+        }
+    }
+
+    /// Its lane intent in `env`: which way [`Expert::target_lane`] (at
+    /// [`Expert::cruise_in`]) lies from the ego's lane. A target on another road (the
+    /// route's branch at a junction entry) is [`LaneIntent::Keep`].
+    pub fn intent(&self, env: &DrivingEnv) -> LaneIntent {
+        let lane = env.map().lane(env.ego_location().lane);
+        let (target, _) = self.target_lane(env, self.cruise_in(env));
+        if Some(target) == lane.left {
+            LaneIntent::Left
+        } else if Some(target) == lane.right {
+            LaneIntent::Right
+        } else {
+            LaneIntent::Keep
         }
     }
 

@@ -105,7 +105,7 @@
 //! operators, replayed logs); [`NoHuman`] never intervenes.
 
 use crate::driving::{Danger, DrivingEnv};
-use crate::expert::Expert;
+use crate::expert::{Expert, LaneIntent};
 use crate::expert_policy::{ExpertPolicy, ExpertPolicyConfig};
 use rail_core::Action;
 
@@ -431,6 +431,11 @@ pub trait HumanInput {
     fn reason(&self) -> Option<TakeoverReason> {
         None
     }
+    /// The lane intent behind the action of the last `poll`, if the source says (a real
+    /// operator's turn indicator; the simulated human's expert decision).
+    fn intent(&self) -> Option<LaneIntent> {
+        None
+    }
 }
 
 impl<H: HumanInput + ?Sized> HumanInput for Box<H> {
@@ -443,6 +448,9 @@ impl<H: HumanInput + ?Sized> HumanInput for Box<H> {
     fn reason(&self) -> Option<TakeoverReason> {
         (**self).reason()
     }
+    fn intent(&self) -> Option<LaneIntent> {
+        (**self).intent()
+    }
 }
 
 impl<H: HumanInput + ?Sized> HumanInput for &mut H {
@@ -454,6 +462,9 @@ impl<H: HumanInput + ?Sized> HumanInput for &mut H {
     }
     fn reason(&self) -> Option<TakeoverReason> {
         (**self).reason()
+    }
+    fn intent(&self) -> Option<LaneIntent> {
+        (**self).intent()
     }
 }
 
@@ -554,6 +565,7 @@ pub struct SimulatedHuman {
     phase: Phase,
     deviating_for: u32,
     reason: Option<TakeoverReason>,
+    intent: Option<LaneIntent>,
     motion: MotionMemory,
 }
 
@@ -569,6 +581,7 @@ impl SimulatedHuman {
             phase: Phase::Watching,
             deviating_for: 0,
             reason: None,
+            intent: None,
             motion: MotionMemory::default(),
         })
     }
@@ -784,6 +797,32 @@ impl SimulatedHuman {
 
 impl HumanInput for SimulatedHuman {
     fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
+        let action = self.poll_action(view);
+        self.intent = action.map(|_| self.expert.intent(view.env));
+        action
+    }
+
+    fn reset(&mut self) {
+        self.phase = Phase::Watching;
+        self.deviating_for = 0;
+        self.reason = None;
+        self.intent = None;
+        self.motion = MotionMemory::default();
+    }
+
+    fn reason(&self) -> Option<TakeoverReason> {
+        self.reason
+    }
+
+    /// The expert's [`LaneIntent`] on the ticks it drives.
+    fn intent(&self) -> Option<LaneIntent> {
+        self.intent
+    }
+}
+
+impl SimulatedHuman {
+    /// The takeover rule of one tick: the expert's action while the human drives.
+    fn poll_action(&mut self, view: &HumanView<'_>) -> Option<Action> {
         let env = view.env;
         let t = view.tick;
         let expert = self.expert.act(env);
@@ -851,17 +890,6 @@ impl HumanInput for SimulatedHuman {
             }
         }
     }
-
-    fn reset(&mut self) {
-        self.phase = Phase::Watching;
-        self.deviating_for = 0;
-        self.reason = None;
-        self.motion = MotionMemory::default();
-    }
-
-    fn reason(&self) -> Option<TakeoverReason> {
-        self.reason
-    }
 }
 
 /// One tick's decision of an [`Operator`].
@@ -879,12 +907,15 @@ pub struct HumanDecision {
     pub cost: f32,
     /// Why, when the source says.
     pub reason: Option<TakeoverReason>,
+    /// The human's lane intent while it drives, when the source says
+    /// ([`HumanInput::intent`]); `None` when it does not drive.
+    pub intent: Option<LaneIntent>,
 }
 
 impl HumanDecision {
     /// No intervention.
     pub const NONE: HumanDecision =
-        HumanDecision { takeover: false, action: None, first_step: false, cost: 0.0, reason: None };
+        HumanDecision { takeover: false, action: None, first_step: false, cost: 0.0, reason: None, intent: None };
 }
 
 /// Counts per takeover reason ([`TakeoverReason`]; the three danger events together).
@@ -967,7 +998,7 @@ impl TakeoverLog {
         } else {
             0.0
         };
-        HumanDecision { takeover: true, action: Some(h), first_step: first, cost, reason: Some(reason) }
+        HumanDecision { takeover: true, action: Some(h), first_step: first, cost, reason: Some(reason), intent: None }
     }
 
     /// Counters so far.
@@ -1012,7 +1043,11 @@ impl<H: HumanInput> Operator<H> {
         let view = HumanView { env, action, mean, tick: env.steps() };
         let human = self.input.poll(&view);
         let reason = self.input.reason();
-        self.log.record(action, human, reason)
+        let mut decision = self.log.record(action, human, reason);
+        if decision.takeover {
+            decision.intent = self.input.intent();
+        }
+        decision
     }
 
     /// A new episode: the source resets and any takeover in progress ends (counters are

@@ -201,7 +201,7 @@ pub use closed_loop::{ClosedLoop, NoLayer, SafetyLayer, Tick};
 pub use config::{ConfigError, SimConfig};
 pub use driving::{Danger, DrivingEnv, Scene, StepInfo};
 pub use env::{Env, StepOutcome};
-pub use expert::Expert;
+pub use expert::{Expert, LaneIntent};
 pub use expert_policy::{ExpertPolicy, ExpertPolicyConfig};
 pub use lidar::{Scan, LIDAR_BEAMS};
 pub use observation::{ObsVersion, OBS_DIM};

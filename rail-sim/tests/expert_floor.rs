@@ -45,3 +45,49 @@ fn expert_arrives_on_the_fixed_scenes_in_both_presets() {
         assert_eq!(ok, SEEDS.len(), "{name}: {ok}/{} arrivals, failed {failed:?}", SEEDS.len());
     }
 }
+
+#[test]
+fn the_lane_intent_points_at_the_target_lane() {
+    // Driving test scenes of the training world: the intent is Left exactly when the
+    // target lane is the left neighbour, Right for the right one, Keep otherwise; both
+    // changes happen, and a change ends with the ego on the lane it pointed at.
+    use rail_sim::{Expert, LaneIntent};
+    let expert = Expert::default();
+    let mut env = DrivingEnv::new(SimConfig::haco()).unwrap();
+    let mut obs = vec![0.0f32; OBS_DIM];
+    let mut seen = [0usize; 3];
+    for seed in 1000..1010 {
+        env.reset(seed, &mut obs);
+        let mut pending: Option<(u32, Option<u32>)> = None;
+        loop {
+            let loc = env.ego_location();
+            let lane = env.map().lane(loc.lane).clone();
+            let (target, _) = expert.target_lane(&env, expert.cruise_in(&env));
+            let intent = expert.intent(&env);
+            let want = if Some(target) == lane.left {
+                LaneIntent::Left
+            } else if Some(target) == lane.right {
+                LaneIntent::Right
+            } else {
+                LaneIntent::Keep
+            };
+            assert_eq!(intent, want, "scene {seed}, tick {}", env.steps());
+            seen[intent.index()] += 1;
+            // The ego's lane changes while a change is intended: it lands on that neighbour.
+            if let Some((from, to)) = pending {
+                if loc.lane != from && env.map().lane(from).road == lane.road {
+                    assert_eq!(Some(loc.lane), to, "scene {seed}, tick {}: landed elsewhere", env.steps());
+                }
+            }
+            pending = match intent {
+                LaneIntent::Keep => None,
+                _ => Some((loc.lane, Some(target))),
+            };
+            let a = env.expert_action();
+            if env.step(&[a.steer, a.accel], &mut obs).done() {
+                break;
+            }
+        }
+    }
+    assert!(seen[0] > 0 && seen[2] > 0 && seen[1] > seen[0] + seen[2], "left / keep / right ticks {seen:?}");
+}

@@ -9,7 +9,7 @@ use rail_sim::human::{
 };
 use rail_sim::math::Pose;
 use rail_sim::objects::{ObjectKind, StaticObject};
-use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
+use rail_sim::{DrivingEnv, Env, Expert, LaneIntent, SimConfig, OBS_DIM};
 
 const SEED: u64 = 1000;
 const THROTTLE: Action = Action::new(0.0, 1.0);
@@ -493,4 +493,36 @@ fn the_expert_itself_is_never_taken_over() {
             }
         }
     }
+}
+
+#[test]
+fn a_takeover_carries_the_humans_lane_intent() {
+    // An agent that holds its lane with the throttle down, in the training world: the
+    // human takes over at accident scenes and slow leaders, where its expert changes
+    // lanes. Every takeover tick carries the expert's intent of that tick, no other tick
+    // carries one, and some carry a change.
+    let mut env = DrivingEnv::new(SimConfig::haco()).unwrap();
+    let mut obs = [0.0f32; OBS_DIM];
+    let expert = Expert::default();
+    let mut op = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+    let (mut takeovers, mut changes) = (0, 0);
+    for seed in 1000..1006 {
+        env.reset(seed, &mut obs);
+        op.reset();
+        loop {
+            let d = op.observe(&env, THROTTLE);
+            if d.takeover {
+                let want = expert.intent(&env);
+                assert_eq!(d.intent, Some(want), "scene {seed}, tick {}", env.steps());
+                takeovers += 1;
+                changes += usize::from(want != LaneIntent::Keep);
+            } else {
+                assert_eq!(d.intent, None, "scene {seed}, tick {}: intent without a takeover", env.steps());
+            }
+            if env.step_action(d.action.unwrap_or(THROTTLE), None).done() {
+                break;
+            }
+        }
+    }
+    assert!(takeovers > 50 && changes > 0, "{takeovers} takeover ticks, {changes} with a lane change");
 }

@@ -153,15 +153,7 @@ fn main() {
             }
         }
         if intent_cue {
-            let lane = env.map().lane(env.ego_location().lane);
-            let (target, _) = expert.target_lane(env, expert.cruise_in(env));
-            let way = if Some(target) == lane.left {
-                0
-            } else if Some(target) == lane.right {
-                2
-            } else {
-                1
-            };
+            let way = expert.intent(env).index();
             for k in 0..3 {
                 o.push(f32::from(u8::from(k == way)));
             }
