@@ -30,6 +30,13 @@
 //! `HumanConfig::default()`), the human's action executes while it has taken over, and
 //! only those ticks are labelled (with the intent cues, the human's own intent); a round
 //! is then `ticks_per_round` environment steps, so 6 rounds are the 30K-step budget.
+//! With it, `LANE_OFFSET=m` and `FREE_LEVEL=f` set the human's motion-trigger lane offset
+//! and density free level; `FINISH=1` makes a human who takes over while the expert is
+//! changing lanes drive until the change is complete; `APPROVED=f` keeps the agent's own
+//! actions on the ticks the human let pass as labels too (IWR's non-intervention rows)
+//! and draws a share `f` of every batch from them. `MASK_STEER=1` also holds the steering
+//! angle and the yaw rate at a constant (with `mask_last_action` 1: nothing that echoes
+//! the last command is left).
 //!
 //! From round 1 on, each round also prints the learner's on-policy imitation error on the
 //! states it visited (squared steering error against the expert's label, before training
@@ -115,11 +122,27 @@ fn main() {
     let expert = rail_sim::Expert::default();
     // HUMAN=1 (see the docs above).
     let hitl = std::env::var_os("HUMAN").is_some();
-    let mut human = SimulatedHuman::new(cfg.human).unwrap();
+    let mask_steer = std::env::var_os("MASK_STEER").is_some();
+    // FINISH=1 (with HUMAN=1): a human who takes over while the expert is changing lanes
+    // drives until the change is complete (the expert's intent is back to keeping).
+    let finish = std::env::var_os("FINISH").is_some();
+    let mut human_cfg = cfg.human;
+    if let Some(x) = std::env::var("LANE_OFFSET").ok().and_then(|s| s.parse().ok()) {
+        human_cfg.motion.lane_offset = x;
+    }
+    if let Some(x) = std::env::var("FREE_LEVEL").ok().and_then(|s| s.parse().ok()) {
+        human_cfg.free_level = x;
+    }
+    let mut human = SimulatedHuman::new(human_cfg).unwrap();
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; base_od];
     let mut rng = rng_for(seed, 0);
     let (mut xs, mut ys): (Vec<f32>, Vec<f32>) = (Vec::new(), Vec::new());
+    // APPROVED=f (with HUMAN=1): the agent's own actions on the ticks the human let pass
+    // are kept as labels too (IWR's non-intervention rows); a share f of every batch is
+    // drawn from them.
+    let approved: f64 = std::env::var("APPROVED").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    let (mut xa, mut ya): (Vec<f32>, Vec<f32>) = (Vec::new(), Vec::new());
     let drop = std::env::var("DROP").unwrap_or_default();
     let lidar_at = cfg.sim.observation.lidar_at();
     let beams = cfg.sim.beams();
@@ -127,6 +150,10 @@ fn main() {
         if mask {
             o[5] = 0.5;
             o[6] = 0.5;
+        }
+        if mask_steer {
+            o[4] = 0.5;
+            o[7] = 0.5;
         }
         // Hold a block at a constant: the policy gets no information from it.
         if drop.contains("scan") {
@@ -253,6 +280,7 @@ fn main() {
             hold = None;
             episode += 1;
             let mut off = 0.0f32;
+            let mut finishing = false;
             loop {
                 let e = env.expert_action();
                 let mut o = full(&env, &obs);
@@ -310,13 +338,24 @@ fn main() {
                     let agent = Action::new(a[0], a[1]);
                     if hitl {
                         let view = HumanView { env: &env, action: agent, mean: Some(agent), tick: env.steps() };
-                        match human.poll(&view) {
+                        let polled = human.poll(&view);
+                        if finishing && expert.intent(&env) == rail_sim::LaneIntent::Keep {
+                            finishing = false;
+                        }
+                        match polled.or(finishing.then_some(e)) {
                             Some(h) => {
                                 human_ticks += 1;
+                                if finish && expert.intent(&env) != rail_sim::LaneIntent::Keep {
+                                    finishing = true;
+                                }
                                 h
                             }
                             None => {
                                 label = false;
+                                if approved > 0.0 {
+                                    xa.extend_from_slice(&o);
+                                    ya.extend_from_slice(&[agent.steer, agent.accel]);
+                                }
                                 agent
                             }
                         }
@@ -410,15 +449,20 @@ fn main() {
         let mut last = 0.0;
         for _ in 0..updates {
             for k in 0..bs {
-                let i = rng.random_range(0..n);
+                let na = ya.len() / 2;
+                let (src_x, src_y, i) = if na > 0 && (k as f64) < approved * bs as f64 {
+                    (&xa, &ya, rng.random_range(0..na))
+                } else {
+                    (&xs, &ys, rng.random_range(0..n))
+                };
                 let row = &mut b.obs[k * od..(k + 1) * od];
-                row.copy_from_slice(&xs[i * od..(i + 1) * od]);
+                row.copy_from_slice(&src_x[i * od..(i + 1) * od]);
                 for j in 0..od {
                     row[j] = ((row[j] - mu[j]) / sd[j]).clamp(-clip, clip);
                 }
                 let (o, no) = (b.obs[k * od..(k + 1) * od].to_vec(), &mut b.next_obs[k * od..(k + 1) * od]);
                 no.copy_from_slice(&o);
-                b.actions[2 * k..2 * k + 2].copy_from_slice(&ys[2 * i..2 * i + 2]);
+                b.actions[2 * k..2 * k + 2].copy_from_slice(&src_y[2 * i..2 * i + 2]);
             }
             last = sac.update(&b).aux[0].1 / 1000.0;
         }
