@@ -339,15 +339,12 @@ fn main() {
                     if hitl {
                         let view = HumanView { env: &env, action: agent, mean: Some(agent), tick: env.steps() };
                         let polled = human.poll(&view);
-                        if finishing && expert.intent(&env) == rail_sim::LaneIntent::Keep {
-                            finishing = false;
-                        }
+                        let mid_change = finish && expert.intent(&env) != rail_sim::LaneIntent::Keep;
+                        finishing &= mid_change;
                         match polled.or(finishing.then_some(e)) {
                             Some(h) => {
                                 human_ticks += 1;
-                                if finish && expert.intent(&env) != rail_sim::LaneIntent::Keep {
-                                    finishing = true;
-                                }
+                                finishing |= mid_change;
                                 h
                             }
                             None => {
@@ -447,9 +444,9 @@ fn main() {
         let mut b = Batch::with_capacity(bs, od, 2);
         b.takeover.fill(1.0);
         let mut last = 0.0;
+        let na = ya.len() / 2;
         for _ in 0..updates {
             for k in 0..bs {
-                let na = ya.len() / 2;
                 let (src_x, src_y, i) = if na > 0 && (k as f64) < approved * bs as f64 {
                     (&xa, &ya, rng.random_range(0..na))
                 } else {
