@@ -48,11 +48,29 @@ fn main() {
     let mut obs = vec![0.0f32; od];
     let (mut succ, mut crash, mut oor) = (0, 0, 0);
     let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
+    // TRACE=k prints every tick of test episode k: the actor's and the expert's action
+    // and where the ego is on its lane.
+    let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
     for i in 0..10 {
         env.reset(Scenes::test().seed(i), &mut obs);
         loop {
             let a = pi.act(&obs);
             let e = env.expert_action();
+            if trace == Some(i) {
+                let loc = env.ego_location();
+                println!(
+                    "t{} lane {} s {:.1} l {:+.2} v {:.1} actor ({:+.2},{:+.2}) expert ({:+.2},{:+.2})",
+                    env.steps(),
+                    loc.lane,
+                    loc.s,
+                    loc.l,
+                    env.ego().speed,
+                    a.steer,
+                    a.accel,
+                    e.steer,
+                    e.accel
+                );
+            }
             ds += ((a.steer - e.steer) as f64).abs();
             da += ((a.accel - e.accel) as f64).abs();
             n += 1;

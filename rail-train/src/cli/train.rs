@@ -6,6 +6,11 @@
 //! shared flags (`--hidden`, `--lr`, `--threads`, ...) give, through serde
 //! ([`crate::algo::settings`]): every field can be set, none has its own flag. The
 //! overrides are saved in the run's `config.json`, so `--resume` keeps them.
+//!
+//! The run's own settings (the world, the human, the dual reward, the loop: the keys of
+//! `config.json`) are set the same way: `--config FILE` (TOML, `[sim]`, `[human]`, ...
+//! tables) and then `--config-set key=value`, laid over the defaults (or, with
+//! `--resume`, over the run's config), before the dedicated flags, which win.
 
 use super::CliError;
 use crate::algo::{check_name, settings, Algorithm, Haco, OffPolicy, Sac};
@@ -30,6 +35,14 @@ pub struct TrainArgs {
     /// repeatable, applied after --algo-config.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// TOML file of run settings: the keys of the run's config.json (tables `[sim]`,
+    /// `[human]`, `[reward]`, ...); applied first, the other flags over it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// One run setting, KEY=VALUE (dotted keys: human.motion.lane_offset=0.6);
+    /// repeatable, applied after --config.
+    #[arg(long = "config-set", value_name = "KEY=VALUE")]
+    pub config_set: Vec<String>,
     /// Environment steps to train for (with --resume: the new total).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -120,6 +133,15 @@ impl TrainArgs {
     /// `base` with every option given on the command line applied; the learner's
     /// settings are checked against its config here, before anything is written.
     pub fn apply(&self, mut c: LoopConfig) -> Result<LoopConfig, CliError> {
+        let mut run = match &self.config {
+            Some(p) => settings::read_toml(p)?,
+            None => settings::Overrides::new(),
+        };
+        for kv in &self.config_set {
+            let (k, v) = settings::parse_set(kv)?;
+            run.insert(k, v);
+        }
+        c = settings::overlay(&c, &run, "run")?;
         if let Some(v) = &self.algo {
             c.algo = check_name(v)?.to_string();
         }
@@ -212,6 +234,7 @@ impl TrainArgs {
             c.threads = v;
         }
         check_learner_settings(&c)?;
+        c.validate()?;
         Ok(c)
     }
 }
@@ -401,6 +424,48 @@ mod tests {
         assert!(c.sim.crash_vehicle_done && c.sim.crash_object_done);
         let c = args(&["--safe-env"]).apply(LoopConfig::default()).unwrap();
         assert!(!c.sim.crash_vehicle_done && !c.sim.crash_object_done);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn run_settings_come_from_a_file_and_config_set_under_the_flags() {
+        let dir = std::env::temp_dir().join(format!("rail-train-run-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("run.toml");
+        std::fs::write(&file, "steps = 900\n[human]\nfree_level = 0.8\n[human.motion]\nlane_offset = 0.7\n").unwrap();
+        let f = file.to_str().unwrap();
+        let c = args(&[
+            "--config",
+            f,
+            "--config-set",
+            "human.motion.lane_offset=0.6",
+            "--config-set",
+            "sim.slow_mover_prob=0",
+        ])
+        .apply(LoopConfig::default())
+        .unwrap();
+        let d = LoopConfig::default();
+        assert_eq!((c.steps, c.human.free_level, c.human.motion.lane_offset), (900, 0.8, 0.6));
+        assert_eq!(c.sim.slow_mover_prob, 0.0);
+        // Everything the file does not name keeps its default.
+        assert_eq!(
+            (c.human.motion.heading_error, c.sim.traffic_density),
+            (d.human.motion.heading_error, d.sim.traffic_density)
+        );
+        // The dedicated flags win over the file.
+        let c = args(&["--config", f, "--steps", "5"]).apply(LoopConfig::default()).unwrap();
+        assert_eq!(c.steps, 5);
+        let e =
+            args(&["--config-set", "human.motion.lane_ofset=1"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown run setting `human.motion.lane_ofset`") && e.contains("lane_offset"), "{e}");
+        let e = args(&["--config-set", "steps=many"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("run settings") && e.contains("string"), "{e}");
+        // Values the world or the human refuse are refused here, before a run directory
+        // is written.
+        let e = args(&["--config-set", "human.free_level=2"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("`free_level` = 2"), "{e}");
+        let e = args(&["--config-set", "sim.traffic_density=-1"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("`traffic_density` = -1"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 

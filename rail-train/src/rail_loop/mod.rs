@@ -197,9 +197,10 @@ fn bad(field: &'static str, value: impl std::fmt::Debug, why: &'static str) -> L
 }
 
 impl LoopConfig {
-    /// Check every setting once (the sub-configs are checked by their owners when the
-    /// loop is built).
+    /// Check every setting once, the world's and the human's through their own checks.
     pub fn validate(&self) -> Result<(), LoopError> {
+        self.sim.validate()?;
+        self.human.validate().map_err(|e| LoopError::Human(e.to_string()))?;
         if self.batch == 0 {
             return Err(bad("batch", self.batch, "must be >= 1"));
         }

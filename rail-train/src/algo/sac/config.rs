@@ -76,6 +76,10 @@ pub struct HitlConfig {
     /// Train the critics on the batch's reward; `false` sets it to 0 (HACO's
     /// `no_reward`: the value comes from the proxy term alone).
     pub reward: bool,
+    /// Factor on the reward the critics see (with `reward`): it sets the reward's scale
+    /// against the proxy term's bounded values (PVP's `+-B`), which a return of ~1 per
+    /// step over a discounted horizon of 100 steps would otherwise swamp.
+    pub reward_scale: f32,
     /// The value term on takeover rows.
     pub proxy: Proxy,
     /// Its weight `beta` (HACO: 10; PVP: 1).
@@ -98,6 +102,7 @@ impl Default for HitlConfig {
     fn default() -> Self {
         Self {
             reward: true,
+            reward_scale: 1.0,
             proxy: Proxy::None,
             proxy_weight: 1.0,
             proxy_bound: 1.0,
@@ -115,6 +120,7 @@ impl HitlConfig {
     pub fn haco() -> Self {
         Self {
             reward: false,
+            reward_scale: 1.0,
             proxy: Proxy::Haco,
             proxy_weight: 10.0,
             proxy_bound: 1.0,
@@ -225,6 +231,7 @@ impl SacConfig {
         }
         let h = &self.hitl;
         for (f, v) in [
+            ("hitl.reward_scale", h.reward_scale),
             ("hitl.proxy_weight", h.proxy_weight),
             ("hitl.proxy_bound", h.proxy_bound),
             ("hitl.cost_weight", h.cost_weight),

@@ -26,6 +26,7 @@
 //! [`SacConfig::hitl`] ([`HitlConfig`]) adds what HACO, PVP and RAIL's learner need on
 //! top of that update, each off by default (then the update is SB3's bit for bit):
 //! - `reward = false` trains the critics with the reward set to 0 (HACO's `no_reward`);
+//!   `reward_scale` multiplies it otherwise (1: SAC's);
 //! - a **proxy term** on the batch's takeover rows ([`Proxy`]): the critic input gets
 //!   one extra row `(s, a_agent)` per takeover row, and each critic's loss adds HACO's
 //!   `-beta mean[I (Q(s, a_human) - Q(s, a_agent))]` or PVP's bounded
@@ -399,10 +400,10 @@ impl Sac {
         twin.both(&mut self.critics, |c, par| c.target_q(target_in, b, par));
         let [c0, c1] = &self.critics;
         ws.y.resize(b, 0.0);
-        let use_reward = self.cfg.hitl.reward;
+        let reward_scale = if self.cfg.hitl.reward { self.cfg.hitl.reward_scale } else { 0.0 };
         for (i, y) in ws.y.iter_mut().enumerate() {
             let next_v = c0.qt[i].min(c1.qt[i]) - alpha * ws.logp[b + i];
-            let r = if use_reward { batch.rewards[i] } else { 0.0 };
+            let r = reward_scale * batch.rewards[i];
             *y = r + gamma * (1.0 - batch.terminated[i]) * next_v;
         }
         // Cost target `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as

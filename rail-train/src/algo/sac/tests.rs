@@ -205,6 +205,34 @@ fn critic_learns_a_constant_reward() {
 }
 
 #[test]
+fn the_reward_scale_is_a_factor_on_the_reward_the_critics_see() {
+    // Rewards that are exact halves in f32, so the two runs must agree bit for bit.
+    let b = batch(32, 3, 2, 4);
+    let mut half = b.clone();
+    for r in half.rewards.iter_mut() {
+        *r *= 0.5;
+    }
+    let hitl = |reward_scale| HitlConfig { reward_scale, ..HitlConfig::default() };
+    let mut scaled = Sac::new(SacConfig { hitl: hitl(0.5), ..small_cfg() }).unwrap();
+    let mut plain = Sac::new(small_cfg()).unwrap();
+    for _ in 0..4 {
+        assert_eq!(scaled.update(&b), plain.update(&half));
+    }
+    // And it moves the values: a terminal reward of 1 scaled by 0.25 is learned as 0.25.
+    let mut s = Sac::new(SacConfig { hidden: vec![32, 32], hitl: hitl(0.25), ..small_cfg() }).unwrap();
+    let mut one = batch(64, 3, 2, 3);
+    one.rewards.fill(1.0);
+    one.terminated.fill(1.0);
+    let mut last = s.update(&one);
+    for _ in 0..300 {
+        last = s.update(&one);
+    }
+    assert!((last.mean_q - 0.25).abs() < 0.03, "mean Q {}", last.mean_q);
+    let e = Sac::new(SacConfig { hitl: hitl(-1.0), ..small_cfg() }).unwrap_err();
+    assert!(e.to_string().contains("hitl.reward_scale"), "{e}");
+}
+
+#[test]
 fn act_with_stats_is_act_plus_the_mean_and_std_of_the_same_pass() {
     let norm = ObsNorm { shift: vec![0.5, -0.2, 0.1], scale: vec![0.1, 2.0, 0.02] };
     let mut s = Sac::new(SacConfig { obs_norm: Some(norm), ..small_cfg() }).unwrap();
