@@ -69,3 +69,20 @@ fn the_human_block_names_its_rule_and_rejects_typos_in_nested_blocks() {
         assert!(serde_json::from_str::<LoopConfig>(typo).is_err(), "{typo}");
     }
 }
+
+#[test]
+fn the_config_is_validated_once_with_the_world_the_human_and_the_sampler() {
+    assert!(LoopConfig::default().validate().is_ok() && LoopConfig::rail().validate().is_ok());
+    let e = LoopConfig { balanced_priority: true, priority: None, ..LoopConfig::rail() }.validate().unwrap_err();
+    assert!(e.to_string().contains("balanced_priority"), "{e}");
+    assert!(LoopConfig { balanced_priority: true, ..LoopConfig::rail() }.validate().is_ok());
+    let mut c = LoopConfig::rail();
+    c.human.free_level = 1.5;
+    assert!(c.validate().unwrap_err().to_string().contains("free_level"));
+    let mut c = LoopConfig::rail();
+    c.sim.traffic_density = -0.1;
+    assert!(c.validate().unwrap_err().to_string().contains("traffic_density"));
+    // An old config without the key reads as uniform balanced sampling.
+    let old: LoopConfig = serde_json::from_str("{}").unwrap();
+    assert!(!old.balanced_priority);
+}

@@ -30,6 +30,13 @@
 //! rows where the human drove and the rest uniformly from the agent's rows, as HACO's
 //! two-buffer sampler does, with weight 1 (priorities are not used). The human rows are
 //! tracked in a [`CountTree`], a function of the stored flags alone.
+//!
+//! [`Replay::sample_balanced_by_priority`] splits the batch the same way but draws each
+//! part by the risk priorities above, within its own group: with `p_i` the priority and
+//! `G` the group (the human's rows or the agent's) of slot `i`, `P(i | G) = p_i /
+//! sum_{j in G} p_j`, stratified per part, with the weight `(N_G P(i | G))^-beta`
+//! normalised by the batch's largest. Each group's priorities sit in a sum tree of their
+//! own (the other group's slots at 0), kept beside the one over all slots.
 
 use super::count_tree::CountTree;
 use super::sumtree::SumTree;
@@ -296,6 +303,8 @@ pub struct Replay {
     pub(crate) flags: Vec<u8>,
     pub(crate) takeover_cost: Vec<f32>,
     pub(crate) tree: Option<SumTree>,
+    /// With priorities: the agent's rows' priorities (`[0]`) and the human's (`[1]`).
+    groups: Option<[SumTree; 2]>,
     human: CountTree,
 }
 
@@ -326,6 +335,7 @@ impl Replay {
             flags: vec![0; n],
             takeover_cost: vec![0.0; n],
             tree: cfg.priority.as_ref().map(|_| SumTree::new(n)),
+            groups: cfg.priority.as_ref().map(|_| [SumTree::new(n), SumTree::new(n)]),
             human: CountTree::new(n),
             cfg,
         })
@@ -417,10 +427,9 @@ impl Replay {
             }
         }
         self.human.set(i, TransitionFlags::from_bits(self.flags[i]).takeover);
-        if let Some(tree) = self.tree.as_mut() {
-            let p =
-                self.cfg.priority.as_ref().map(|c| priority(c, self.max_td, self.irs[i], self.flags[i])).unwrap_or(1.0);
-            tree.set(i, p);
+        if let Some(c) = self.cfg.priority.as_ref() {
+            let p = priority(c, self.max_td, self.irs[i], self.flags[i]);
+            self.set_priority(i, p);
         }
         self.head = (self.head + 1) % self.cfg.capacity;
         self.len = (self.len + 1).min(self.cfg.capacity);
@@ -501,6 +510,53 @@ impl Replay {
         Ok(())
     }
 
+    /// Fill `batch` as [`Replay::sample_balanced`] splits it, drawing each part by the
+    /// risk priorities within its group, with importance weights (module docs). Without
+    /// a priority config it is [`Replay::sample_balanced`].
+    pub fn sample_balanced_by_priority<R: Rng + ?Sized>(
+        &mut self,
+        size: usize,
+        max_human: usize,
+        batch: &mut Batch,
+        rng: &mut R,
+    ) -> Result<(), ReplayError> {
+        let Some(groups) = self.groups.as_ref() else {
+            return self.sample_balanced(size, max_human, batch, rng);
+        };
+        if self.len == 0 || size == 0 {
+            return Err(ReplayError::NotEnough { want: size, have: self.len });
+        }
+        let (human, agent) = (self.human.ones(), self.len - self.human.ones());
+        let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
+        batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
+        let beta = self.beta() as f64;
+        let mut max_w = 0.0f64;
+        for (g, range, rows) in [(1usize, 0..n_human, human), (0, n_human..size, agent)] {
+            let tree = &groups[g];
+            let (total, parts) = (tree.total(), range.len());
+            for (j, k) in range.enumerate() {
+                let m = (j as f64 + rng.random::<f64>()) * total / parts as f64;
+                // A group whose priorities are all 0 (or a rounding miss) draws uniformly.
+                let slot = tree.find(m).filter(|&i| tree.get(i) > 0.0).unwrap_or_else(|| {
+                    let r = rng.random_range(0..rows.max(1));
+                    let pick = if g == 1 { self.human.kth_one(r) } else { self.human.kth_zero(r) };
+                    pick.unwrap_or(0)
+                });
+                batch.indices[k] = slot;
+                let p = if total > 0.0 { tree.get(slot) / total } else { 0.0 };
+                let w = if p > 0.0 { (rows as f64 * p).powf(-beta) } else { 1.0 };
+                batch.weights[k] = w as f32;
+                max_w = max_w.max(w);
+            }
+        }
+        for w in batch.weights.iter_mut() {
+            *w = (*w as f64 / max_w) as f32;
+        }
+        self.fill(batch);
+        self.batches_sampled += 1;
+        Ok(())
+    }
+
     /// Rebuild the human-row index from the stored flags (after the columns were
     /// written directly, as loading a checkpoint does).
     pub(crate) fn rebuild_human_index(&mut self) {
@@ -509,6 +565,14 @@ impl Replay {
             h.set(i, TransitionFlags::from_bits(self.flags[i]).takeover);
         }
         self.human = h;
+        if let (Some(t), Some(g)) = (self.tree.as_ref(), self.groups.as_mut()) {
+            let n = self.cfg.capacity;
+            *g = [SumTree::new(n), SumTree::new(n)];
+            for i in 0..self.len {
+                let human = TransitionFlags::from_bits(self.flags[i]).takeover;
+                g[usize::from(human)].set(i, t.get(i));
+            }
+        }
     }
 
     /// Copy the rows `batch.indices` names into the batch's columns.
@@ -542,7 +606,25 @@ impl Replay {
             }
             let d = if d.is_finite() { d.abs() } else { self.max_td };
             self.max_td = self.max_td.max(d);
-            tree.set(i, priority(cfg, d, self.irs[i], self.flags[i]));
+            let p = priority(cfg, d, self.irs[i], self.flags[i]);
+            tree.set(i, p);
+            if let Some(g) = self.groups.as_mut() {
+                let human = TransitionFlags::from_bits(self.flags[i]).takeover;
+                g[usize::from(human)].set(i, p);
+                g[usize::from(!human)].set(i, 0.0);
+            }
+        }
+    }
+
+    /// Slot `i`'s priority, in the tree over all slots and in its group's.
+    fn set_priority(&mut self, i: usize, p: f64) {
+        if let Some(t) = self.tree.as_mut() {
+            t.set(i, p);
+        }
+        if let Some(g) = self.groups.as_mut() {
+            let human = TransitionFlags::from_bits(self.flags[i]).takeover;
+            g[usize::from(human)].set(i, p);
+            g[usize::from(!human)].set(i, 0.0);
         }
     }
 
@@ -756,6 +838,65 @@ mod tests {
         let before = r.clone();
         r.rebuild_human_index();
         assert_eq!(r, before);
+    }
+
+    #[test]
+    fn balanced_batches_by_priority_draw_each_group_by_its_own_priorities() {
+        let mut r = Replay::new(cfg(12, true)).unwrap();
+        let human: Vec<bool> = (0..12).map(|i| i % 3 == 0).collect();
+        let slots: Vec<usize> = human.iter().map(|&h| push_risky(&mut r, 0.0, h)).collect();
+        let td: Vec<f32> = (0..12).map(|i| (i % 5) as f32).collect();
+        r.update_priorities(&slots, &td);
+        let p: Vec<f64> = (0..12).map(|i| r.tree.as_ref().unwrap().get(i)).collect();
+        let group_total = |h: bool| (0..12).filter(|&i| human[i] == h).map(|i| p[i]).sum::<f64>();
+        let (mut b, mut rng) = (Batch::default(), rng_for(5, 0));
+        let mut counts = [0usize; 12];
+        let n_batches = 3000;
+        for _ in 0..n_batches {
+            r.sample_balanced_by_priority(8, 2, &mut b, &mut rng).unwrap();
+            for k in 0..8 {
+                assert_eq!(human[b.indices[k]], k < 2, "human rows first, agent rows after");
+                counts[b.indices[k]] += 1;
+            }
+            let wmax = b.weights.iter().cloned().fold(0.0, f32::max);
+            assert!((wmax - 1.0).abs() < 1e-6 && b.weights.iter().all(|&w| w > 0.0));
+        }
+        // Within each group a slot comes up in proportion to its priority.
+        for i in 0..12 {
+            let (draws, g) = if human[i] { (2.0, true) } else { (6.0, false) };
+            let share = p[i] / group_total(g);
+            let n = n_batches as f64 * draws;
+            let sd = (share * (1.0 - share) / n).sqrt();
+            assert!((counts[i] as f64 / n - share).abs() < 5.0 * sd, "slot {i}: {} vs {share}", counts[i] as f64 / n);
+        }
+        // The weights are (N_G P(i | G))^-beta, normalised by the batch's largest.
+        let beta = r.beta() as f64;
+        r.sample_balanced_by_priority(8, 2, &mut b, &mut rng).unwrap();
+        let raw: Vec<f64> = b
+            .indices
+            .iter()
+            .map(|&i| {
+                let n_g = human.iter().filter(|&&h| h == human[i]).count() as f64;
+                (n_g * p[i] / group_total(human[i])).powf(-beta)
+            })
+            .collect();
+        let m = raw.iter().cloned().fold(0.0, f64::max);
+        for (k, w) in raw.iter().enumerate() {
+            assert!((b.weights[k] as f64 - w / m).abs() < 1e-5, "row {k}");
+        }
+        // The group trees are a function of the flags and the priorities: rebuilt, the
+        // same; without priorities the draw is the uniform balanced one.
+        let before = r.clone();
+        r.rebuild_human_index();
+        assert_eq!(r, before);
+        let mut u = Replay::new(cfg(12, false)).unwrap();
+        for &h in &human {
+            push_risky(&mut u, 0.0, h);
+        }
+        let (mut b1, mut b2) = (Batch::default(), Batch::default());
+        u.clone().sample_balanced(8, 2, &mut b1, &mut rng_for(9, 0)).unwrap();
+        u.sample_balanced_by_priority(8, 2, &mut b2, &mut rng_for(9, 0)).unwrap();
+        assert_eq!(b1.indices, b2.indices);
     }
 
     #[test]

@@ -1,14 +1,15 @@
-//! `rail demo`: train a small RAIL agent for a few minutes, evaluate it nominal and
-//! under CAN injection and LiDAR spoofing on held-out test scenes, print the metrics.
+//! `rail demo`: train RAIL's learner (the `rail train` default, [`LoopConfig::rail`])
+//! for the paper's 30,000 steps, evaluate it nominal and under CAN injection and LiDAR
+//! spoofing on held-out test scenes, the agent alone with RAIL's layer and the policy
+//! alone, and print the metrics.
 //!
-//! The agent learns from the human's corrections: behaviour cloning on the takeover
-//! transitions in the actor loss (`--bc-weight`), observations standardised with the
-//! expert drive's statistics (`--raw-obs` turns it off), and rail-sim's default
-//! simulated human (the density rule: it takes over per tick, with no minimum hold), so
-//! the agent drives often enough to be corrected in the states its own policy reaches.
-//! `--human-legacy --human-min-takeover 5` is the human the demo had before the density
-//! rule; with `--bc-weight 0 --raw-obs --human-legacy` it is the plain-SAC demo, whose
-//! agent-alone TSR is 0.
+//! The learner is SAC as PVP: PVP's bounded proxy values on the takeover rows (the
+//! human's action up, the agent's down), no environment reward in the critics, half of
+//! each batch from the human's rows, a fixed entropy coefficient, observation v2
+//! standardised with the expert drive's statistics, under rail-sim's default simulated
+//! human (the density rule). `--bc-weight W` adds behaviour cloning on the takeover
+//! rows; `--human-legacy --human-min-takeover 5` is the human the demo had before the
+//! density rule.
 
 use super::CliError;
 use crate::cli::eval::eval_in;
@@ -19,25 +20,28 @@ use crate::run_dir::RunDir;
 use clap::Args;
 use std::path::PathBuf;
 
-/// Options of `rail demo` (the defaults finish in a few minutes on two cores).
+/// Options of `rail demo` (the defaults take about five minutes on two cores).
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
     /// Training steps (the paper's RAIL budget: 30,000).
     #[arg(long, default_value_t = 30_000)]
     pub steps: u64,
     /// Hidden layer widths, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "64,64")]
+    #[arg(long, value_delimiter = ',', default_value = "256,256")]
     pub hidden: Vec<usize>,
     /// SAC batch size.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 256)]
     pub batch: usize,
-    /// Learning rate (the demo's short budget uses a larger one than the paper's 1e-4).
-    #[arg(long, default_value_t = 1e-3)]
+    /// Learning rate of actor and critics (the paper's).
+    #[arg(long, default_value_t = 1e-4)]
     pub lr: f32,
-    /// Weight of the behaviour-cloning term on the human's takeover actions in the
-    /// actor loss (0: plain SAC, which leaves the agent unable to drive alone).
-    #[arg(long, default_value_t = 100.0)]
+    /// Weight of a behaviour-cloning term on the human's takeover actions in the actor
+    /// loss (0: none, RAIL's learner).
+    #[arg(long, default_value_t = 0.0)]
     pub bc_weight: f32,
+    /// SAC compute threads (2: the twin critics side by side).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
     /// Feed SAC raw observations instead of standardising them with the expert drive's
     /// statistics.
     #[arg(long)]
@@ -94,9 +98,10 @@ impl DemoArgs {
             bc_weight: self.bc_weight,
             updates_per_step: self.updates_per_step,
             obs_norm: !self.raw_obs,
+            threads: self.threads,
             replay_capacity: self.steps.max(self.batch as u64) as usize,
             checkpoint_every: (self.steps / 2).max(1),
-            ..LoopConfig::default()
+            ..LoopConfig::rail()
         }
     }
 }
@@ -108,8 +113,8 @@ pub fn run(args: &DemoArgs) -> Result<(), CliError> {
     let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
     dir.write_config(&cfg)?;
     eprintln!(
-        "rail demo: training RAIL (SAC {:?}, batch {}, BC weight {} on takeovers) for {} steps on rail-sim's training scenes, simulated human on",
-        cfg.hidden, cfg.batch, cfg.bc_weight, cfg.steps
+        "rail demo: training RAIL's learner (SAC as PVP, {:?}, batch {}) for {} steps on rail-sim's training scenes, simulated human on",
+        cfg.hidden, cfg.batch, cfg.steps
     );
     let t = train_in(&dir, RailTrainer::new(cfg)?, args.quiet)?;
     let t_train = t0.elapsed().as_secs_f64();

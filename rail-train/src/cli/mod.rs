@@ -39,8 +39,9 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Draw a run's training curves (per window of steps) into report.svg.
     Report(report::ReportArgs),
-    /// Train a small RAIL agent in a few minutes, evaluate it nominal and under CAN
-    /// injection and LiDAR spoofing, and print the metrics table.
+    /// Train RAIL's learner for 30,000 steps (about five minutes on two cores), evaluate
+    /// it nominal and under CAN injection and LiDAR spoofing, the agent alone and the
+    /// policy alone, and print the metrics table.
     Demo(demo::DemoArgs),
 }
 

@@ -7,6 +7,8 @@
 //! ([`crate::algo::settings`]): every field can be set, none has its own flag. The
 //! overrides are saved in the run's `config.json`, so `--resume` keeps them.
 //!
+//! A new run starts from a preset (`--preset rail`, RAIL's learner, the default with
+//! `sac`; `--preset paper`, the paper-literal setup, the default with other learners).
 //! The run's own settings (the world, the human, the dual reward, the loop: the keys of
 //! `config.json`) are set the same way: `--config FILE` (TOML, `[sim]`, `[human]`, ...
 //! tables) and then `--config-set key=value`, laid over the defaults (or, with
@@ -20,8 +22,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
-/// Options of `rail train`. Unset options keep the paper's setup (30,000 steps, batch
-/// 1024, 256x256 networks, lr 1e-4, learning starts 100).
+/// Options of `rail train`. Unset options keep the preset's values ([`TrainArgs::base`]:
+/// RAIL's learner, [`LoopConfig::rail`], or the paper's setup, [`LoopConfig::default`]).
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// The learner (known: sac, haco). With --resume: the run's unless given.
@@ -35,6 +37,11 @@ pub struct TrainArgs {
     /// repeatable, applied after --algo-config.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// What a new run starts from: `rail`, RAIL's learner (SAC as PVP, the best measured
+    /// configuration; the default with the `sac` learner), or `paper`, the paper-literal
+    /// setup (the default with any other learner). Not with --resume.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
     /// TOML file of run settings: the keys of the run's config.json (tables `[sim]`,
     /// `[human]`, `[reward]`, ...); applied first, the other flags over it.
     #[arg(long, value_name = "FILE")]
@@ -130,6 +137,22 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
+    /// The config a new run starts from ([`TrainArgs::preset`]), before the other options.
+    pub fn base(&self) -> Result<LoopConfig, CliError> {
+        let sac = self.algo.as_deref().is_none_or(|a| a == Sac::NAME);
+        match self.preset.as_deref() {
+            None if sac => Ok(LoopConfig::rail()),
+            None | Some("paper") => Ok(LoopConfig::default()),
+            Some("rail") if sac => Ok(LoopConfig::rail()),
+            Some("rail") => Err(format!(
+                "--preset rail is RAIL's learner on `sac`; with --algo {} use --preset paper",
+                self.algo.as_deref().unwrap_or_default()
+            )
+            .into()),
+            Some(other) => Err(format!("--preset `{other}`: expected rail or paper").into()),
+        }
+    }
+
     /// `base` with every option given on the command line applied; the learner's
     /// settings are checked against its config here, before anything is written.
     pub fn apply(&self, mut c: LoopConfig) -> Result<LoopConfig, CliError> {
@@ -310,6 +333,9 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let t0 = std::time::Instant::now();
     let (dir, cfg, resume) = match &args.resume {
         Some(d) => {
+            if args.preset.is_some() {
+                return Err("--preset names what a new run starts from; a resumed run keeps its config".into());
+            }
             let dir = RunDir::open(d)?;
             let old = dir.read_config()?;
             let cfg = args.apply(old.clone())?;
@@ -327,7 +353,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             (dir, cfg, true)
         }
         None => {
-            let cfg = args.apply(LoopConfig::default())?;
+            let cfg = args.apply(args.base()?)?;
             let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
             dir.write_config(&cfg)?;
             (dir, cfg, false)
@@ -467,6 +493,52 @@ mod tests {
         let e = args(&["--config-set", "sim.traffic_density=-1"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("`traffic_density` = -1"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn rail_train_starts_from_rails_learner_and_the_paper_preset_is_literal() {
+        // The default is the recipe of results/learning's "SAC as PVP" runs, flag for flag.
+        let recipe = args(&[
+            "--preset",
+            "paper",
+            "--algo",
+            "sac",
+            "--batch",
+            "256",
+            "--observation",
+            "v2",
+            "--obs-norm",
+            "--set",
+            "hitl.reward=false",
+            "--set",
+            "hitl.proxy=pvp",
+            "--set",
+            "hitl.human_fraction=0.5",
+            "--set",
+            "auto_alpha=false",
+            "--set",
+            "init_alpha=0.01",
+            "--w-takeover",
+            "0",
+        ]);
+        let recipe = recipe.apply(recipe.base().unwrap()).unwrap();
+        let plain = args(&[]);
+        assert_eq!(plain.apply(plain.base().unwrap()).unwrap(), recipe);
+        assert_eq!(LoopConfig::rail(), recipe);
+        let sac =
+            settings::overlay(&Sac::base_config(&recipe.learner_context(None)), &recipe.algo_settings, "sac").unwrap();
+        assert!(!sac.hitl.reward && sac.hitl.proxy == crate::algo::Proxy::Pvp && !sac.auto_alpha);
+        assert_eq!((sac.hitl.human_fraction, sac.init_alpha, sac.obs_dim), (Some(0.5), 0.01, 523));
+        // The paper preset is the library default; other learners start from it.
+        for a in
+            [args(&["--preset", "paper"]), args(&["--algo", "haco"]), args(&["--algo", "haco", "--preset", "paper"])]
+        {
+            assert_eq!(a.base().unwrap(), LoopConfig::default());
+        }
+        let e = args(&["--algo", "haco", "--preset", "rail"]).base().unwrap_err().to_string();
+        assert!(e.contains("--preset paper"), "{e}");
+        let e = args(&["--preset", "fast"]).base().unwrap_err().to_string();
+        assert!(e.contains("`fast`") && e.contains("rail or paper"), "{e}");
     }
 
     #[test]

@@ -110,6 +110,10 @@ pub struct LoopConfig {
     pub replay_capacity: usize,
     /// Risk-prioritized replay (`None`: uniform).
     pub priority: Option<PriorityConfig>,
+    /// When the learner samples balanced batches (its `human_fraction`): draw each part
+    /// by the risk priorities within its group ([`crate::buffer::Replay::sample_balanced_by_priority`])
+    /// instead of uniformly. Needs `priority`.
+    pub balanced_priority: bool,
     /// Dual-reward weights.
     pub reward: DualRewardConfig,
     /// Attack during training, by rail-sim's name (`none`, `can`, `spoof`, `mask`,
@@ -172,6 +176,7 @@ impl Default for LoopConfig {
             updates_per_step: 1,
             replay_capacity: 100_000,
             priority: Some(PriorityConfig::default()),
+            balanced_priority: false,
             reward: DualRewardConfig::default(),
             attack: "none".to_string(),
             can_at_actuator: false,
@@ -188,6 +193,37 @@ impl Default for LoopConfig {
             obs_norm: false,
             algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
             algo_settings: Overrides::new(),
+        }
+    }
+}
+
+impl LoopConfig {
+    /// RAIL's learner as `rail train` runs it by default: the best configuration of the
+    /// named switches measured on the learning target (results/learning, "SAC as PVP"):
+    /// SAC with PVP's bounded proxy values on takeover rows and no environment reward in
+    /// the critics, half of each batch from the human's rows, a fixed entropy coefficient
+    /// of 0.01, observation v2 standardised with the expert drive's statistics, no
+    /// takeover penalty in the reward, batch 256. Everything else is the paper's setup
+    /// ([`LoopConfig::default`]).
+    pub fn rail() -> Self {
+        let mut algo_settings = Overrides::new();
+        for (k, v) in [
+            ("hitl.reward", serde_json::Value::Bool(false)),
+            ("hitl.proxy", serde_json::Value::from("pvp")),
+            ("hitl.human_fraction", serde_json::Value::from(0.5)),
+            ("auto_alpha", serde_json::Value::Bool(false)),
+            ("init_alpha", serde_json::Value::from(0.01)),
+        ] {
+            algo_settings.insert(k.to_string(), v);
+        }
+        let d = Self::default();
+        Self {
+            batch: 256,
+            sim: d.sim.clone().with_obs_v2(),
+            obs_norm: true,
+            reward: DualRewardConfig { takeover: 0.0, ..d.reward.clone() },
+            algo_settings,
+            ..d
         }
     }
 }
@@ -212,6 +248,9 @@ impl LoopConfig {
         }
         if self.replay_capacity < self.batch {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
+        }
+        if self.balanced_priority && self.priority.is_none() {
+            return Err(bad("balanced_priority", true, "needs priority (risk-prioritized replay)"));
         }
         if self.window_steps == 0 {
             return Err(bad("window_steps", self.window_steps, "must be >= 1"));
