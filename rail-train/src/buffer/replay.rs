@@ -492,11 +492,7 @@ impl Replay {
         batch: &mut Batch,
         rng: &mut R,
     ) -> Result<(), ReplayError> {
-        if self.len == 0 || size == 0 {
-            return Err(ReplayError::NotEnough { want: size, have: self.len });
-        }
-        let (human, agent) = (self.human.ones(), self.len - self.human.ones());
-        let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
+        let (n_human, human, agent) = self.balanced_split(size, max_human)?;
         batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
         for k in 0..size {
             let (tree_k, from_human) =
@@ -508,6 +504,17 @@ impl Replay {
         self.fill(batch);
         self.batches_sampled += 1;
         Ok(())
+    }
+
+    /// How a balanced batch of `size` splits: `(rows from the human's, human rows, agent
+    /// rows)`, all of it from the human's rows when the agent has none.
+    fn balanced_split(&self, size: usize, max_human: usize) -> Result<(usize, usize, usize), ReplayError> {
+        if self.len == 0 || size == 0 {
+            return Err(ReplayError::NotEnough { want: size, have: self.len });
+        }
+        let (human, agent) = (self.human.ones(), self.len - self.human.ones());
+        let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
+        Ok((n_human, human, agent))
     }
 
     /// Fill `batch` as [`Replay::sample_balanced`] splits it, drawing each part by the
@@ -523,11 +530,7 @@ impl Replay {
         let Some(groups) = self.groups.as_ref() else {
             return self.sample_balanced(size, max_human, batch, rng);
         };
-        if self.len == 0 || size == 0 {
-            return Err(ReplayError::NotEnough { want: size, have: self.len });
-        }
-        let (human, agent) = (self.human.ones(), self.len - self.human.ones());
-        let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
+        let (n_human, human, agent) = self.balanced_split(size, max_human)?;
         batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
         let beta = self.beta() as f64;
         let mut max_w = 0.0f64;
@@ -597,7 +600,7 @@ impl Replay {
     /// Feed back the |TD errors| SAC reported for a sampled batch (`Sac::update`'s
     /// `td_abs`, in the order of `indices`). No-op for uniform replay.
     pub fn update_priorities(&mut self, indices: &[usize], td_abs: &[f32]) {
-        let (Some(tree), Some(cfg)) = (self.tree.as_mut(), self.cfg.priority.as_ref()) else {
+        let Some(cfg) = self.cfg.priority.clone() else {
             return;
         };
         for (&i, &d) in indices.iter().zip(td_abs) {
@@ -606,13 +609,7 @@ impl Replay {
             }
             let d = if d.is_finite() { d.abs() } else { self.max_td };
             self.max_td = self.max_td.max(d);
-            let p = priority(cfg, d, self.irs[i], self.flags[i]);
-            tree.set(i, p);
-            if let Some(g) = self.groups.as_mut() {
-                let human = TransitionFlags::from_bits(self.flags[i]).takeover;
-                g[usize::from(human)].set(i, p);
-                g[usize::from(!human)].set(i, 0.0);
-            }
+            self.set_priority(i, priority(&cfg, d, self.irs[i], self.flags[i]));
         }
     }
 
