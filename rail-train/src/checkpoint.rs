@@ -418,7 +418,9 @@ mod tests {
         let e = Sac::load(Path::new("/nonexistent/x.safetensors")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.safetensors") && e.contains("read"), "{e}");
         // A replay file is not an agent.
-        let r = Replay::new(ReplayConfig { capacity: 4, obs_dim: 3, act_dim: 1, priority: None }).unwrap();
+        let r =
+            Replay::new(ReplayConfig { capacity: 4, obs_dim: 3, act_dim: 1, priority: None, balanced_priority: false })
+                .unwrap();
         let p = tmp("replay-as-sac");
         r.save(&p).unwrap();
         let e = Sac::load(&p).unwrap_err().to_string();
@@ -427,7 +429,13 @@ mod tests {
 
     #[test]
     fn replay_round_trip_keeps_transitions_priorities_and_sampling() {
-        let cfg = ReplayConfig { capacity: 5, obs_dim: 3, act_dim: 1, priority: Some(PriorityConfig::default()) };
+        let cfg = ReplayConfig {
+            capacity: 5,
+            obs_dim: 3,
+            act_dim: 1,
+            priority: Some(PriorityConfig::default()),
+            balanced_priority: false,
+        };
         let mut r = Replay::new(cfg).unwrap();
         for i in 0..7 {
             let v = i as f32;

@@ -31,12 +31,12 @@
 //! two-buffer sampler does, with weight 1 (priorities are not used). The human rows are
 //! tracked in a [`CountTree`], a function of the stored flags alone.
 //!
-//! [`Replay::sample_balanced_by_priority`] splits the batch the same way but draws each
-//! part by the risk priorities above, within its own group: with `p_i` the priority and
-//! `G` the group (the human's rows or the agent's) of slot `i`, `P(i | G) = p_i /
+//! With [`ReplayConfig::balanced_priority`] it splits the batch the same way but draws
+//! each part by the risk priorities above, within its own group: with `p_i` the priority
+//! and `G` the group (the human's rows or the agent's) of slot `i`, `P(i | G) = p_i /
 //! sum_{j in G} p_j`, stratified per part, with the weight `(N_G P(i | G))^-beta`
-//! normalised by the batch's largest. Each group's priorities sit in a sum tree of their
-//! own (the other group's slots at 0), kept beside the one over all slots.
+//! normalised by the batch's largest. Each group's priorities then sit in a sum tree of
+//! their own (the other group's slots at 0), kept beside the one over all slots.
 
 use super::count_tree::CountTree;
 use super::sumtree::SumTree;
@@ -203,6 +203,10 @@ pub struct ReplayConfig {
     pub act_dim: usize,
     /// Risk-prioritized sampling; `None` samples uniformly.
     pub priority: Option<PriorityConfig>,
+    /// [`Replay::sample_balanced`] draws each part by the priorities within its group
+    /// instead of uniformly (module docs). Needs `priority`.
+    #[serde(default)]
+    pub balanced_priority: bool,
 }
 
 /// Why a replay config, a transition or a saved buffer was refused.
@@ -255,6 +259,9 @@ impl ReplayConfig {
         }
         if self.obs_dim == 0 || self.act_dim == 0 {
             return bad("obs_dim/act_dim", format!("{}/{}", self.obs_dim, self.act_dim), "must be positive");
+        }
+        if self.balanced_priority && self.priority.is_none() {
+            return bad("balanced_priority", "true".into(), "needs priority (risk-prioritized replay)");
         }
         if let Some(p) = &self.priority {
             let nonneg = |v: f32| v.is_finite() && v >= 0.0;
@@ -335,7 +342,7 @@ impl Replay {
             flags: vec![0; n],
             takeover_cost: vec![0.0; n],
             tree: cfg.priority.as_ref().map(|_| SumTree::new(n)),
-            groups: cfg.priority.as_ref().map(|_| [SumTree::new(n), SumTree::new(n)]),
+            groups: cfg.balanced_priority.then(|| [SumTree::new(n), SumTree::new(n)]),
             human: CountTree::new(n),
             cfg,
         })
@@ -482,9 +489,10 @@ impl Replay {
         self.human.ones()
     }
 
-    /// Fill `batch` with `size` rows: `min(max_human, human rows)` drawn uniformly from
-    /// the human's rows, the rest uniformly from the agent's (from the human's when there
-    /// are none), all with weight 1; see the module docs.
+    /// Fill `batch` with `size` rows: `min(max_human, human rows)` drawn from the human's
+    /// rows, the rest from the agent's (from the human's when there are none); uniformly
+    /// with weight 1, or with [`ReplayConfig::balanced_priority`] by the priorities within
+    /// each group with importance weights; see the module docs.
     pub fn sample_balanced<R: Rng + ?Sized>(
         &mut self,
         size: usize,
@@ -492,62 +500,59 @@ impl Replay {
         batch: &mut Batch,
         rng: &mut R,
     ) -> Result<(), ReplayError> {
-        let (n_human, human, agent) = self.balanced_split(size, max_human)?;
-        batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
-        for k in 0..size {
-            let (tree_k, from_human) =
-                if k < n_human { (rng.random_range(0..human), true) } else { (rng.random_range(0..agent), false) };
-            let slot = if from_human { self.human.kth_one(tree_k) } else { self.human.kth_zero(tree_k) };
-            batch.indices[k] = slot.unwrap_or(0);
-        }
-        batch.weights.fill(1.0);
-        self.fill(batch);
-        self.batches_sampled += 1;
-        Ok(())
-    }
-
-    /// How a balanced batch of `size` splits: `(rows from the human's, human rows, agent
-    /// rows)`, all of it from the human's rows when the agent has none.
-    fn balanced_split(&self, size: usize, max_human: usize) -> Result<(usize, usize, usize), ReplayError> {
         if self.len == 0 || size == 0 {
             return Err(ReplayError::NotEnough { want: size, have: self.len });
         }
         let (human, agent) = (self.human.ones(), self.len - self.human.ones());
         let n_human = if agent == 0 { size } else { max_human.min(human).min(size) };
-        Ok((n_human, human, agent))
+        batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
+        match self.groups.as_ref() {
+            Some(groups) => self.draw_by_priority(groups, n_human, [agent, human], batch, rng),
+            None => {
+                for k in 0..size {
+                    let (tree_k, from_human) = if k < n_human {
+                        (rng.random_range(0..human), true)
+                    } else {
+                        (rng.random_range(0..agent), false)
+                    };
+                    let slot = if from_human { self.human.kth_one(tree_k) } else { self.human.kth_zero(tree_k) };
+                    batch.indices[k] = slot.unwrap_or(0);
+                }
+                batch.weights.fill(1.0);
+            }
+        }
+        self.fill(batch);
+        self.batches_sampled += 1;
+        Ok(())
     }
 
-    /// Fill `batch` as [`Replay::sample_balanced`] splits it, drawing each part by the
-    /// risk priorities within its group, with importance weights (module docs). Without
-    /// a priority config it is [`Replay::sample_balanced`].
-    pub fn sample_balanced_by_priority<R: Rng + ?Sized>(
-        &mut self,
-        size: usize,
-        max_human: usize,
+    /// The slots and importance weights of a balanced batch drawn by the priorities within
+    /// each group (`groups`, `rows`: agent `[0]`, human `[1]`), the first `n_human` rows
+    /// from the human's group (module docs).
+    fn draw_by_priority<R: Rng + ?Sized>(
+        &self,
+        groups: &[SumTree; 2],
+        n_human: usize,
+        rows: [usize; 2],
         batch: &mut Batch,
         rng: &mut R,
-    ) -> Result<(), ReplayError> {
-        let Some(groups) = self.groups.as_ref() else {
-            return self.sample_balanced(size, max_human, batch, rng);
-        };
-        let (n_human, human, agent) = self.balanced_split(size, max_human)?;
-        batch.resize(size, self.cfg.obs_dim, self.cfg.act_dim);
+    ) {
         let beta = self.beta() as f64;
         let mut max_w = 0.0f64;
-        for (g, range, rows) in [(1usize, 0..n_human, human), (0, n_human..size, agent)] {
-            let tree = &groups[g];
+        for (g, range) in [(1usize, 0..n_human), (0, n_human..batch.size)] {
+            let (tree, n_g) = (&groups[g], rows[g]);
             let (total, parts) = (tree.total(), range.len());
             for (j, k) in range.enumerate() {
                 let m = (j as f64 + rng.random::<f64>()) * total / parts as f64;
                 // A group whose priorities are all 0 (or a rounding miss) draws uniformly.
                 let slot = tree.find(m).filter(|&i| tree.get(i) > 0.0).unwrap_or_else(|| {
-                    let r = rng.random_range(0..rows.max(1));
+                    let r = rng.random_range(0..n_g.max(1));
                     let pick = if g == 1 { self.human.kth_one(r) } else { self.human.kth_zero(r) };
                     pick.unwrap_or(0)
                 });
                 batch.indices[k] = slot;
                 let p = if total > 0.0 { tree.get(slot) / total } else { 0.0 };
-                let w = if p > 0.0 { (rows as f64 * p).powf(-beta) } else { 1.0 };
+                let w = if p > 0.0 { (n_g as f64 * p).powf(-beta) } else { 1.0 };
                 batch.weights[k] = w as f32;
                 max_w = max_w.max(w);
             }
@@ -555,9 +560,6 @@ impl Replay {
         for w in batch.weights.iter_mut() {
             *w = (*w as f64 / max_w) as f32;
         }
-        self.fill(batch);
-        self.batches_sampled += 1;
-        Ok(())
     }
 
     /// Rebuild the human-row index from the stored flags (after the columns were
@@ -663,7 +665,13 @@ mod tests {
     use crate::rng::rng_for;
 
     fn cfg(cap: usize, prio: bool) -> ReplayConfig {
-        ReplayConfig { capacity: cap, obs_dim: 2, act_dim: 1, priority: prio.then(PriorityConfig::default) }
+        ReplayConfig {
+            capacity: cap,
+            obs_dim: 2,
+            act_dim: 1,
+            priority: prio.then(PriorityConfig::default),
+            balanced_priority: false,
+        }
     }
 
     fn push_plain(r: &mut Replay, v: f32) -> usize {
@@ -839,7 +847,7 @@ mod tests {
 
     #[test]
     fn balanced_batches_by_priority_draw_each_group_by_its_own_priorities() {
-        let mut r = Replay::new(cfg(12, true)).unwrap();
+        let mut r = Replay::new(ReplayConfig { balanced_priority: true, ..cfg(12, true) }).unwrap();
         let human: Vec<bool> = (0..12).map(|i| i % 3 == 0).collect();
         let slots: Vec<usize> = human.iter().map(|&h| push_risky(&mut r, 0.0, h)).collect();
         let td: Vec<f32> = (0..12).map(|i| (i % 5) as f32).collect();
@@ -850,7 +858,7 @@ mod tests {
         let mut counts = [0usize; 12];
         let n_batches = 3000;
         for _ in 0..n_batches {
-            r.sample_balanced_by_priority(8, 2, &mut b, &mut rng).unwrap();
+            r.sample_balanced(8, 2, &mut b, &mut rng).unwrap();
             for k in 0..8 {
                 assert_eq!(human[b.indices[k]], k < 2, "human rows first, agent rows after");
                 counts[b.indices[k]] += 1;
@@ -868,7 +876,7 @@ mod tests {
         }
         // The weights are (N_G P(i | G))^-beta, normalised by the batch's largest.
         let beta = r.beta() as f64;
-        r.sample_balanced_by_priority(8, 2, &mut b, &mut rng).unwrap();
+        r.sample_balanced(8, 2, &mut b, &mut rng).unwrap();
         let raw: Vec<f64> = b
             .indices
             .iter()
@@ -882,18 +890,20 @@ mod tests {
             assert!((b.weights[k] as f64 - w / m).abs() < 1e-5, "row {k}");
         }
         // The group trees are a function of the flags and the priorities: rebuilt, the
-        // same; without priorities the draw is the uniform balanced one.
+        // same. Without the setting the draw is the uniform one, and the setting needs
+        // priorities.
         let before = r.clone();
         r.rebuild_human_index();
         assert_eq!(r, before);
-        let mut u = Replay::new(cfg(12, false)).unwrap();
+        let mut u = Replay::new(cfg(12, true)).unwrap();
         for &h in &human {
             push_risky(&mut u, 0.0, h);
         }
-        let (mut b1, mut b2) = (Batch::default(), Batch::default());
-        u.clone().sample_balanced(8, 2, &mut b1, &mut rng_for(9, 0)).unwrap();
-        u.sample_balanced_by_priority(8, 2, &mut b2, &mut rng_for(9, 0)).unwrap();
-        assert_eq!(b1.indices, b2.indices);
+        u.update_priorities(&slots, &td);
+        u.sample_balanced(8, 2, &mut b, &mut rng).unwrap();
+        assert!(b.weights.iter().all(|&w| w == 1.0));
+        let e = Replay::new(ReplayConfig { balanced_priority: true, ..cfg(12, false) }).unwrap_err();
+        assert!(e.to_string().contains("balanced_priority"), "{e}");
     }
 
     #[test]

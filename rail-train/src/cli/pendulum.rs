@@ -90,6 +90,7 @@ pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(Se
         obs_dim: 3,
         act_dim: 1,
         priority: args.prioritized.then(|| PriorityConfig { beta_steps: args.steps, ..PriorityConfig::default() }),
+        balanced_priority: false,
     })?;
     let rc = RunnerConfig {
         total_steps: args.steps,

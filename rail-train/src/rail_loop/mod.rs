@@ -111,8 +111,8 @@ pub struct LoopConfig {
     /// Risk-prioritized replay (`None`: uniform).
     pub priority: Option<PriorityConfig>,
     /// When the learner samples balanced batches (its `human_fraction`): draw each part
-    /// by the risk priorities within its group ([`crate::buffer::Replay::sample_balanced_by_priority`])
-    /// instead of uniformly. Needs `priority`.
+    /// by the risk priorities within its group instead of uniformly
+    /// ([`crate::buffer::ReplayConfig::balanced_priority`]). Needs `priority`.
     pub balanced_priority: bool,
     /// Dual-reward weights.
     pub reward: DualRewardConfig,
@@ -249,9 +249,7 @@ impl LoopConfig {
         if self.replay_capacity < self.batch {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
         }
-        if self.balanced_priority && self.priority.is_none() {
-            return Err(bad("balanced_priority", true, "needs priority (risk-prioritized replay)"));
-        }
+        self.replay_config().validate()?;
         if self.window_steps == 0 {
             return Err(bad("window_steps", self.window_steps, "must be >= 1"));
         }
@@ -292,6 +290,7 @@ impl LoopConfig {
             obs_dim: self.sim.obs_dim(),
             act_dim: 2,
             priority: self.priority.clone(),
+            balanced_priority: self.balanced_priority,
         }
     }
 }

@@ -234,21 +234,15 @@ impl<A: OffPolicy> RailTrainer<A> {
             for _ in 0..self.cfg.updates_per_step {
                 let size = self.cfg.batch.min(self.replay.len());
                 let balanced = self.agent.human_fraction();
-                let by_priority = self.cfg.balanced_priority;
                 match balanced {
                     Some(f) => {
                         let max_human = (f * size as f32).round() as usize;
-                        let (batch, rng) = (&mut self.batch, &mut self.replay_rng);
-                        if by_priority {
-                            self.replay.sample_balanced_by_priority(size, max_human, batch, rng)?
-                        } else {
-                            self.replay.sample_balanced(size, max_human, batch, rng)?
-                        }
+                        self.replay.sample_balanced(size, max_human, &mut self.batch, &mut self.replay_rng)?
                     }
                     None => self.replay.sample(size, &mut self.batch, &mut self.replay_rng)?,
                 }
                 let stats = self.agent.update(&self.batch);
-                if balanced.is_none() || by_priority {
+                if balanced.is_none() || self.replay.config().balanced_priority {
                     self.replay.update_priorities(&self.batch.indices, stats.td_abs());
                 }
                 self.last_stats = stats.scalars();
