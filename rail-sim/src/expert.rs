@@ -74,9 +74,46 @@ const STATIC_MARGIN: f64 = 4.0;
 const ESCAPE_SPEED: f64 = 1.5;
 /// "Close" for that rule: a gap below this, metres.
 const ESCAPE_GAP: f64 = 6.0;
+/// A lane change is discretionary when the current lane keeps the route and its free
+/// distance (to something standing; a slow car counts 30 m further) is at least this,
+/// metres.
+const DISCRETIONARY_FREE: f64 = 30.0;
+/// Below this speed (m/s) the expert starts no discretionary lane change.
+const STANDSTILL_SPEED: f64 = 1.0;
+/// Nor within this distance plus 2 s of travel before a merge (a lane with several
+/// predecessors: ring and in-ramp entries), metres.
+const MERGE_APPROACH: f64 = 20.0;
+/// Gap acceptance at merges (ring and in-ramp entries): the ego yields to a vehicle on
+/// another branch that reaches the merge point up to this many seconds before it...
+const MERGE_AHEAD: f64 = 2.0;
+/// ...or up to this many seconds after it. A vehicle that gets there earlier is a leader
+/// to follow once merged; the window is asymmetric because a vehicle that arrives after
+/// the ego closes in on it, while one that arrives before it pulls away.
+const MERGE_BEHIND: f64 = 2.5;
 
 fn next_on_route(map: &Map, l: LaneId) -> Option<LaneId> {
     map.route_successor(l).or_else(|| map.lane(l).successors.first().copied())
+}
+
+/// Does the route from `s` on `lane` reach a merge (a lane with several predecessors)
+/// within `d` metres?
+fn merge_within(map: &Map, lane: LaneId, s: f64, d: f64) -> bool {
+    let mut lane = lane;
+    let mut ahead = map.lane(lane).length() - s;
+    for _ in 0..4 {
+        if ahead > d {
+            return false;
+        }
+        match next_on_route(map, lane) {
+            Some(n) if map.lane(n).predecessors.len() > 1 => return true,
+            Some(n) => {
+                lane = n;
+                ahead += map.lane(n).length();
+            }
+            None => return false,
+        }
+    }
+    false
 }
 
 #[inline]
@@ -201,9 +238,19 @@ impl Expert {
         if best.0 == cur {
             return (loc.lane, here);
         }
+        // A discretionary change (this lane keeps the route and nothing stands close on
+        // it) is not started from a crawl nor on the approach to a merge. There the
+        // scores differ by traffic moving ahead, e.g. ring traffic crossing the successors
+        // of a roundabout's entry lanes, which changes faster than a change is made: the
+        // target would flip from side to side, or the ego would stop mid change at the
+        // merge's stop line.
+        let v = env.ego().speed;
+        let discretionary = here >= 1000.0 + DISCRETIONARY_FREE;
+        if discretionary && (v < STANDSTILL_SPEED || merge_within(map, loc.lane, loc.s, MERGE_APPROACH + 2.0 * v)) {
+            return (loc.lane, here);
+        }
         let nb = if best.0 < cur { lane.left } else { lane.right };
         // Never start a change toward an obstacle too close to finish the change before it.
-        let v = env.ego().speed;
         let roomy = |nb: LaneId| self.lane_prospect(env, nb, cruise).0 > 15.0 + 2.0 * v || here < 1000.0;
         match nb {
             Some(nb) if roomy(nb) && self.gap_ok(env, nb) => (nb, here),
@@ -273,8 +320,9 @@ impl Expert {
 
     /// Distance to the stop line of the next merge ahead on the route (a lane with
     /// several predecessors, e.g. a roundabout entry) when a vehicle on another branch, or
-    /// one already in the merge zone, would arrive first or too soon after the ego: the
-    /// ego yields there. The stop line is where the ego's lane first touches a lane of the
+    /// one already in the merge zone, would reach the merge point within
+    /// [`MERGE_AHEAD`] s before the ego or [`MERGE_BEHIND`] s after it: the ego yields
+    /// there. The stop line is where the ego's lane first touches a lane of the
     /// other branch or of the road it merges into.
     fn merge_conflict(&self, env: &DrivingEnv, start: LaneId, s0: f64) -> Option<f64> {
         let map = env.map();
@@ -338,7 +386,7 @@ impl Expert {
                         matches!(o.who, Occ::Traffic(_)) && {
                             let to_end = cl.length() - o.s - o.half_len;
                             let t_o = to_end.max(0.0) / o.speed.max(0.5);
-                            to_end < 40.0 && (t_o - t_ego).abs() < 2.5
+                            to_end < 40.0 && t_o - t_ego > -MERGE_AHEAD && t_o - t_ego < MERGE_BEHIND
                         }
                     })
                 });

@@ -3,7 +3,7 @@
 
 use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 
-/// Scenes from the test split, each one the expert failed on before the fix of one cause
+/// Scenes from the test split (one from validation), each one the expert failed on before the fix of one cause
 /// (in both presets unless named), plus 1000:
 /// * 1004, 1089: stood for good beside cones / a warning triangle on the next lane (the
 ///   static margin widened the rotated object's lateral extent into the ego's path);
@@ -15,8 +15,11 @@ use rail_sim::{DrivingEnv, Env, SimConfig, OBS_DIM};
 /// * 1060: a traffic car that stopped mid lane change slid sideways into the ego;
 /// * 1069 (HACO): a collision with ring traffic at the roundabout (gone with gap
 ///   acceptance at the entries);
-/// * 1087: a slow ring entry.
-const SEEDS: [u64; 10] = [1000, 1004, 1014, 1018, 1020, 1036, 1060, 1069, 1087, 1089];
+/// * 1087: a slow ring entry;
+/// * 534 (validation split, HACO): a car changing lanes on a ring's exit road into the
+///   lane the ego turned into (gone with no discretionary lane change on the approach
+///   to a merge and asymmetric gap acceptance at the entries).
+const SEEDS: [u64; 11] = [534, 1000, 1004, 1014, 1018, 1020, 1036, 1060, 1069, 1087, 1089];
 
 fn arrivals(cfg: SimConfig) -> (usize, Vec<u64>) {
     let mut env = DrivingEnv::new(cfg).unwrap();
@@ -90,4 +93,43 @@ fn the_lane_intent_points_at_the_target_lane() {
         }
     }
     assert!(seen[0] > 0 && seen[2] > 0 && seen[1] > seen[0] + seen[2], "left / keep / right ticks {seen:?}");
+}
+
+#[test]
+fn the_lane_intent_does_not_swing_from_side_to_side_while_waiting() {
+    // At a crawl the expert starts no discretionary lane change, so while the ego waits
+    // (at a ring entry's stop line, in a queue) its intent never points left and then
+    // right, or right and then left, without driving off in between. Scene 1013's first
+    // ring entry once swung between the entry's outer lanes for ten seconds, the target
+    // following ring traffic across the lanes' successors.
+    use rail_sim::{Expert, LaneIntent};
+    let expert = Expert::default();
+    let mut env = DrivingEnv::new(SimConfig::default()).unwrap();
+    let mut obs = vec![0.0f32; OBS_DIM];
+    let mut waiting_ticks = 0usize;
+    for seed in 1000..1020 {
+        env.reset(seed, &mut obs);
+        let mut side: Option<LaneIntent> = None;
+        loop {
+            if env.ego().speed < 0.5 {
+                waiting_ticks += 1;
+                let intent = expert.intent(&env);
+                if intent != LaneIntent::Keep {
+                    assert!(
+                        side.is_none_or(|s| s == intent),
+                        "scene {seed}, tick {}: intent {side:?} then {intent:?} while waiting",
+                        env.steps()
+                    );
+                    side = Some(intent);
+                }
+            } else if env.ego().speed > 2.0 {
+                side = None;
+            }
+            let a = env.expert_action();
+            if env.step(&[a.steer, a.accel], &mut obs).done() {
+                break;
+            }
+        }
+    }
+    assert!(waiting_ticks > 100, "the scenes must include waiting: {waiting_ticks} ticks");
 }
