@@ -1,7 +1,7 @@
 //! Simulator configuration (MetaDrive defaults) and its validation.
 
 use crate::map::{MapConfig, METADRIVE_BLOCK_WEIGHTS};
-use crate::observation::ObsVersion;
+use crate::observation::{LaneCommand, ObsVersion};
 
 /// A configuration value that cannot be used, naming the field and why.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -53,6 +53,14 @@ pub struct SimConfig {
     /// LiDAR range, metres; `None`: the version's default (v1 60, v2 50 as MetaDrive).
     /// Read it through [`SimConfig::lidar_range_m`].
     pub lidar_range: Option<f64>,
+    /// A lane command appended to the observation ([`crate::observation`]); none by
+    /// default.
+    pub lane_command: LaneCommand,
+    /// How far along the lanes the privileged expert, and the simulated human built on
+    /// it, see vehicles and objects, metres ([`crate::Expert::sight`]); `None`: as far as
+    /// its look-ups reach. At the LiDAR's range the human changes lanes for what the
+    /// sensors could show, and [`LaneCommand::Planner`] is its own lane choice.
+    pub expert_sight: Option<f64>,
     /// Ego top speed, km/h (MetaDrive's vehicles 80; HACO caps at 40).
     pub ego_max_speed_kmh: f64,
     /// Speed that normalises the speed reward and observation, km/h.
@@ -96,6 +104,8 @@ impl Default for SimConfig {
             observation: ObsVersion::V1,
             lidar_beams: None,
             lidar_range: None,
+            lane_command: LaneCommand::None,
+            expert_sight: None,
             ego_max_speed_kmh: 80.0,
             max_speed_kmh: 80.0,
             driving_reward: 1.0,
@@ -176,6 +186,9 @@ impl SimConfig {
         if let Some(r) = self.lidar_range {
             check(finite_in(r, 1.0, 500.0), "lidar_range", r, "must be in [1, 500] m")?;
         }
+        if let Some(d) = self.expert_sight {
+            check(finite_in(d, 1.0, 1000.0), "expert_sight", d, "must be in [1, 1000] m")?;
+        }
         if let Some(b) = self.lidar_beams {
             match self.observation {
                 ObsVersion::V1 => check(b == crate::LIDAR_BEAMS, "lidar_beams", b, "observation v1 has 72 beams")?,
@@ -221,7 +234,7 @@ impl SimConfig {
 
     /// Length of the observation ([`crate::observation`]).
     pub fn obs_dim(&self) -> usize {
-        self.observation.dim(self.beams())
+        self.observation.dim(self.beams()) + self.lane_command.dim()
     }
 
     /// This config with observation v2 and its MetaDrive LiDAR (240 beams, 50 m).

@@ -12,7 +12,7 @@ use crate::lidar::{Lidar, Scan, LIDAR_BEAMS};
 use crate::map::{generate, LaneKind, Located, Map};
 use crate::math::{wrap, Pose, V2};
 use crate::objects::{place_objects, StaticObject};
-use crate::observation::{self as ob, signed01, unit01, ObsVersion};
+use crate::observation::{self as ob, signed01, unit01, LaneCommand, ObsVersion};
 use crate::perception::{most_threatening, PerceivedClass, PerceivedObject};
 use crate::rng::Rng;
 use crate::traffic::{spawn_traffic, LaneIndex, Occ, Occupant, TrafficModel, TrafficVehicle};
@@ -200,7 +200,7 @@ impl DrivingEnv {
             lidar: Lidar::with_beams(cfg.beams(), cfg.lidar_range_m()),
             params: VehicleParams::default(),
             model: TrafficModel::default(),
-            expert: Expert::default(),
+            expert: Expert { sight: cfg.expert_sight.unwrap_or(f64::INFINITY), ..Expert::default() },
             ego: scene.ego,
             ego_loc: Located { lane: scene.ego_lane, s: SPAWN_S, l: 0.0, on_lane: true },
             route_k: 0,
@@ -560,8 +560,19 @@ impl DrivingEnv {
         obs[ob::LANE + 2] = if on_route { 1.0 } else { 0.0 };
         obs[ob::LANE + 3] = unit01((lane.length() - loc.s) / 100.0);
         match self.cfg.observation {
-            ObsVersion::V1 => obs[ob::LIDAR..].copy_from_slice(&self.scan),
+            ObsVersion::V1 => obs[ob::LIDAR..ob::LIDAR + LIDAR_BEAMS].copy_from_slice(&self.scan),
             ObsVersion::V2 => self.write_v2(obs),
+        }
+        let intent = match self.cfg.lane_command {
+            LaneCommand::None => return,
+            LaneCommand::Planner => {
+                Expert { sight: self.expert.sight.min(self.cfg.lidar_range_m()), ..self.expert }.intent(self)
+            }
+            LaneCommand::Expert => self.expert.intent(self),
+        };
+        let at = obs.len() - ob::LANE_COMMAND_DIM;
+        for (k, o) in obs[at..].iter_mut().enumerate() {
+            *o = if k == intent.index() { 1.0 } else { 0.0 };
         }
     }
 
@@ -638,6 +649,12 @@ impl DrivingEnv {
     /// The privileged expert's action for the current state.
     pub fn expert_action(&self) -> Action {
         self.expert.act(self)
+    }
+
+    /// The privileged expert of this world (its sight is [`SimConfig::expert_sight`]); the
+    /// simulated human is built on it.
+    pub fn expert(&self) -> &Expert {
+        &self.expert
     }
 
     /// Tamper hook: the LiDAR scan the observation and the cue inputs are computed from.

@@ -23,6 +23,11 @@ pub struct Expert {
     pub junction_speed: f64,
     /// Its car-following model.
     pub idm: IdmParams,
+    /// How far along the lanes it sees vehicles and objects, metres. Infinite by
+    /// default: as far as its look-ups reach (leaders about 120 m ahead, followers
+    /// about 60 m behind); [`crate::LaneCommand::Planner`] limits it to the LiDAR's range.
+    /// The end of a merge lane is map knowledge and seen at any distance.
+    pub sight: f64,
 }
 
 impl Default for Expert {
@@ -33,6 +38,7 @@ impl Default for Expert {
             b_preview: 2.0,
             junction_speed: 8.0,
             idm: IdmParams { a_max: 2.5, b: 3.0, s0: 4.0, t: 1.0, b_max: 4.0 },
+            sight: f64::INFINITY,
         }
     }
 }
@@ -63,6 +69,10 @@ impl LaneIntent {
     }
 }
 
+/// Farthest leader it looks for along the lanes, metres.
+const LEADER_RANGE: f64 = 120.0;
+/// Farthest follower it looks for on a lane it changes to, metres.
+const FOLLOWER_RANGE: f64 = 60.0;
 /// Distance it treats as "as good as unlimited", metres.
 const FAR: f64 = 200.0;
 /// A lane that keeps the route for this long needs no lane change soon, metres.
@@ -140,7 +150,9 @@ impl Expert {
     /// and the corridor check: waiting for them as leaders could deadlock with traffic
     /// that yields to the ego.
     fn leader(&self, map: &Map, index: &LaneIndex, lane: LaneId, s: f64) -> Option<Neighbour> {
-        index.leader_filtered(map, lane, s, Occ::Ego, 120.0, false, |l| next_on_route(map, l))
+        index
+            .leader_filtered(map, lane, s, Occ::Ego, self.sight.min(LEADER_RANGE), false, |l| next_on_route(map, l))
+            .filter(|n| n.who.is_none() || n.dist <= self.sight)
     }
 
     /// Is a lane change onto `nb` safe now?
@@ -154,7 +166,9 @@ impl Expert {
         let front = self
             .leader(map, index, nb, s)
             .is_none_or(|n| n.dist - half >= (0.5 * v + 1.5 * (v - n.speed).max(0.0)).max(5.0));
-        let back = index.follower(map, nb, s, Occ::Ego, 60.0).is_none_or(|n| {
+        let back =
+            index.follower(map, nb, s, Occ::Ego, self.sight.min(FOLLOWER_RANGE)).filter(|n| n.dist <= self.sight);
+        let back = back.is_none_or(|n| {
             let moving = !matches!(n.who, Some(Occ::Object(_)));
             let need = if moving { (0.6 * n.speed + 2.0 * (n.speed - v).max(0.0)).max(5.0) } else { 1.0 };
             n.dist - half >= need

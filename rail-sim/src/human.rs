@@ -105,7 +105,9 @@
 //! operators, replayed logs); [`NoHuman`] never intervenes.
 
 use crate::driving::{Danger, DrivingEnv};
-use crate::expert::{Expert, LaneIntent};
+#[cfg(doc)]
+use crate::expert::Expert;
+use crate::expert::LaneIntent;
 use crate::expert_policy::{ExpertPolicy, ExpertPolicyConfig};
 use rail_core::Action;
 
@@ -560,7 +562,6 @@ struct MotionMemory {
 #[derive(Clone, Debug)]
 pub struct SimulatedHuman {
     cfg: HumanConfig,
-    expert: Expert,
     policy: ExpertPolicy,
     phase: Phase,
     deviating_for: u32,
@@ -576,7 +577,6 @@ impl SimulatedHuman {
         let policy = ExpertPolicy::new(cfg.expert_policy).expect("validated with the human config");
         Ok(Self {
             cfg,
-            expert: Expert::default(),
             policy,
             phase: Phase::Watching,
             deviating_for: 0,
@@ -688,7 +688,7 @@ impl SimulatedHuman {
         m.last_tick = Some(tick);
         m.plan_steer = expert.steer;
 
-        let (target, _) = self.expert.target_lane(env, self.expert.cruise_in(env));
+        let (target, _) = env.expert().target_lane(env, env.expert().cruise_in(env));
         let loc = env.ego_location();
         // The expert's pure-pursuit look-ahead distance.
         let ld = (4.0 + 0.5 * ego.speed).clamp(5.0, 18.0);
@@ -786,7 +786,7 @@ impl SimulatedHuman {
                     if i.success || i.timeout {
                         return None;
                     }
-                    let e = self.expert.act(&sim);
+                    let e = sim.expert().act(&sim);
                     a = Action::new(e.steer + off.0, e.accel + off.1).saturate();
                 }
                 None
@@ -798,7 +798,7 @@ impl SimulatedHuman {
 impl HumanInput for SimulatedHuman {
     fn poll(&mut self, view: &HumanView<'_>) -> Option<Action> {
         let action = self.poll_action(view);
-        self.intent = action.map(|_| self.expert.intent(view.env));
+        self.intent = action.map(|_| view.env.expert().intent(view.env));
         action
     }
 
@@ -825,7 +825,7 @@ impl SimulatedHuman {
     fn poll_action(&mut self, view: &HumanView<'_>) -> Option<Action> {
         let env = view.env;
         let t = view.tick;
-        let expert = self.expert.act(env);
+        let expert = env.expert().act(env);
         if self.cfg.rule == TakeoverRule::Density && self.cfg.motion.enabled {
             self.update_motion(env, t, expert);
         }

@@ -204,6 +204,6 @@ pub use env::{Env, StepOutcome};
 pub use expert::{Expert, LaneIntent};
 pub use expert_policy::{ExpertPolicy, ExpertPolicyConfig};
 pub use lidar::{Scan, LIDAR_BEAMS};
-pub use observation::{ObsVersion, OBS_DIM};
+pub use observation::{LaneCommand, ObsVersion, OBS_DIM};
 pub use perception::{PerceivedClass, PerceivedObject};
 pub use scenes::Scenes;

@@ -41,6 +41,14 @@
 //! expert's acceleration best with both (the measurement is in BENCHMARKS.md,
 //! "rail-sim: observation v2").
 //!
+//! **Lane command** ([`crate::SimConfig::lane_command`], none by default): 3 more entries
+//! at the very end, after either version's layout, a one-hot of which way to change lanes
+//! (left, keep, right), the high-level command a route planner gives a policy (as
+//! conditional imitation learning does). [`LaneCommand::Planner`] computes it from the
+//! map, the route and the vehicles and objects within the LiDAR's range;
+//! [`LaneCommand::Expert`] is the privileged expert's own intent, which sees everything: an
+//! oracle for upper-bound experiments, not an input a deployed policy could have.
+//!
 //! Tampering through [`crate::DrivingEnv::lidar_mut`] acts on the 72-beam cue scan. In v2
 //! the observation's LiDAR reads it at 5-degree-sector resolution: every beam of a sector
 //! whose cue value differs from the clean down-sampled value ([`crate::lidar::downsample`])
@@ -68,6 +76,47 @@ pub const NEAREST_AT: usize = STATE;
 pub const LIDAR_V2: usize = NEAREST_AT + NEAREST * NEAREST_FIELDS;
 /// v2: speed that normalises relative velocities and range rates, m/s.
 pub const SPEED_SCALE: f64 = 20.0;
+
+/// Entries the lane command adds when on.
+pub const LANE_COMMAND_DIM: usize = 3;
+
+/// Where the observation's lane command comes from (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
+pub enum LaneCommand {
+    /// No lane command (the layouts as they were; the default).
+    #[default]
+    None,
+    /// The expert's lane choice ([`crate::Expert::intent`]) seeing only what lies within
+    /// the LiDAR's range along the lanes (or the expert's own
+    /// [`crate::SimConfig::expert_sight`], if shorter): a lane planner on the sensed world
+    /// and the map. It reads those vehicles and objects from the truth, so perception
+    /// attacks do not move it. With the expert's sight at the LiDAR's range it is the
+    /// lane choice of the simulated human itself.
+    Planner,
+    /// The privileged expert's intent (it sees every vehicle and object): an oracle.
+    Expert,
+}
+
+impl LaneCommand {
+    /// Entries it adds to the observation.
+    pub fn dim(self) -> usize {
+        match self {
+            LaneCommand::None => 0,
+            _ => LANE_COMMAND_DIM,
+        }
+    }
+}
+
+impl core::fmt::Display for LaneCommand {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            LaneCommand::None => "none",
+            LaneCommand::Planner => "planner",
+            LaneCommand::Expert => "expert",
+        })
+    }
+}
 
 /// The observation layout version.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]

@@ -25,21 +25,37 @@ pub fn overlay<C: Serialize + DeserializeOwned + Clone>(
     if overrides.is_empty() {
         return Ok(base.clone());
     }
-    let mut v = serde_json::to_value(base).map_err(|e| format!("{algo} config: {e}"))?;
+    let base_v = serde_json::to_value(base).map_err(|e| format!("{algo} config: {e}"))?;
+    let mut v = base_v.clone();
     for (key, value) in overrides {
-        let mut slot = &mut v;
-        for part in key.split('.') {
-            let Value::Object(m) = slot else {
-                return Err(format!("{algo} setting `{key}`: `{part}` is not inside a table"));
-            };
-            let known: Vec<String> = m.keys().cloned().collect();
-            slot = m
-                .get_mut(part)
-                .ok_or_else(|| format!("unknown {algo} setting `{key}`; known: {}", known.join(", ")))?;
-        }
-        *slot = value.clone();
+        set(&mut v, key, value, algo)?;
     }
-    serde_json::from_value(v).map_err(|e| format!("{algo} settings: {e}"))
+    serde_json::from_value(v).map_err(|e| {
+        // Name the setting that does not fit: the first one that fails on its own.
+        for (key, value) in overrides {
+            let mut one = base_v.clone();
+            if set(&mut one, key, value, algo).is_ok() {
+                if let Err(e) = serde_json::from_value::<C>(one) {
+                    return format!("{algo} setting `{key}` = {value}: {e}");
+                }
+            }
+        }
+        format!("{algo} settings: {e}")
+    })
+}
+
+/// Put `value` at the dotted `key` of `v`, which must exist.
+fn set(v: &mut Value, key: &str, value: &Value, algo: &str) -> Result<(), String> {
+    let mut slot = v;
+    for part in key.split('.') {
+        let Value::Object(m) = slot else {
+            return Err(format!("{algo} setting `{key}`: `{part}` is not inside a table"));
+        };
+        let known: Vec<String> = m.keys().cloned().collect();
+        slot = m.get_mut(part).ok_or_else(|| format!("unknown {algo} setting `{key}`; known: {}", known.join(", ")))?;
+    }
+    *slot = value.clone();
+    Ok(())
 }
 
 /// One `key=value` override; the value is read as a TOML value (`3e-4`, `true`,
@@ -123,7 +139,10 @@ mod tests {
         let e = overlay(&base(), &set(&["inner.c=1"]), "sac").unwrap_err();
         assert!(e.contains("`inner.c`") && e.contains("known: a, b"), "{e}");
         let e = overlay(&base(), &set(&["lr=fast"]), "sac").unwrap_err();
-        assert!(e.contains("sac settings") && e.contains("string"), "{e}");
+        assert!(e.contains("sac setting `lr` = \"fast\"") && e.contains("string"), "{e}");
+        // Among several, the one that does not fit is named.
+        let e = overlay(&base(), &set(&["hidden=[8]", "lr=fast"]), "sac").unwrap_err();
+        assert!(e.contains("`lr`") && !e.contains("`hidden`"), "{e}");
         assert!(parse_set("lr").unwrap_err().contains("key=value"));
         assert_eq!(parse_set("name = abc").unwrap(), ("name".into(), Value::String("abc".into())));
     }

@@ -327,6 +327,21 @@ pub fn train_in<A: OffPolicy>(dir: &RunDir, mut t: RailTrainer<A>, quiet: bool) 
     Ok(t)
 }
 
+/// What a run's networks read: the layout, its LiDAR and its lane command.
+fn observes(sim: &rail_sim::SimConfig) -> (rail_sim::ObsVersion, usize, u64, rail_sim::LaneCommand) {
+    (sim.observation, sim.beams(), sim.lidar_range_m().to_bits(), sim.lane_command)
+}
+
+fn describe_observation(sim: &rail_sim::SimConfig) -> String {
+    format!(
+        "{} with {} beams to {} m and lane command {}",
+        sim.observation,
+        sim.beams(),
+        sim.lidar_range_m(),
+        sim.lane_command
+    )
+}
+
 /// `rail train`: the run's config and directory (new, or the one resumed), then the
 /// run with the learner the config names.
 pub fn run(args: &TrainArgs) -> Result<(), CliError> {
@@ -339,13 +354,14 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             let dir = RunDir::open(d)?;
             let old = dir.read_config()?;
             let cfg = args.apply(old.clone())?;
-            if cfg.sim.obs_dim() != old.sim.obs_dim() {
+            if observes(&cfg.sim) != observes(&old.sim) {
                 return Err(format!(
-                    "--observation {}: the run in {} observes {} ({} values); its networks cannot change size",
-                    cfg.sim.observation,
+                    "the run in {} observes {} ({} values) and would go on observing {}; its networks \
+                     read one observation",
                     d.display(),
-                    old.sim.observation,
-                    old.sim.obs_dim()
+                    describe_observation(&old.sim),
+                    old.sim.obs_dim(),
+                    describe_observation(&cfg.sim),
                 )
                 .into());
             }
@@ -485,7 +501,7 @@ mod tests {
             args(&["--config-set", "human.motion.lane_ofset=1"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("unknown run setting `human.motion.lane_ofset`") && e.contains("lane_offset"), "{e}");
         let e = args(&["--config-set", "steps=many"]).apply(LoopConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("run settings") && e.contains("string"), "{e}");
+        assert!(e.contains("run setting `steps` = \"many\"") && e.contains("string"), "{e}");
         // Values the world or the human refuse are refused here, before a run directory
         // is written.
         let e = args(&["--config-set", "human.free_level=2"]).apply(LoopConfig::default()).unwrap_err().to_string();
@@ -497,7 +513,8 @@ mod tests {
 
     #[test]
     fn rail_train_starts_from_rails_learner_and_the_paper_preset_is_literal() {
-        // The default is the recipe of results/learning's "SAC as PVP" runs, flag for flag.
+        // The default is the recipe of results/learning's "SAC as PVP" runs with the lane
+        // command, flag for flag.
         let recipe = args(&[
             "--preset",
             "paper",
@@ -520,6 +537,10 @@ mod tests {
             "init_alpha=0.01",
             "--w-takeover",
             "0",
+            "--config-set",
+            "sim.lane_command=planner",
+            "--config-set",
+            "sim.expert_sight=50.0",
         ]);
         let recipe = recipe.apply(recipe.base().unwrap()).unwrap();
         let plain = args(&[]);
@@ -528,7 +549,7 @@ mod tests {
         let sac =
             settings::overlay(&Sac::base_config(&recipe.learner_context(None)), &recipe.algo_settings, "sac").unwrap();
         assert!(!sac.hitl.reward && sac.hitl.proxy == crate::algo::Proxy::Pvp && !sac.auto_alpha);
-        assert_eq!((sac.hitl.human_fraction, sac.init_alpha, sac.obs_dim), (Some(0.5), 0.01, 523));
+        assert_eq!((sac.hitl.human_fraction, sac.init_alpha, sac.obs_dim), (Some(0.5), 0.01, 526));
         // The paper preset is the library default; other learners start from it.
         for a in
             [args(&["--preset", "paper"]), args(&["--algo", "haco"]), args(&["--algo", "haco", "--preset", "paper"])]
@@ -558,7 +579,7 @@ mod tests {
         let e = args(&["--set", "actor_rate=1"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("unknown sac setting `actor_rate`"), "{e}");
         let e = args(&["--set", "gamma=high"]).apply(LoopConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("sac settings") && e.contains("string"), "{e}");
+        assert!(e.contains("sac setting `gamma`") && e.contains("string"), "{e}");
         let e = args(&["--set", "gamma"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("key=value"), "{e}");
     }
@@ -582,5 +603,31 @@ mod tests {
         assert_eq!(c.sim, rail_sim::SimConfig::haco());
         let e = args(&["--observation", "v3"]).apply(LoopConfig::default()).unwrap_err().to_string();
         assert!(e.contains("`v3`") && e.contains("v1 or v2"), "{e}");
+    }
+
+    #[test]
+    fn a_lane_command_sizes_the_learner_and_a_resumed_run_must_keep_it() {
+        let c = args(&["--config-set", "sim.lane_command=planner"]).apply(LoopConfig::default()).unwrap();
+        assert_eq!(c.sim.lane_command, rail_sim::LaneCommand::Planner);
+        assert_eq!((c.sim.obs_dim(), c.learner_context(None).obs_dim, c.replay_config().obs_dim), (98, 98, 98));
+        let v: serde_json::Value = serde_json::to_value(&c).unwrap();
+        assert_eq!(v["sim"]["lane_command"], "planner");
+        let back: LoopConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back, c);
+        // A config written before the field reads as no command.
+        let mut old = serde_json::to_value(LoopConfig::rail()).unwrap();
+        old["sim"].as_object_mut().unwrap().remove("lane_command");
+        old["sim"].as_object_mut().unwrap().remove("expert_sight");
+        let old: LoopConfig = serde_json::from_value(old).unwrap();
+        assert_eq!((old.sim.lane_command, old.sim.expert_sight), (rail_sim::LaneCommand::None, None));
+        // Resuming compares what the networks read, the command included, even where the
+        // sizes agree (the planner and the oracle both add three entries).
+        let oracle = args(&["--config-set", "sim.lane_command=expert"]).apply(c.clone()).unwrap();
+        assert_eq!(oracle.sim.obs_dim(), c.sim.obs_dim());
+        assert_ne!(observes(&oracle.sim), observes(&c.sim));
+        assert_eq!(observes(&c.clone().sim), observes(&c.sim));
+        assert!(describe_observation(&c.sim).contains("lane command planner"), "{}", describe_observation(&c.sim));
+        let e = args(&["--config-set", "sim.lane_command=route"]).apply(LoopConfig::rail()).unwrap_err().to_string();
+        assert!(e.contains("`sim.lane_command` = \"route\"") && e.contains("planner"), "{e}");
     }
 }

@@ -203,8 +203,11 @@ impl LoopConfig {
     /// SAC with PVP's bounded proxy values on takeover rows and no environment reward in
     /// the critics, half of each batch from the human's rows, a fixed entropy coefficient
     /// of 0.01, observation v2 standardised with the expert drive's statistics, no
-    /// takeover penalty in the reward, batch 256. Everything else is the paper's setup
-    /// ([`LoopConfig::default`]).
+    /// takeover penalty in the reward, batch 256; and a lane command in the observation
+    /// (rail-sim's [`rail_sim::LaneCommand::Planner`]: which way a lane planner that sees
+    /// what the LiDAR can would change lanes) with the expert, and so the simulated
+    /// human, seeing as far as the LiDAR, so that the command is the human's own lane
+    /// choice. Everything else is the paper's setup ([`LoopConfig::default`]).
     pub fn rail() -> Self {
         let mut algo_settings = Overrides::new();
         for (k, v) in [
@@ -217,9 +220,15 @@ impl LoopConfig {
             algo_settings.insert(k.to_string(), v);
         }
         let d = Self::default();
+        let v2 = d.sim.clone().with_obs_v2();
+        let sim = rail_sim::SimConfig {
+            lane_command: rail_sim::LaneCommand::Planner,
+            expert_sight: Some(v2.lidar_range_m()),
+            ..v2
+        };
         Self {
             batch: 256,
-            sim: d.sim.clone().with_obs_v2(),
+            sim,
             obs_norm: true,
             reward: DualRewardConfig { takeover: 0.0, ..d.reward.clone() },
             algo_settings,
