@@ -6,8 +6,9 @@
 //! The learner is SAC as PVP: PVP's bounded proxy values on the takeover rows (the
 //! human's action up, the agent's down), no environment reward in the critics, half of
 //! each batch from the human's rows, a fixed entropy coefficient, observation v2
-//! standardised with the expert drive's statistics, under rail-sim's default simulated
-//! human (the density rule). `--bc-weight W` adds behaviour cloning on the takeover
+//! standardised with the expert drive's statistics and followed by rail-sim's planner
+//! lane command, under rail-sim's default simulated human (the density rule) deciding
+//! its lane changes on what the LiDAR's range shows. `--bc-weight W` adds behaviour cloning on the takeover
 //! rows; `--human-legacy --human-min-takeover 5` is the human the demo had before the
 //! density rule.
 
@@ -113,7 +114,7 @@ pub fn run(args: &DemoArgs) -> Result<(), CliError> {
     let dir = RunDir::create(super::fresh_run_dir(&args.out)?)?;
     dir.write_config(&cfg)?;
     eprintln!(
-        "rail demo: training RAIL's learner (SAC as PVP, {:?}, batch {}) for {} steps on rail-sim's training scenes, simulated human on",
+        "rail demo: training RAIL's learner (SAC as PVP with the lane command, {:?}, batch {}) for {} steps on rail-sim's training scenes, simulated human on",
         cfg.hidden, cfg.batch, cfg.steps
     );
     let t = train_in(&dir, RailTrainer::new(cfg)?, args.quiet)?;

@@ -37,9 +37,10 @@ pub struct TrainArgs {
     /// repeatable, applied after --algo-config.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// What a new run starts from: `rail`, RAIL's learner (SAC as PVP, the best measured
-    /// configuration; the default with the `sac` learner), or `paper`, the paper-literal
-    /// setup (the default with any other learner). Not with --resume.
+    /// What a new run starts from: `rail`, RAIL's learner (SAC as PVP observing the lane
+    /// command, the best measured configuration; the default with the `sac` learner), or
+    /// `paper`, the paper-literal setup (the default with any other learner). Not with
+    /// --resume.
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
     /// TOML file of run settings: the keys of the run's config.json (tables `[sim]`,
