@@ -65,7 +65,10 @@
 //!   run before v2), MetaDrive's `LidarStateObservation` (ego state and side detectors,
 //!   two navigation checkpoints, lane features, 72-beam LiDAR), 95 values; v2, the same
 //!   state, the 4 nearest perceived objects' relative position and velocity, the
-//!   240-beam LiDAR and its per-beam range rates, 523 values. Every entry is in [0, 1];
+//!   240-beam LiDAR and its per-beam range rates, 523 values. Either may be followed by
+//!   a lane command ([`SimConfig::lane_command`]: a one-hot of which way to change
+//!   lanes, from a lane planner that sees what the LiDAR's range shows, or from the
+//!   privileged expert as an oracle), 3 values more. Every entry is in [0, 1];
 //!   the tables are in [`observation`], the length is [`SimConfig::obs_dim`].
 //! * **Reward and cost** ([`driving`]): `1.0 * route progress (m) + 0.1 * speed /
 //!   max_speed` per step; an event replaces it: success +10, out of road -5,

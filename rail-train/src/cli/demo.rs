@@ -21,7 +21,7 @@ use crate::run_dir::RunDir;
 use clap::Args;
 use std::path::PathBuf;
 
-/// Options of `rail demo` (the defaults take about five minutes on two cores).
+/// Options of `rail demo` (the defaults take about seven minutes on two cores).
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
     /// Training steps (the paper's RAIL budget: 30,000).
@@ -33,8 +33,8 @@ pub struct DemoArgs {
     /// SAC batch size.
     #[arg(long, default_value_t = 256)]
     pub batch: usize,
-    /// Learning rate of actor and critics (the paper's).
-    #[arg(long, default_value_t = 1e-4)]
+    /// Learning rate of actor and critics (RAIL's learner's; the paper's is 1e-4).
+    #[arg(long, default_value_t = 3e-4)]
     pub lr: f32,
     /// Weight of a behaviour-cloning term on the human's takeover actions in the actor
     /// loss (0: none, RAIL's learner).

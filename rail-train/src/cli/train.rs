@@ -542,6 +542,8 @@ mod tests {
             "sim.lane_command=planner",
             "--config-set",
             "sim.expert_sight=50.0",
+            "--lr",
+            "3e-4",
         ]);
         let recipe = recipe.apply(recipe.base().unwrap()).unwrap();
         let plain = args(&[]);

@@ -203,7 +203,7 @@ impl LoopConfig {
     /// SAC with PVP's bounded proxy values on takeover rows and no environment reward in
     /// the critics, half of each batch from the human's rows, a fixed entropy coefficient
     /// of 0.01, observation v2 standardised with the expert drive's statistics, no
-    /// takeover penalty in the reward, batch 256; and a lane command in the observation
+    /// takeover penalty in the reward, batch 256, learning rate 3e-4; and a lane command in the observation
     /// (rail-sim's [`rail_sim::LaneCommand::Planner`]: which way a lane planner that sees
     /// what the LiDAR can would change lanes) with the expert, and so the simulated
     /// human, seeing as far as the LiDAR, so that the command is the human's own lane
@@ -228,6 +228,7 @@ impl LoopConfig {
         };
         Self {
             batch: 256,
+            lr: 3e-4,
             sim,
             obs_norm: true,
             reward: DualRewardConfig { takeover: 0.0, ..d.reward.clone() },
