@@ -46,8 +46,9 @@
 //! (left, keep, right), the high-level command a route planner gives a policy (as
 //! conditional imitation learning does). [`LaneCommand::Planner`] computes it from the
 //! map, the route and the vehicles and objects within the LiDAR's range;
-//! [`LaneCommand::Expert`] is the privileged expert's own intent, which sees everything: an
-//! oracle for upper-bound experiments, not an input a deployed policy could have.
+//! [`LaneCommand::Expert`] is the privileged expert's own intent, which by default sees
+//! everything: an oracle for upper-bound experiments, not an input a deployed policy
+//! could have.
 //!
 //! Tampering through [`crate::DrivingEnv::lidar_mut`] acts on the 72-beam cue scan. In v2
 //! the observation's LiDAR reads it at 5-degree-sector resolution: every beam of a sector
@@ -94,7 +95,8 @@ pub enum LaneCommand {
     /// attacks do not move it. With the expert's sight at the LiDAR's range it is the
     /// lane choice of the simulated human itself.
     Planner,
-    /// The privileged expert's intent (it sees every vehicle and object): an oracle.
+    /// The privileged expert's own intent, at its [`crate::SimConfig::expert_sight`] (by
+    /// default it sees every vehicle and object, beyond the LiDAR's range): an oracle.
     Expert,
 }
 
