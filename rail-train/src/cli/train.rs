@@ -628,7 +628,10 @@ mod tests {
         let oracle = args(&["--config-set", "sim.lane_command=expert"]).apply(c.clone()).unwrap();
         assert_eq!(oracle.sim.obs_dim(), c.sim.obs_dim());
         assert_ne!(observes(&oracle.sim), observes(&c.sim));
-        assert_eq!(observes(&c.clone().sim), observes(&c.sim));
+        // A world setting the networks do not read may change on resume.
+        let denser = args(&["--config-set", "sim.traffic_density=0.2"]).apply(c.clone()).unwrap();
+        assert_ne!(denser.sim, c.sim);
+        assert_eq!(observes(&denser.sim), observes(&c.sim));
         assert!(describe_observation(&c.sim).contains("lane command planner"), "{}", describe_observation(&c.sim));
         let e = args(&["--config-set", "sim.lane_command=route"]).apply(LoopConfig::rail()).unwrap_err().to_string();
         assert!(e.contains("`sim.lane_command` = \"route\"") && e.contains("planner"), "{e}");
