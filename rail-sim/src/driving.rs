@@ -238,7 +238,7 @@ impl DrivingEnv {
     fn restart(&mut self) {
         let sc = Arc::clone(&self.scene);
         self.ego = sc.ego;
-        self.ego_loc = sc.map.locate(self.ego.pose.pos, sc.ego_lane);
+        self.ego_loc = sc.map.locate_on_route(self.ego.pose.pos, sc.ego_lane, 0);
         self.route_k = 0;
         self.progress = sc.map.route_coord(self.ego.pose.pos, self.ego_loc.lane).unwrap_or(0.0);
         self.traffic.clear();
@@ -413,7 +413,7 @@ impl DrivingEnv {
         let v_max = self.cfg.ego_max_speed_kmh / 3.6;
         self.ego.step(action, &self.params, dt, v_max);
         let map = &self.scene.map;
-        self.ego_loc = map.locate(self.ego.pose.pos, self.ego_loc.lane);
+        self.ego_loc = map.locate_on_route(self.ego.pose.pos, self.ego_loc.lane, self.route_k);
         self.update_dormant();
         // Traffic decides on the index of the end of the last step: it sees the ego where
         // it was 0.1 s ago (a perception delay), which saves one rebuild per step.

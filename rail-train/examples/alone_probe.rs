@@ -1,70 +1,56 @@
-//! Diagnostic: drive the test scenes with a checkpoint's actor alone (no human, no
-//! safety layer) and say how each episode ends and how far the actor is from the expert.
+//! Diagnostic: drive the test scenes with a run's actor alone (no human, no safety
+//! layer) in the run's own world, and say how and where each episode ends and how far
+//! the actor is from the expert.
 //!
-//! `cargo run --release -p rail-train --example alone_probe -- RUN_DIR/checkpoints/step-N`
+//! `cargo run --release -p rail-train --example alone_probe -- RUN_DIR [STEP] [SCENES]`
+//!
+//! STEP picks `checkpoints/step-STEP` (default: the latest); SCENES the number of test
+//! scenes (default 50). `TRACE=k` prints every tick of test episode k.
+
+use std::collections::BTreeMap;
 
 use rail_core::Action;
 use rail_sim::{DrivingEnv, Env, Scenes};
 use rail_train::eval::GreedyActor;
-use rail_train::rail_loop::LoopConfig;
 use rail_train::run_dir::RunDir;
 
 fn main() {
-    let ck = std::path::PathBuf::from(std::env::args().nth(1).expect("checkpoint dir"));
+    let mut args = std::env::args().skip(1);
+    let run = RunDir::open(args.next().expect("usage: alone_probe RUN_DIR [STEP] [SCENES]")).unwrap();
+    let ck = match args.next().filter(|s| s != "latest") {
+        Some(step) => run.path().join("checkpoints").join(format!("step-{step}")),
+        None => run.latest_checkpoint().unwrap().expect("the run has no checkpoint"),
+    };
+    let scenes: u64 = args.next().map_or(50, |s| s.parse().expect("SCENES is a number"));
+    let cfg = run.read_config().unwrap();
     let sac = RunDir::load_learner::<rail_train::algo::Sac>(&ck).unwrap();
     let mut pi = GreedyActor::new(sac.policy_net());
-    let rp = rail_train::buffer::Replay::load(&ck.join("replay.safetensors")).unwrap();
-    let mut b = rail_train::Batch::default();
-    let mut r = rail_train::rng::rng_for(0, 0);
-    rp.clone().sample(4096, &mut b, &mut r).unwrap();
-    let (mut e_h, mut n_h, mut e_a) = ([0.0f64; 2], 0, [0.0f64; 2]);
-    // The observation layout of the run: v1 unless the replay's rows are v2's length.
-    let od = b.obs.len() / b.size;
-    let mut sim = LoopConfig::default().sim;
-    if od != sim.obs_dim() {
-        sim = sim.with_obs_v2();
-        assert_eq!(od, sim.obs_dim(), "replay rows of {od} values are neither v1 nor v2");
-    }
-    for k in 0..b.size {
-        let a = pi.act(&b.obs[k * od..(k + 1) * od]);
-        let d = [(a.steer - b.actions[2 * k]) as f64, (a.accel - b.actions[2 * k + 1]) as f64];
-        if b.takeover[k] > 0.0 {
-            n_h += 1;
-            e_h[0] += d[0].abs();
-            e_h[1] += d[1].abs();
-        } else {
-            e_a[0] += d[0].abs();
-            e_a[1] += d[1].abs();
-        }
-    }
-    println!(
-        "replay human rows {n_h}/{}: mean |steer err| {:.3} |accel err| {:.3}; agent rows |steer-exec| {:.3}",
-        b.size,
-        e_h[0] / n_h as f64,
-        e_h[1] / n_h as f64,
-        e_a[0] / (b.size - n_h).max(1) as f64
-    );
-    let mut env = DrivingEnv::new(sim).unwrap();
-    let mut obs = vec![0.0f32; od];
-    let (mut succ, mut crash, mut oor) = (0, 0, 0);
-    let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
-    // TRACE=k prints every tick of test episode k: the actor's and the expert's action
-    // and where the ego is on its lane.
+    let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
+    let mut obs = vec![0.0f32; cfg.sim.obs_dim()];
     let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
-    for i in 0..10 {
+    // (end, block kind, lane kind) -> count
+    let mut ends: BTreeMap<(String, String, String), u32> = BTreeMap::new();
+    let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
+    for i in 0..scenes {
         env.reset(Scenes::test().seed(i), &mut obs);
         loop {
             let a = pi.act(&obs);
             let e = env.expert_action();
             if trace == Some(i) {
                 let loc = env.ego_location();
+                let lane = env.map().lane(loc.lane);
+                let cmd = &obs[obs.len() - 3..];
                 println!(
-                    "t{} lane {} s {:.1} l {:+.2} v {:.1} actor ({:+.2},{:+.2}) expert ({:+.2},{:+.2})",
+                    "t{} lane {} {:?}/{:?} s {:.1}/{:.1} l {:+.2} v {:.1} cmd {:?} actor ({:+.2},{:+.2}) expert ({:+.2},{:+.2})",
                     env.steps(),
                     loc.lane,
+                    env.map().blocks[lane.block as usize].kind,
+                    lane.kind,
                     loc.s,
+                    lane.length(),
                     loc.l,
                     env.ego().speed,
+                    cmd,
                     a.steer,
                     a.accel,
                     e.steer,
@@ -76,31 +62,37 @@ fn main() {
             n += 1;
             let out = env.step_action(Action::new(a.steer, a.accel), Some(&mut obs));
             if out.done() {
-                succ += out.info.success as u32;
-                crash += out.info.crash() as u32;
-                oor += out.info.out_of_road as u32;
-                print!(
-                    "[{} t{} rc{:.2} v{:.1}] ",
-                    if out.info.success {
-                        "ok"
-                    } else if out.info.crash() {
-                        "crash"
-                    } else if out.info.out_of_road {
-                        "oor"
-                    } else {
-                        "to"
-                    },
+                let end = if out.info.success {
+                    "ok"
+                } else if out.info.crash_vehicle {
+                    "crash_vehicle"
+                } else if out.info.crash() {
+                    "crash_object"
+                } else if out.info.out_of_road {
+                    "out_of_road"
+                } else {
+                    "timeout"
+                };
+                let loc = env.ego_location();
+                let lane = env.map().lane(loc.lane);
+                let block = format!("{:?}", env.map().blocks[lane.block as usize].kind);
+                println!(
+                    "scene {i}: {end} at t{} in {block}/{:?} s {:.1}/{:.1} l {:+.2} v {:.1} rc {:.2}",
                     out.info.step,
-                    out.info.route_completion,
-                    out.info.speed
+                    lane.kind,
+                    loc.s,
+                    lane.length(),
+                    loc.l,
+                    out.info.speed,
+                    out.info.route_completion
                 );
+                *ends.entry((end.to_string(), block, format!("{:?}", lane.kind))).or_default() += 1;
                 break;
             }
         }
     }
-    println!(
-        "\nsuccess {succ} crash {crash} oor {oor}; mean |steer - expert| {:.3} |accel - expert| {:.3}",
-        ds / n as f64,
-        da / n as f64
-    );
+    for ((end, block, lane), c) in &ends {
+        println!("{c:3} {end} {block} {lane}");
+    }
+    println!("mean |steer - expert| {:.3} |accel - expert| {:.3}", ds / n as f64, da / n as f64);
 }

@@ -742,6 +742,43 @@ mod tests {
     }
 
     #[test]
+    fn the_ego_is_located_on_the_route_connector_where_connectors_overlap() {
+        let (mut checked, mut plain_would_miss) = (0, 0);
+        for kind in [BlockKind::XIntersection, BlockKind::TIntersection] {
+            for seed in 0..20 {
+                let m = generate(&cfg_with(kind, 1), seed);
+                let Some(k) = (1..m.route.roads.len())
+                    .find(|&k| m.lane(m.roads[m.route.roads[k] as usize].lanes[0]).kind == LaneKind::Junction)
+                else {
+                    continue;
+                };
+                for &id in &m.roads[m.route.roads[k] as usize].lanes {
+                    let conn = m.lane(id);
+                    let entry = conn.predecessors[0];
+                    // A sibling connector: same entry lane, another road (a turn the route
+                    // does not take).
+                    let Some(&other) = m.lane(entry).successors.iter().find(|&&o| m.lane(o).road != conn.road) else {
+                        continue;
+                    };
+                    // A point on the sibling's centre line 1.5 m in, still inside the route
+                    // connector: the sibling is more central there.
+                    let p = m.lane(other).geom.point(1.5, 0.0);
+                    if !conn.contains(p) {
+                        continue;
+                    }
+                    let loc = m.locate_on_route(p, entry, k - 1);
+                    assert_eq!(loc.lane, id, "{kind:?} seed {seed}: located on {} not the route's {id}", loc.lane);
+                    assert!(loc.on_lane);
+                    plain_would_miss += (m.locate(p, entry).lane != id) as usize;
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 10, "only {checked} overlapping connectors found");
+        assert!(plain_would_miss > 0, "no case where the most central lane is off the route");
+    }
+
+    #[test]
     fn junction_turns_only_from_the_outer_lanes() {
         let m = generate(&cfg_with(BlockKind::XIntersection, 1), 1);
         let entry_road = m.route.roads[0];

@@ -210,42 +210,57 @@ impl Map {
     /// neighbours, successors and predecessors are tried first, then the nearby lanes,
     /// and only a point off every candidate triggers a scan of all lanes.
     pub fn locate(&self, p: V2, hint: LaneId) -> Located {
-        let h = self.lane(hint);
-        let mut best = Located { lane: hint, s: 0.0, l: 0.0, on_lane: false };
-        let mut best_score = f64::INFINITY;
-        let try_lane = |id: LaneId, best: &mut Located, best_score: &mut f64| {
+        self.locate_preferring(p, hint, |_| true)
+    }
+
+    /// [`Map::locate`] for the ego: where lanes overlap (the connectors of a junction,
+    /// which all start at the same point), a lane of route road `k`, `k + 1` or `k + 2`
+    /// wins over any other lane that contains `p`, as MetaDrive's navigation prefers its
+    /// reference lanes. Without it the ego entering a junction is placed on whichever
+    /// connector is most central, and its lane-relative observation (heading error,
+    /// lateral offset, curvature) describes a turn it is not taking.
+    pub fn locate_on_route(&self, p: V2, hint: LaneId, k: usize) -> Located {
+        self.locate_preferring(p, hint, |lane| self.route_pos(lane.road).is_some_and(|r| (k..=k + 2).contains(&r)))
+    }
+
+    fn locate_preferring(&self, p: V2, hint: LaneId, prefer: impl Fn(&Lane) -> bool) -> Located {
+        // (location, score, preferred)
+        let mut best = (Located { lane: hint, s: 0.0, l: 0.0, on_lane: false }, f64::INFINITY, false);
+        let try_lane = |id: LaneId, best: &mut (Located, f64, bool)| {
             let lane = self.lane(id);
             let (s, l) = lane.geom.frenet(p);
             let len = lane.length();
             let out = (-s).max(s - len).max(0.0) + (l.abs() - 0.5 * lane.width).max(0.0);
-            // Inside lanes compete by |l| (the most central lane wins); outside ones by
-            // how far outside they are, always worse than any inside lane.
-            let score = if out == 0.0 { l.abs() } else { 1e3 + out };
-            if score < *best_score {
-                *best_score = score;
-                *best = Located { lane: id, s, l, on_lane: out == 0.0 };
+            let preferred = out == 0.0 && prefer(lane);
+            // Inside lanes compete by |l| (the most central lane wins), preferred ones
+            // ahead of the rest; outside ones by how far outside they are, always worse
+            // than any inside lane.
+            let score = if out == 0.0 { l.abs() + if preferred { 0.0 } else { 500.0 } } else { 1e3 + out };
+            if score < best.1 {
+                *best = (Located { lane: id, s, l, on_lane: out == 0.0 }, score, preferred);
             }
         };
-        try_lane(hint, &mut best, &mut best_score);
-        if best.on_lane && best.l.abs() < 0.25 * h.width {
-            return best;
+        let h = self.lane(hint);
+        try_lane(hint, &mut best);
+        if best.2 && best.0.l.abs() < 0.25 * h.width {
+            return best.0;
         }
         for id in h.left.iter().chain(h.right.iter()).chain(h.successors.iter()).chain(h.predecessors.iter()) {
-            try_lane(*id, &mut best, &mut best_score);
+            try_lane(*id, &mut best);
         }
-        if best.on_lane {
-            return best;
+        if best.2 {
+            return best.0;
         }
         for &id in &h.nearby {
-            try_lane(id, &mut best, &mut best_score);
+            try_lane(id, &mut best);
         }
-        if best.on_lane {
-            return best;
+        if best.0.on_lane {
+            return best.0;
         }
         for id in 0..self.lanes.len() as LaneId {
-            try_lane(id, &mut best, &mut best_score);
+            try_lane(id, &mut best);
         }
-        best
+        best.0
     }
 
     /// How far the route can be followed from `s` on lane `id` without changing lanes,
