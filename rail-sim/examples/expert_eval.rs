@@ -2,7 +2,9 @@
 //!
 //! `cargo run --release -p rail-sim --example expert_eval -- [test|train|validation] [density|haco]`
 //! (`haco`: `SimConfig::haco()`, density 0.06 and the ego capped at 40 km/h). `SLOW=p`
-//! sets the share of slow movers (`SimConfig::slow_mover_prob`).
+//! sets the share of slow movers (`SimConfig::slow_mover_prob`). `TRACE=seed` prints every
+//! 10th tick of that scene (the ego, its nearest traffic) and every 100th the standing
+//! traffic vehicles.
 
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
 
@@ -23,6 +25,9 @@ fn main() {
         cfg.slow_mover_prob = p;
     }
     let verbose = std::env::var("VERBOSE").is_ok();
+    // TRACE=seed prints every 10th tick of that scene: where the ego is and the nearest
+    // traffic vehicle (in the ego's frame).
+    let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
     let mut env = DrivingEnv::new(cfg).expect("valid config");
     let mut obs = vec![0.0f32; OBS_DIM];
     let (mut ok, mut crash_v, mut crash_o, mut oor, mut timeout) = (0, 0, 0, 0, 0);
@@ -31,6 +36,57 @@ fn main() {
         env.reset(seed, &mut obs);
         loop {
             let a = env.expert_action();
+            if trace == Some(seed) && env.steps().is_multiple_of(10) {
+                let loc = env.ego_location();
+                let lane = env.map().lane(loc.lane);
+                let pose = env.ego().pose;
+                let mut near: Vec<_> = env
+                    .traffic()
+                    .iter()
+                    .filter(|v| v.active)
+                    .map(|v| (pose.to_local(v.obb().center), v.speed, v.lane))
+                    .filter(|(q, _, _)| q.norm2() < 30.0 * 30.0)
+                    .collect();
+                near.sort_by(|a, b| a.0.norm2().total_cmp(&b.0.norm2()));
+                let near: Vec<String> =
+                    near.iter().take(4).map(|(q, v, l)| format!("({:+.1},{:+.1}) v{v:.1} L{l}", q.x, q.y)).collect();
+                if env.steps().is_multiple_of(100) {
+                    // Standing traffic by lane kind, and how long ring-entry waiters have waited.
+                    let mut stand = std::collections::BTreeMap::new();
+                    for v in env.traffic().iter().filter(|v| v.active && v.speed < 0.5) {
+                        let l = env.map().lane(v.lane);
+                        *stand.entry(format!("{:?}/L{}", l.kind, v.lane)).or_insert(0) += 1;
+                    }
+                    println!("  standing {stand:?}");
+                    for v in env.traffic().iter().filter(|v| v.active && v.speed < 0.5) {
+                        let l = env.map().lane(v.lane);
+                        println!(
+                            "    L{} {:?} s {:.1}/{:.1} d {:+.2} next {:?} wait {} succ {:?} yields {}",
+                            v.lane,
+                            l.kind,
+                            v.s,
+                            l.length(),
+                            v.d,
+                            v.next,
+                            v.wait,
+                            l.successors,
+                            l.yields.len()
+                        );
+                    }
+                }
+                println!(
+                    "t{} lane {} {:?} s {:.1}/{:.1} v {:.1} action ({:+.2},{:+.2}) near {}",
+                    env.steps(),
+                    loc.lane,
+                    lane.kind,
+                    loc.s,
+                    lane.length(),
+                    env.ego().speed,
+                    a.steer,
+                    a.accel,
+                    near.join(" ")
+                );
+            }
             let out = env.step(&[a.steer, a.accel], &mut obs);
             if out.done() {
                 let i = out.info;

@@ -5,7 +5,8 @@
 //! `cargo run --release -p rail-train --example alone_probe -- RUN_DIR [STEP] [SCENES]`
 //!
 //! STEP picks `checkpoints/step-STEP` (default: the latest); SCENES the number of test
-//! scenes (default 50). `TRACE=k` prints every tick of test episode k.
+//! scenes (default 50). `TRACE=k` prints every tick of test episode k (with `SENS=1`, also
+//! the five observation entries the actor's accel changes most with).
 
 use std::collections::BTreeMap;
 
@@ -28,6 +29,7 @@ fn main() {
     let mut env = DrivingEnv::new(cfg.sim.clone()).unwrap();
     let mut obs = vec![0.0f32; cfg.sim.obs_dim()];
     let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
+    let sens = std::env::var_os("SENS").is_some();
     // (end, block kind, lane kind) -> count
     let mut ends: BTreeMap<(String, String, String), u32> = BTreeMap::new();
     let (mut ds, mut da, mut n) = (0.0f64, 0.0f64, 0u64);
@@ -36,12 +38,37 @@ fn main() {
         loop {
             let a = pi.act(&obs);
             let e = env.expert_action();
+            if sens && trace == Some(i) {
+                // Finite-difference gains of the actor's accel on each observation entry:
+                // which inputs it swings with.
+                let mut g: Vec<(f32, usize, f32)> = (0..obs.len())
+                    .map(|j| {
+                        let mut o2 = obs.clone();
+                        o2[j] += 0.05;
+                        let b = pi.act(&o2);
+                        let (da, ds) = ((b.accel - a.accel) / 0.05, (b.steer - a.steer) / 0.05);
+                        let _ = ds;
+                        (da.abs(), j, da)
+                    })
+                    .collect();
+                g.sort_by(|x, y| y.0.total_cmp(&x.0));
+                println!("  gains {:?}", g.iter().take(5).map(|x| (x.1, x.2)).collect::<Vec<_>>());
+            }
             if trace == Some(i) {
                 let loc = env.ego_location();
                 let lane = env.map().lane(loc.lane);
                 let cmd = &obs[obs.len() - 3..];
+                // The nearest active traffic vehicle, in the ego's frame.
+                let pose = env.ego().pose;
+                let near = env
+                    .traffic()
+                    .iter()
+                    .filter(|v| v.active)
+                    .map(|v| (pose.to_local(v.obb().center), v.speed))
+                    .min_by(|a, b| a.0.norm2().total_cmp(&b.0.norm2()));
+                let near = near.map_or(String::new(), |(q, v)| format!(" car ({:+.1},{:+.1}) v {v:.1}", q.x, q.y));
                 println!(
-                    "t{} lane {} {:?}/{:?} s {:.1}/{:.1} l {:+.2} v {:.1} cmd {:?} actor ({:+.2},{:+.2}) expert ({:+.2},{:+.2})",
+                    "t{} lane {} {:?}/{:?} s {:.1}/{:.1} l {:+.2} v {:.1} cmd {:?} actor ({:+.2},{:+.2}) expert ({:+.2},{:+.2}){near}",
                     env.steps(),
                     loc.lane,
                     env.map().blocks[lane.block as usize].kind,
