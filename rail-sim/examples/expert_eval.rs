@@ -6,6 +6,7 @@
 //! 10th tick of that scene (the ego, its nearest traffic) and every 100th the standing
 //! traffic vehicles.
 
+use rail_sim::math::V2;
 use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, OBS_DIM};
 
 fn main() {
@@ -60,6 +61,21 @@ fn main() {
                     println!("  standing {stand:?}");
                     for v in env.traffic().iter().filter(|v| v.active && v.speed < 0.5) {
                         let l = env.map().lane(v.lane);
+                        // What stands in front of it: the nearest vehicle (or the ego) ahead.
+                        let vp = v.obb();
+                        let ahead = env
+                            .traffic()
+                            .iter()
+                            .filter(|o| o.active)
+                            .map(|o| (o.obb().center, o.lane, o.speed))
+                            .chain(std::iter::once((pose.pos, u32::MAX, env.ego().speed)))
+                            .map(|(c, ln, sp)| {
+                                let d = c - vp.center;
+                                (d.dot(vp.axis), d.dot(V2::new(-vp.axis.y, vp.axis.x)), ln, sp)
+                            })
+                            .filter(|&(x, y, _, _)| x > 0.5 && x < 30.0 && y.abs() < 3.0)
+                            .min_by(|a, b| a.0.total_cmp(&b.0));
+                        print!("    ahead {ahead:.1?}");
                         println!(
                             "    L{} {:?} s {:.1}/{:.1} d {:+.2} next {:?} wait {} succ {:?} yields {}",
                             v.lane,
