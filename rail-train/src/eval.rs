@@ -4,7 +4,8 @@
 //! of training, bandit included; it goes on learning over the setting's episodes, each
 //! begun with [`rail_core::Rail::begin_episode`]) and runs the *deterministic* actor (`tanh(mean)`) with
 //! RAIL's safety layer on, on the first `scenes` scenes of rail-sim's test split (seeds
-//! from 1000, never seen in training). With [`EvalConfig::human`] the simulated human
+//! from 1000, never seen in training; [`EvalConfig::split`] picks the validation split
+//! instead, for checkpoint selection). With [`EvalConfig::human`] the simulated human
 //! supervises as in training: that is what DRA measures, and TSR/TR then describe the
 //! supervised system (the takeover rate in each block says how much the human drove).
 //! With [`EvalConfig::agent_alone`] the nominal setting is run once more with no human,
@@ -16,11 +17,11 @@
 use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
 use crate::nn::gemm::Par;
 use crate::nn::{Mlp, Tape};
-use crate::rail_loop::{build_world, parse_attack, LoopConfig, LoopError};
+use crate::rail_loop::{build_world, make_attack, parse_attack, LoopConfig, LoopError};
 use rail_core::{Action, Rail};
 use rail_sim::attack::AttackKind;
 use rail_sim::closed_loop::{ClosedLoop, SafetyLayer};
-use rail_sim::human::SimulatedHuman;
+use rail_sim::human::{Operator, SimulatedHuman};
 use rail_sim::{DrivingEnv, Scenes};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -41,8 +42,15 @@ pub struct EvalConfig {
     /// Also run the nominal setting with no human and no safety layer, reported as
     /// `policy-alone`.
     pub policy_alone: bool,
+    /// RAIL's safety layer sits between the policy and the vehicle in the nominal and
+    /// attack settings (`false`: a method without it, e.g. HACO under attack, with the
+    /// human still supervising; `agent-alone` is then `policy-alone` and not run).
+    pub layer: bool,
     /// Mixed into the attacks' burst draws.
     pub seed: u64,
+    /// The scene split the episodes are drawn from: the test split, or the validation
+    /// split for checkpoint selection.
+    pub split: EvalSplit,
     /// Metric settings.
     pub metrics: MetricsConfig,
 }
@@ -55,8 +63,31 @@ impl Default for EvalConfig {
             human: true,
             agent_alone: true,
             policy_alone: true,
+            layer: true,
             seed: 1000,
+            split: EvalSplit::Test,
             metrics: MetricsConfig::default(),
+        }
+    }
+}
+
+/// Which of rail-sim's scene splits an evaluation runs on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalSplit {
+    /// [`Scenes::test`]: what results are reported on.
+    #[default]
+    Test,
+    /// [`Scenes::validation`]: what a checkpoint is chosen on, never reported as a result.
+    Validation,
+}
+
+impl EvalSplit {
+    /// The split's scenes.
+    pub fn scenes(self) -> Scenes {
+        match self {
+            Self::Test => Scenes::test(),
+            Self::Validation => Scenes::validation(),
         }
     }
 }
@@ -110,8 +141,8 @@ pub fn evaluate(
     let kinds: Vec<AttackKind> = ecfg.attacks.iter().map(|a| parse_attack(a)).collect::<Result<_, _>>()?;
     // (attack, human, RAIL's layer, name)
     let mut runs: Vec<(AttackKind, bool, bool, &str)> =
-        kinds.iter().map(|&k| (k, ecfg.human, true, setting_name(k))).collect();
-    if ecfg.agent_alone && ecfg.human {
+        kinds.iter().map(|&k| (k, ecfg.human, ecfg.layer, setting_name(k))).collect();
+    if ecfg.agent_alone && ecfg.human && ecfg.layer {
         runs.push((AttackKind::None, false, true, "agent-alone"));
     }
     if ecfg.policy_alone {
@@ -126,7 +157,14 @@ pub fn evaluate(
                 run_setting(&mut world.lp, pi, cfg, ecfg, |a| a.irs, on_episode)
             } else {
                 let env = DrivingEnv::new(cfg.sim.clone())?;
-                let mut lp = ClosedLoop::<_, SimulatedHuman>::new(env, rail_sim::closed_loop::NoLayer, None, None);
+                let operator = if human {
+                    let h = SimulatedHuman::new(cfg.human).map_err(|e| LoopError::Human(e.to_string()))?;
+                    Some(Operator::new(h))
+                } else {
+                    None
+                };
+                let attack = make_attack(kind, cfg.can_at_actuator, ecfg.seed)?;
+                let mut lp = ClosedLoop::new(env, rail_sim::closed_loop::NoLayer, operator, attack);
                 run_setting(&mut lp, pi, cfg, ecfg, |_| 0.0, on_episode)
             };
             Ok(SettingReport::from_episodes(name, &eps))
@@ -149,7 +187,7 @@ fn run_setting<L: SafetyLayer>(
     let (mut obs, mut next) = (vec![0.0f32; cfg.sim.obs_dim()], vec![0.0f32; cfg.sim.obs_dim()]);
     let mut eps = Vec::with_capacity(ecfg.scenes as usize);
     for i in 0..ecfg.scenes {
-        let seed = Scenes::test().seed(i);
+        let seed = ecfg.split.scenes().seed(i);
         lp.begin_episode(seed, &mut obs);
         let mut acc = EpisodeAccumulator::new(&ecfg.metrics, seed);
         loop {

@@ -39,6 +39,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod envs;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod metrics;
 pub mod nn;

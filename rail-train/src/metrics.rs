@@ -69,6 +69,12 @@ impl MetricsConfig {
             Err(MetricsConfigError(self.comfort_accel))
         }
     }
+
+    /// A tick with this longitudinal acceleration counts towards DR (the disturbance
+    /// rate): it exceeds the comfort bound.
+    pub fn disturbs(&self, accel_long: f32) -> bool {
+        accel_long.abs() > self.comfort_accel
+    }
 }
 
 /// What the metrics need from one control tick.
@@ -182,7 +188,7 @@ impl EpisodeAccumulator {
         }
         s.out_of_road += u32::from(t.out_of_road);
         // A NaN acceleration is not a measurement of comfort: it is not counted.
-        s.disturbances += u32::from(t.accel_long.abs() > self.cfg.comfort_accel);
+        s.disturbances += u32::from(self.cfg.disturbs(t.accel_long));
         s.takeover_ticks += u32::from(t.takeover);
         s.burst_ticks += u32::from(t.burst);
         self.since_burst = if t.burst { Some(0) } else { self.since_burst.map(|n| n.saturating_add(1)) };
@@ -368,6 +374,38 @@ pub struct EvalReport {
     pub training: TrainingCounters,
     /// One block per setting, nominal first.
     pub settings: Vec<SettingReport>,
+    /// How the evaluated checkpoint was chosen when it is not the run's latest (absent
+    /// for the latest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<CheckpointSelection>,
+}
+
+/// The checkpoint an evaluation ran on and the validation scores it was chosen by.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointSelection {
+    /// The evaluated checkpoint's directory name (e.g. `step-00025013`).
+    pub checkpoint: String,
+    /// `best-val` (the highest policy-alone safe success on the validation split, the
+    /// later checkpoint on ties) or `named` (given by the user).
+    pub rule: String,
+    /// Validation scenes per checkpoint (0 for `named`).
+    pub val_scenes: u64,
+    /// Every candidate's policy-alone validation score, oldest first (empty for
+    /// `named`).
+    pub candidates: Vec<CheckpointScore>,
+}
+
+/// One checkpoint's policy-alone score on the validation split.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointScore {
+    /// Directory name.
+    pub checkpoint: String,
+    /// Environment steps trained when it was saved.
+    pub env_steps: u64,
+    /// Safe success (arrival with no event) on the validation scenes.
+    pub tsr: f64,
+    /// Arrival on the validation scenes.
+    pub arrival: f64,
 }
 
 impl EvalReport {
@@ -379,6 +417,7 @@ impl EvalReport {
             training_data_usage: training.env_steps,
             training,
             settings,
+            selection: None,
         }
     }
 
@@ -455,6 +494,9 @@ pub struct TrainWindow {
     pub reasons: ReasonCounts,
     /// Safety-event ticks.
     pub safety_violations: u64,
+    /// Ticks whose acceleration exceeded the comfort bound ([`MetricsConfig::disturbs`]).
+    #[serde(default)]
+    pub disturbances: u64,
     /// Episodes that ended in the window.
     pub episodes: u64,
     /// Of them, arrivals (MetaDrive's success).
@@ -491,6 +533,10 @@ pub struct WindowReport {
     pub reasons: ReasonCounts,
     /// Safety-event ticks.
     pub safety_violations: u64,
+    /// Fraction of its ticks over the comfort bound (DR over training; 0 in windows
+    /// written before it was recorded).
+    #[serde(default)]
+    pub disturbance_rate: f64,
     /// Episodes that ended in it.
     pub episodes: u64,
     /// Their arrival rate (0 without episodes).
@@ -512,13 +558,14 @@ pub struct WindowReport {
 
 impl TrainWindow {
     /// One tick of training: `takeover`, its `reason` if the human drove, a safety
-    /// event, and the policy's `(std, gap)` per channel when it acted.
+    /// event, a disturbance, and the policy's `(std, gap)` per channel when it acted.
     pub fn push_tick(
         &mut self,
         takeover: bool,
         first_step: bool,
         reason: Option<rail_sim::human::TakeoverReason>,
         event: bool,
+        disturbance: bool,
         policy: Option<([f32; 2], [f32; 2])>,
     ) {
         use rail_sim::human::TakeoverReason as R;
@@ -535,6 +582,7 @@ impl TrainWindow {
             }
         }
         self.safety_violations += u64::from(event);
+        self.disturbances += u64::from(disturbance);
         if let Some((std, gap)) = policy {
             self.policy_ticks += 1;
             for j in 0..2 {
@@ -563,6 +611,7 @@ impl TrainWindow {
             takeovers: self.takeovers,
             reasons: self.reasons,
             safety_violations: self.safety_violations,
+            disturbance_rate: per(self.disturbances as f64, self.steps),
             episodes: e,
             arrival_rate: per(self.arrivals as f64, e),
             safe_success_rate: per(self.safe_successes as f64, e),

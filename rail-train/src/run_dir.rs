@@ -16,7 +16,11 @@
 //! [`rail_std::fsutil::write_atomic`]) and renamed to `step-N/` only when every file is
 //! on disk; `latest` is then replaced the same way. A
 //! run killed at any moment therefore leaves `latest` naming a complete checkpoint (or no
-//! `latest` at all before the first one). The two newest checkpoints are kept.
+//! `latest` at all before the first one). The two newest checkpoints are kept whole;
+//! older ones keep their policy (learner, controller state, loop state) and lose only
+//! the replay buffer, which dominates their size and which a resume from `latest`
+//! never reads: [`RunDir::checkpoints`] lists them for checkpoint selection on the
+//! validation split (the paper keeps the best checkpoint on it).
 //!
 //! Checkpoints are taken at episode boundaries (the simulator's mid-episode state is not
 //! saved), so resuming continues exactly where the saved run was: same networks, Adam
@@ -41,6 +45,8 @@ pub const RAIL_STATE_FILE: &str = "rail_state.json";
 /// The checkpoint file holding the learner ([`Algorithm::save`]); which learner it is,
 /// the run's config says (`algo`).
 pub const LEARNER_FILE: &str = "learner.safetensors";
+/// The checkpoint file holding the replay buffer (only in the two newest checkpoints).
+pub const REPLAY_FILE: &str = "replay.safetensors";
 
 /// A run-directory operation that failed: what, on which path, and why.
 #[derive(Debug, thiserror::Error)]
@@ -203,7 +209,7 @@ impl RunDir {
         }
         std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
         t.agent.save(&tmp.join(LEARNER_FILE)).map_err(|e| ferr(&tmp, e))?;
-        t.replay.save(&tmp.join("replay.safetensors")).map_err(|e| ferr(&tmp, e))?;
+        t.replay.save(&tmp.join(REPLAY_FILE)).map_err(|e| ferr(&tmp, e))?;
         let rs = tmp.join(RAIL_STATE_FILE);
         let js = serde_json::to_string_pretty(t.world.rail().state()).map_err(|e| ferr(&rs, e))?;
         write_atomic(&rs, js.as_bytes())?;
@@ -218,7 +224,21 @@ impl RunDir {
         Ok(dir)
     }
 
-    /// Remove all but the two newest checkpoints (never `keep`).
+    /// Every complete checkpoint (one with its learner), oldest first; the older ones
+    /// may lack the replay buffer (module docs), so they can be evaluated, not resumed.
+    pub fn checkpoints(&self) -> Result<Vec<PathBuf>, RunDirError> {
+        let ck = self.root.join("checkpoints");
+        let mut names: Vec<String> = std::fs::read_dir(&ck)
+            .map_err(|e| ferr(&ck, format!("list: {e}")))?
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.starts_with("step-") && !n.ends_with(".tmp"))
+            .filter(|n| ck.join(n).join(LEARNER_FILE).is_file())
+            .collect();
+        names.sort();
+        Ok(names.into_iter().map(|n| ck.join(n)).collect())
+    }
+
+    /// Drop the replay buffer of all but the two newest checkpoints (never `keep`).
     fn prune(&self, keep: &str) -> Result<(), RunDirError> {
         let ck = self.root.join("checkpoints");
         let mut names: Vec<String> = std::fs::read_dir(&ck)
@@ -230,7 +250,12 @@ impl RunDir {
         let n = names.len();
         for old in names.iter().take(n.saturating_sub(2)) {
             if old != keep {
-                let _ = std::fs::remove_dir_all(ck.join(old));
+                let replay = ck.join(old).join(REPLAY_FILE);
+                match std::fs::remove_file(&replay) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => return Err(ferr(&replay, format!("remove: {e}"))),
+                }
             }
         }
         Ok(())
@@ -274,7 +299,7 @@ impl RunDir {
     /// with a larger `steps`).
     pub fn resume<A: OffPolicy>(&self, cfg: LoopConfig, dir: &Path) -> Result<RailTrainer<A>, RunDirError> {
         let agent = Self::load_learner::<A>(dir)?;
-        let replay = Replay::load(&dir.join("replay.safetensors")).map_err(|e| ferr(dir, e))?;
+        let replay = Replay::load(&dir.join(REPLAY_FILE)).map_err(|e| ferr(dir, e))?;
         let rail = Self::load_rail_state(dir)?;
         let state = Self::load_state(dir)?;
         self.truncate_progress(state.counters.env_steps)?;

@@ -6,6 +6,7 @@
 
 pub mod demo;
 pub mod eval;
+pub mod experiment;
 pub mod pendulum;
 pub mod report;
 pub mod train;
@@ -43,6 +44,9 @@ pub enum Command {
     /// it nominal and under CAN injection and LiDAR spoofing, the agent alone and the
     /// policy alone, and print the metrics table.
     Demo(demo::DemoArgs),
+    /// Run one of the paper's experiments (table1, robustness, curves) as a resumable
+    /// job list, locally or on Slurm, and build its tables from the run directories.
+    Experiment(Box<experiment::ExperimentArgs>),
 }
 
 /// Run a parsed command line.
@@ -53,6 +57,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Eval(args) => eval::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Report(args) => report::run(&args),
+        Command::Experiment(args) => experiment::run(&args),
     }
 }
 

@@ -228,7 +228,15 @@ impl<A: OffPolicy> RailTrainer<A> {
         c.takeovers += u64::from(tick.human.first_step);
         c.shield_ticks += u64::from(tick.audit.alpha > 0.0);
         self.ep.push(&TickRecord::from(&tick));
-        self.window.push_tick(tick.human.takeover, tick.human.first_step, tick.human.reason, event, policy_stats);
+        let disturbance = self.cfg.metrics.disturbs(tick.outcome.info.accel_long);
+        self.window.push_tick(
+            tick.human.takeover,
+            tick.human.first_step,
+            tick.human.reason,
+            event,
+            disturbance,
+            policy_stats,
+        );
         self.ep_dual += f64::from(terms.total());
         if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {

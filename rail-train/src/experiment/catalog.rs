@@ -1,0 +1,369 @@
+//! The methods of the paper's tables: how each is trained here, at which budget, and the
+//! figures the paper reports for it.
+//!
+//! A method whose learner `rail train` does not have yet is still listed (its row shows
+//! as missing, with the issue that brings it), so a table always has the paper's layout.
+
+use crate::algo::KNOWN;
+
+/// A mean and, where the paper gives one, a standard deviation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Figure {
+    /// Mean over the paper's seeds.
+    pub mean: f64,
+    /// Standard deviation over them (`None`: the paper gives none).
+    pub std: Option<f64>,
+}
+
+const fn f(mean: f64, std: f64) -> Option<Figure> {
+    Some(Figure { mean, std: Some(std) })
+}
+
+const fn f1(mean: f64) -> Option<Figure> {
+    Some(Figure { mean, std: None })
+}
+
+/// One row of the paper's Table I (MetaDrive): `None` where it prints "--".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperTable1 {
+    /// Total training safety violations.
+    pub tsv_train: Option<Figure>,
+    /// Training data usage (environment steps), as printed ("1M", "30K").
+    pub tdu: &'static str,
+    /// Test return.
+    pub tr: Option<Figure>,
+    /// Test safety violations per episode.
+    pub tsv: Option<Figure>,
+    /// Disturbance rate.
+    pub dr: Option<Figure>,
+    /// Test success rate.
+    pub tsr: Option<Figure>,
+}
+
+/// One row of the paper's Table III: `(TSR, DRA, ASR)` under CAN injection and under
+/// LiDAR spoofing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperTable3 {
+    /// CAN injection.
+    pub can: [f64; 3],
+    /// LiDAR spoofing.
+    pub spoof: [f64; 3],
+}
+
+/// A method of the paper's comparison.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Method {
+    /// Its name on the command line and in run directories (`rail`, `haco`, `sac-rs`).
+    pub key: &'static str,
+    /// Its name in the tables.
+    pub label: &'static str,
+    /// The paper's category (Table I's first column).
+    pub category: &'static str,
+    /// The learner (`rail train --algo`).
+    pub algo: &'static str,
+    /// Further `rail train` options that make the method (after `--algo`).
+    pub train_args: &'static [&'static str],
+    /// Environment steps it trains for here.
+    pub steps: u64,
+    /// RAIL's safety layer is part of the method: it stays on at test time. Methods
+    /// without it are tested without it (`rail eval --no-layer`).
+    pub layer: bool,
+    /// The paper's Table I row.
+    pub paper: PaperTable1,
+    /// The paper's Table III row, for the methods it lists.
+    pub paper_attacks: Option<PaperTable3>,
+    /// The issue that brings its learner, while `rail train` lacks it.
+    pub issue: u32,
+}
+
+impl Method {
+    /// `rail train` has its learner.
+    pub fn available(&self) -> bool {
+        KNOWN.contains(&self.algo)
+    }
+}
+
+/// Every method of the paper's Table I, in its order.
+pub const TABLE1: &[Method] = &[
+    Method {
+        key: "sac-rs",
+        label: "SAC-RS",
+        category: "RL",
+        algo: "sac-rs",
+        train_args: &["--no-human"],
+        steps: 1_000_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(2780.0, 970.0),
+            tdu: "1M",
+            tr: f(384.56, 37.5),
+            tsv: f(0.87, 1.47),
+            dr: f(0.015, 0.005),
+            tsr: f(0.83, 0.32),
+        },
+        paper_attacks: None,
+        issue: 16,
+    },
+    Method {
+        key: "ppo-rs",
+        label: "PPO-RS",
+        category: "RL",
+        algo: "ppo-rs",
+        train_args: &["--no-human"],
+        steps: 1_000_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(27510.0, 3860.0),
+            tdu: "1M",
+            tr: f(305.41, 14.23),
+            tsv: f(4.12, 1.24),
+            dr: f(0.021, 0.014),
+            tsr: f(0.67, 0.12),
+        },
+        paper_attacks: Some(PaperTable3 { can: [0.23, 0.85, 0.62], spoof: [0.49, 0.21, 0.23] }),
+        issue: 16,
+    },
+    Method {
+        key: "sac-lag",
+        label: "SAC-Lag",
+        category: "Safe RL",
+        algo: "sac-lag",
+        train_args: &["--no-human"],
+        steps: 1_000_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(1980.0, 750.0),
+            tdu: "1M",
+            tr: f(352.46, 108.78),
+            tsv: f(0.78, 0.58),
+            dr: f(0.019, 0.007),
+            tsr: f(0.71, 0.79),
+        },
+        paper_attacks: None,
+        issue: 16,
+    },
+    Method {
+        key: "ppo-lag",
+        label: "PPO-Lag",
+        category: "Safe RL",
+        algo: "ppo-lag",
+        train_args: &["--no-human"],
+        steps: 1_000_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(15460.0, 5130.0),
+            tdu: "1M",
+            tr: f(298.98, 50.99),
+            tsv: f(3.28, 0.38),
+            dr: f(0.025, 0.016),
+            tsr: f(0.52, 0.27),
+        },
+        paper_attacks: None,
+        issue: 16,
+    },
+    Method {
+        key: "cpo",
+        label: "CPO",
+        category: "Safe RL",
+        algo: "cpo",
+        train_args: &["--no-human"],
+        steps: 1_000_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(4360.0, 2220.0),
+            tdu: "1M",
+            tr: f(194.06, 108.86),
+            tsv: f(1.71, 1.02),
+            dr: None,
+            tsr: f(0.21, 0.29),
+        },
+        paper_attacks: None,
+        issue: 16,
+    },
+    Method {
+        key: "cql",
+        label: "CQL",
+        category: "Offline RL",
+        algo: "cql",
+        train_args: &[],
+        steps: 49_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: None,
+            tdu: "49K",
+            tr: f(116.45, 34.94),
+            tsv: f(3.68, 7.61),
+            dr: f(0.007, 0.006),
+            tsr: f(0.13, 0.09),
+        },
+        paper_attacks: None,
+        issue: 17,
+    },
+    Method {
+        key: "bc",
+        label: "BC",
+        category: "IL",
+        algo: "bc",
+        train_args: &[],
+        steps: 49_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: None,
+            tdu: "49K",
+            tr: f(36.13, 10.06),
+            tsv: f(1.05, 0.54),
+            dr: f(0.012, 0.017),
+            tsr: f(0.01, 0.02),
+        },
+        paper_attacks: None,
+        issue: 17,
+    },
+    Method {
+        key: "gail",
+        label: "GAIL",
+        category: "IL",
+        algo: "gail",
+        train_args: &[],
+        steps: 49_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(3680.0, 3170.0),
+            tdu: "49K",
+            tr: f(108.36, 16.08),
+            tsv: f(4.18, 1.25),
+            dr: f(0.001, 0.0009),
+            tsr: f(0.03, 0.01),
+        },
+        paper_attacks: None,
+        issue: 17,
+    },
+    Method {
+        key: "hg-dagger",
+        label: "HG-DAgger",
+        category: "Conventional HITL",
+        algo: "hg-dagger",
+        train_args: &[],
+        steps: 50_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f1(35.58),
+            tdu: "50K",
+            tr: f1(106.21),
+            tsv: f1(2.63),
+            dr: f1(0.108),
+            tsr: f1(0.04),
+        },
+        paper_attacks: None,
+        issue: 17,
+    },
+    Method {
+        key: "iwr",
+        label: "IWR",
+        category: "Conventional HITL",
+        algo: "iwr",
+        train_args: &[],
+        steps: 50_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f1(69.74),
+            tdu: "50K",
+            tr: f1(298.87),
+            tsv: f1(3.61),
+            dr: f1(0.122),
+            tsr: f1(0.61),
+        },
+        paper_attacks: None,
+        issue: 17,
+    },
+    Method {
+        key: "haco",
+        label: "HACO",
+        category: "Human-AI Copilot",
+        algo: "haco",
+        train_args: &[],
+        steps: 30_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(30.05, 10.89),
+            tdu: "30K",
+            tr: f(350.01, 9.72),
+            tsv: f(0.78, 0.85),
+            dr: f(0.038, 0.0083),
+            tsr: f(0.83, 0.07),
+        },
+        paper_attacks: Some(PaperTable3 { can: [0.58, 0.90, 0.75], spoof: [0.74, 0.24, 0.29] }),
+        issue: 15,
+    },
+    Method {
+        key: "haim-drl",
+        label: "HAIM-DRL",
+        category: "Human as AI Mentor",
+        algo: "haim-drl",
+        train_args: &[],
+        steps: 30_000,
+        layer: false,
+        paper: PaperTable1 {
+            tsv_train: f(29.84, 10.25),
+            tdu: "30K",
+            tr: f(354.34, 11.08),
+            tsv: f(0.76, 0.28),
+            dr: f(0.0023, 0.00072),
+            tsr: f(0.85, 0.03),
+        },
+        paper_attacks: Some(PaperTable3 { can: [0.62, 0.74, 0.65], spoof: [0.77, 0.17, 0.20] }),
+        issue: 17,
+    },
+    Method {
+        key: "rail",
+        label: "RAIL (Ours)",
+        category: "Risk-Aware HITL",
+        algo: "sac",
+        train_args: &["--preset", "rail"],
+        steps: 30_000,
+        layer: true,
+        paper: PaperTable1 {
+            tsv_train: f(29.07, 11.36),
+            tdu: "30K",
+            tr: f(360.65, 23.06),
+            tsv: f(0.75, 0.03),
+            dr: f(0.0027, 0.00052),
+            tsr: f(0.85, 0.07),
+        },
+        paper_attacks: Some(PaperTable3 { can: [0.68, 0.37, 0.34], spoof: [0.80, 0.03, 0.11] }),
+        issue: 15,
+    },
+];
+
+/// The methods of the paper's Table III (robustness), in its order.
+pub fn table3() -> impl Iterator<Item = &'static Method> {
+    TABLE1.iter().filter(|m| m.paper_attacks.is_some())
+}
+
+/// The methods of the paper's Figure 3 (training curves), in its order.
+pub const CURVES: &[&str] = &["rail", "haim-drl", "haco"];
+
+/// The method named `key`.
+pub fn method(key: &str) -> Option<&'static Method> {
+    TABLE1.iter().find(|m| m.key == key)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_catalogue_has_the_papers_rows_and_knows_which_learners_exist() {
+        assert_eq!(TABLE1.len(), 13);
+        let keys: Vec<_> = TABLE1.iter().map(|m| m.key).collect();
+        let mut unique = keys.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), keys.len(), "one row per key");
+        assert_eq!(table3().map(|m| m.key).collect::<Vec<_>>(), ["ppo-rs", "haco", "haim-drl", "rail"]);
+        assert!(method("rail").unwrap().available() && method("haco").unwrap().available());
+        assert!(!method("cpo").unwrap().available(), "no CPO trainer yet");
+        assert!(CURVES.iter().all(|k| method(k).is_some()));
+        // Only RAIL keeps its layer at test time.
+        assert_eq!(TABLE1.iter().filter(|m| m.layer).map(|m| m.key).collect::<Vec<_>>(), ["rail"]);
+    }
+}

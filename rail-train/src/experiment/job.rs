@@ -1,0 +1,239 @@
+//! One job: a method trained with one seed into its run directory, then the
+//! evaluations an experiment reads from it; what of it is done, and running the rest.
+
+use super::catalog::Method;
+use super::{Experiment, Options};
+use crate::cli::{self, Cli, CliError};
+use crate::run_dir::RunDir;
+use clap::Parser;
+use std::path::{Path, PathBuf};
+
+/// One evaluation of a job: `rail eval` with `args`, writing `output` in the run
+/// directory.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Evaluation {
+    /// The file it writes (in the run directory).
+    pub output: String,
+    /// `rail eval`'s arguments (after `eval`).
+    pub args: Vec<String>,
+}
+
+/// A method x seed of an experiment ([`super::plan`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Job {
+    /// `<method>-seed<k>`: unique within its experiment.
+    pub id: String,
+    /// The experiment it belongs to.
+    pub experiment: Experiment,
+    /// The method.
+    pub method: &'static Method,
+    /// The training seed.
+    pub seed: u64,
+    /// Its run directory.
+    pub dir: PathBuf,
+    /// The environment steps it trains for.
+    pub steps: u64,
+    /// `rail train`'s arguments (after `train`) for a new run into `dir`.
+    pub train_args: Vec<String>,
+    /// What the experiment evaluates on it.
+    pub evals: Vec<Evaluation>,
+    /// Where its output goes.
+    pub log: PathBuf,
+}
+
+/// How far a job is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JobState {
+    /// Nothing on disk (or a directory with no config: nothing worth keeping).
+    Fresh,
+    /// Training started: it resumes from its last checkpoint (`env_steps` of them done).
+    Training {
+        /// Steps in the latest checkpoint.
+        env_steps: u64,
+    },
+    /// Trained; `pending` evaluations still to write.
+    Evaluating {
+        /// Evaluations whose file is missing.
+        pending: usize,
+    },
+    /// Trained and every evaluation written.
+    Done,
+}
+
+/// The steps a quick job trains for.
+pub const QUICK_STEPS: u64 = 300;
+
+impl Job {
+    /// The job of `method` with `seed` in `exp` under `opts`.
+    pub fn new(exp: Experiment, method: &'static Method, seed: u64, opts: &Options) -> Self {
+        let dir = opts.run_dir(method, seed);
+        let steps = if opts.quick { QUICK_STEPS } else { method.steps };
+        let s = |x: &str| x.to_string();
+        let mut train_args = vec![s("--algo"), s(method.algo)];
+        train_args.extend(method.train_args.iter().map(|a| s(a)));
+        train_args.extend([s("--seed"), seed.to_string(), s("--steps"), steps.to_string()]);
+        if opts.quick {
+            train_args.extend(
+                ["--batch", "32", "--hidden", "32,32", "--learning-starts", "50", "--checkpoint-every", "100"].map(s),
+            );
+            let small = ["ood_calibration_scenes=2", "sim.horizon=150", "window_steps=50"];
+            train_args.extend(small.iter().flat_map(|kv| [s("--config-set"), s(kv)]));
+        }
+        train_args.extend([s("--threads"), s("1"), s("--quiet"), s("--out"), dir.display().to_string()]);
+        let run = dir.display().to_string();
+        let mut common = vec![s("--run"), run, s("--quiet"), s("--scenes"), opts.scenes.to_string()];
+        common.extend([s("--checkpoint"), s("best-val"), s("--val-scenes"), opts.val_scenes.to_string()]);
+        if !method.layer {
+            common.push(s("--no-layer"));
+        }
+        let evals = match exp {
+            Experiment::Table1 => {
+                let mut args = common.clone();
+                args.extend([s("--attacks"), s("none"), s("--output"), s(TABLE1_EVAL)]);
+                vec![Evaluation { output: s(TABLE1_EVAL), args }]
+            }
+            Experiment::Robustness => {
+                let mut args = common.clone();
+                args.extend([s("--attacks"), s("can,spoof"), s("--no-agent-alone"), s("--no-policy-alone")]);
+                args.extend([s("--output"), s(ROBUSTNESS_EVAL)]);
+                vec![Evaluation { output: s(ROBUSTNESS_EVAL), args }]
+            }
+            Experiment::Curves => vec![],
+        };
+        let id = format!("{}-seed{seed}", method.key);
+        let log = opts.log_file(&format!("{}-{id}", exp.name()));
+        Self { id, experiment: exp, method, seed, dir, steps, train_args, evals, log }
+    }
+
+    /// What of it is on disk.
+    pub fn state(&self) -> Result<JobState, CliError> {
+        if !self.dir.join("config.json").is_file() {
+            return Ok(JobState::Fresh);
+        }
+        let env_steps = trained_steps(&self.dir)?;
+        if env_steps < self.steps {
+            return Ok(JobState::Training { env_steps });
+        }
+        let pending = self.evals.iter().filter(|e| !self.dir.join(&e.output).is_file()).count();
+        Ok(if pending == 0 { JobState::Done } else { JobState::Evaluating { pending } })
+    }
+
+    /// Training steps still to run (for estimates; an unreadable run counts as fresh).
+    pub fn remaining_steps(&self) -> u64 {
+        match self.state() {
+            Ok(JobState::Training { env_steps }) => self.steps - env_steps,
+            Ok(JobState::Evaluating { .. } | JobState::Done) => 0,
+            _ => self.steps,
+        }
+    }
+
+    /// Evaluations still to write.
+    pub fn pending_evals(&self) -> usize {
+        match self.state() {
+            Ok(JobState::Done) => 0,
+            Ok(JobState::Evaluating { pending }) => pending,
+            _ => self.evals.len(),
+        }
+    }
+
+    /// Run what is left of it in this process: train (new, or resumed from the last
+    /// checkpoint), then each missing evaluation. Refused while another process holds
+    /// the run directory's lock.
+    pub fn run(&self) -> Result<(), CliError> {
+        if self.state()? == JobState::Done {
+            return Ok(());
+        }
+        if let Some(parent) = self.dir.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| format!("{}: create: {e}", parent.display()))?;
+        }
+        let _lock = Lock::take(&self.dir)?;
+        match self.state()? {
+            JobState::Fresh => {
+                // A directory without a config holds no training (a start killed before
+                // it wrote one): `rail train --out` must find the name free.
+                if self.dir.exists() {
+                    std::fs::remove_dir_all(&self.dir).map_err(|e| format!("{}: remove: {e}", self.dir.display()))?;
+                }
+                run_cli("train", &self.train_args)?;
+            }
+            JobState::Training { .. } => {
+                let dir = self.dir.display().to_string();
+                run_cli("train", &["--resume".into(), dir, "--quiet".into()])?;
+            }
+            JobState::Evaluating { .. } | JobState::Done => {}
+        }
+        for e in &self.evals {
+            if !self.dir.join(&e.output).is_file() {
+                run_cli("eval", &e.args)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The file Table I's evaluation writes in a run directory.
+pub const TABLE1_EVAL: &str = "eval-table1.json";
+/// The file Table III's evaluation writes in a run directory.
+pub const ROBUSTNESS_EVAL: &str = "eval-robustness.json";
+
+/// Environment steps of `dir`'s latest checkpoint (0 without one).
+fn trained_steps(dir: &Path) -> Result<u64, CliError> {
+    let run = RunDir::open(dir)?;
+    Ok(match run.latest_checkpoint()? {
+        Some(ck) => RunDir::load_state(&ck)?.counters.env_steps,
+        None => 0,
+    })
+}
+
+/// Run `rail <sub> <args>` in this process.
+fn run_cli(sub: &str, args: &[String]) -> Result<(), CliError> {
+    let argv = std::iter::once("rail").chain(std::iter::once(sub)).chain(args.iter().map(String::as_str));
+    let parsed = Cli::try_parse_from(argv).map_err(|e| format!("rail {sub} {}: {e}", args.join(" ")))?;
+    cli::run(parsed)
+}
+
+/// The lock of a run directory, `<dir>.lock` beside it: one job at a time per run
+/// directory (two experiments sharing a run, or a job started twice, would train it
+/// twice).
+struct Lock(PathBuf);
+
+/// The lock file of the run directory `dir`.
+pub fn lock_file(dir: &Path) -> PathBuf {
+    let mut name = dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(".lock");
+    dir.with_file_name(name)
+}
+
+impl Lock {
+    fn take(dir: &Path) -> Result<Self, CliError> {
+        let p = lock_file(dir);
+        let holder = format!("pid {} on {}", std::process::id(), hostname());
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&p) {
+            Ok(mut f) => {
+                use std::io::Write;
+                f.write_all(holder.as_bytes()).map_err(|e| format!("{}: write: {e}", p.display()))?;
+                Ok(Self(p))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                let by = std::fs::read_to_string(&p).unwrap_or_default();
+                Err(format!(
+                    "{} is held by another job ({by}); if no job runs there any more, remove {} and rerun",
+                    dir.display(),
+                    p.display()
+                )
+                .into())
+            }
+            Err(e) => Err(format!("{}: create: {e}", p.display()).into()),
+        }
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/etc/hostname").map(|s| s.trim().to_string()).unwrap_or_else(|_| "this host".into())
+}
