@@ -98,5 +98,15 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
     let haco = curves.as_array().unwrap().iter().find(|c| c["method"] == "haco").unwrap();
     assert_eq!(haco["steps"], serde_json::json!([50, 100, 150, 200, 250, 300]));
     assert!(read(&root.join("quick/curves/curves.svg")).contains("takeover rate"));
+
+    // Table IV: one run per variant; the full method is Table I's run, evaluated again.
+    let out = rail(&["experiment", "ablations", "--quick", "--root", r, "--quiet"]);
+    assert!(out.contains("| w/o TTC cue | 1 |") && out.contains("| RAIL (full) | 1 |"), "{out}");
+    assert!(root.join("quick/runs/rail-no-ttc-seed0/eval-ablation.json").is_file());
+    assert!(root.join("quick/runs/rail-seed0/eval-ablation.json").is_file());
+    assert!(!root.join("quick/runs/rail--seed0").exists());
+    let no_ttc: serde_json::Value =
+        serde_json::from_str(&read(&root.join("quick/runs/rail-no-ttc-seed0/config.json"))).unwrap();
+    assert_eq!(no_ttc["layer"]["weights"]["ttc"], 0.0);
     let _ = std::fs::remove_dir_all(&root);
 }

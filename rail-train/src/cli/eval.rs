@@ -11,7 +11,6 @@ use super::CliError;
 use crate::algo::Sac;
 use crate::eval::{evaluate, EvalConfig, EvalSplit};
 use crate::metrics::{CheckpointScore, CheckpointSelection, EvalReport};
-use crate::rail_loop::calibrated_rail_config;
 use crate::run_dir::RunDir;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -148,7 +147,7 @@ pub fn choose_checkpoint(
             if cks.is_empty() {
                 return Err(none().into());
             }
-            let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
+            let rail_cfg = cfg.rail_config()?;
             let ecfg = EvalConfig {
                 scenes: *scenes,
                 attacks: vec![],
@@ -226,7 +225,7 @@ pub fn eval_checkpoint(
     let sac = RunDir::load_learner::<Sac>(&ck)?;
     let state = RunDir::load_state(&ck)?;
     let saved = RunDir::load_rail_state(&ck)?;
-    let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
+    let rail_cfg = cfg.rail_config()?;
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
     let rs = ck.join(crate::run_dir::RAIL_STATE_FILE);
     rail.restore_state(saved).map_err(|e| format!("{}: {e}", rs.display()))?;

@@ -334,6 +334,72 @@ pub const TABLE1: &[Method] = &[
     },
 ];
 
+/// A variant of RAIL for the paper's Table IV (ablations): RAIL's `rail train` with
+/// `args` added.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Variant {
+    /// Its name in run directories (`rail-<key>-seed<k>`); empty for the full method,
+    /// whose runs are Table I's.
+    pub key: &'static str,
+    /// Its name in the table.
+    pub label: &'static str,
+    /// The `rail train` options that make it.
+    pub args: &'static [&'static str],
+    /// The paper's row: SR, SV, DR, AIRS, AS (km/h).
+    pub paper: [f64; 5],
+}
+
+/// The bandit replaced by a fixed rule: each arm the shield its cue prior names at the
+/// middle gain (so the dominant cue's shield is chosen, at one gain), almost greedy, and
+/// nothing learnt.
+const FIXED_SHIELD: &str = "layer.bandit={arms=[{shield=\"steering_guard\",gain=0.65},\
+{shield=\"steering_guard\",gain=0.65},{shield=\"steering_guard\",gain=0.65},{shield=\"brake_bias\",gain=0.65},\
+{shield=\"brake_bias\",gain=0.65},{shield=\"brake_bias\",gain=0.65},{shield=\"speed_cap\",gain=0.65},\
+{shield=\"speed_cap\",gain=0.65},{shield=\"speed_cap\",gain=0.65}],learning_rate=0.0,temperature=0.01,\
+temperature_min=0.01}";
+
+/// The rows of the paper's Table IV, in its order (the full method last). A cue is
+/// removed by giving it weight 0 and the others their paper weights renormalised.
+pub const ABLATIONS: &[Variant] = &[
+    Variant {
+        key: "no-curvature",
+        label: "w/o curvature cue",
+        args: &["--config-set", "layer.weights={curvature=0.0,ttc=0.5714286,ood=0.4285714}"],
+        paper: [0.78, 0.80, 0.0140, 0.17, 22.7],
+    },
+    Variant {
+        key: "no-ttc",
+        label: "w/o TTC cue",
+        args: &["--config-set", "layer.weights={curvature=0.5,ttc=0.0,ood=0.5}"],
+        paper: [0.67, 1.02, 0.0220, 0.12, 22.5],
+    },
+    Variant {
+        key: "no-ood",
+        label: "w/o OOD cue",
+        args: &["--config-set", "layer.weights={curvature=0.4285714,ttc=0.5714286,ood=0.0}"],
+        paper: [0.83, 0.77, 0.0049, 0.15, 23.3],
+    },
+    Variant {
+        key: "fixed-shield",
+        label: "w/o bandit (fixed)",
+        args: &["--config-set", FIXED_SHIELD],
+        paper: [0.79, 1.10, 0.0180, 0.16, 19.7],
+    },
+    Variant {
+        key: "uniform-weights",
+        label: "w/o weights (uniform)",
+        args: &["--config-set", "layer.weights={curvature=0.3333334,ttc=0.3333333,ood=0.3333333}"],
+        paper: [0.81, 0.79, 0.0056, 0.16, 20.4],
+    },
+    Variant {
+        key: "no-shield-penalty",
+        label: "w/o shield penalty",
+        args: &["--w-shield", "0"],
+        paper: [0.74, 0.72, 0.0044, 0.12, 16.6],
+    },
+    Variant { key: "", label: "RAIL (full)", args: &[], paper: [0.85, 0.75, 0.0027, 0.15, 22.8] },
+];
+
 /// The methods of the paper's Table III (robustness), in its order.
 pub fn table3() -> impl Iterator<Item = &'static Method> {
     TABLE1.iter().filter(|m| m.paper_attacks.is_some())
@@ -365,5 +431,32 @@ mod tests {
         assert!(CURVES.iter().all(|k| method(k).is_some()));
         // Only RAIL keeps its layer at test time.
         assert_eq!(TABLE1.iter().filter(|m| m.layer).map(|m| m.key).collect::<Vec<_>>(), ["rail"]);
+    }
+
+    #[test]
+    fn every_ablation_is_a_valid_run_config() {
+        use crate::cli::{Cli, Command};
+        use clap::Parser;
+        assert_eq!(ABLATIONS.len(), 7);
+        assert_eq!(ABLATIONS.last().unwrap().key, "", "the full method shares Table I's runs");
+        for v in ABLATIONS {
+            let argv = ["rail", "train", "--preset", "rail"].into_iter().chain(v.args.iter().copied());
+            let Command::Train(t) = Cli::try_parse_from(argv).unwrap().command else { unreachable!() };
+            let cfg = t.apply(t.base().unwrap()).unwrap_or_else(|e| panic!("{}: {e}", v.label));
+            let w = cfg.layer.weights;
+            match v.key {
+                "no-curvature" => assert_eq!(w[0], 0.0),
+                "no-ttc" => assert_eq!(w[1], 0.0),
+                "no-ood" => assert_eq!(w[2], 0.0),
+                "uniform-weights" => assert!(w.iter().all(|x| (x - 1.0 / 3.0).abs() < 1e-6)),
+                "fixed-shield" => {
+                    assert_eq!(cfg.layer.bandit.learning_rate, 0.0);
+                    assert!(cfg.layer.bandit.arms.iter().all(|a| a.gain == 0.65));
+                    assert_eq!(cfg.layer.bandit.theta0, rail_core::BanditConfig::standard().theta0);
+                }
+                "no-shield-penalty" => assert_eq!(cfg.reward.shield_use, 0.0),
+                _ => assert_eq!(cfg, crate::rail_loop::LoopConfig::rail()),
+            }
+        }
     }
 }

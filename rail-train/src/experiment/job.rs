@@ -1,7 +1,7 @@
 //! One job: a method trained with one seed into its run directory, then the
 //! evaluations an experiment reads from it; what of it is done, and running the rest.
 
-use super::catalog::Method;
+use super::catalog::{Method, Variant};
 use super::{Experiment, Options};
 use crate::cli::{self, Cli, CliError};
 use crate::run_dir::RunDir;
@@ -27,6 +27,8 @@ pub struct Job {
     pub experiment: Experiment,
     /// The method.
     pub method: &'static Method,
+    /// The variant of RAIL (Table IV), if any.
+    pub variant: Option<&'static Variant>,
     /// The training seed.
     pub seed: u64,
     /// Its run directory.
@@ -64,13 +66,25 @@ pub enum JobState {
 pub const QUICK_STEPS: u64 = 300;
 
 impl Job {
-    /// The job of `method` with `seed` in `exp` under `opts`.
-    pub fn new(exp: Experiment, method: &'static Method, seed: u64, opts: &Options) -> Self {
-        let dir = opts.run_dir(method, seed);
+    /// The job of `method` (in `variant`, for the ablations) with `seed` in `exp`
+    /// under `opts`.
+    pub fn new(
+        exp: Experiment,
+        method: &'static Method,
+        variant: Option<&'static Variant>,
+        seed: u64,
+        opts: &Options,
+    ) -> Self {
+        let name = match variant {
+            Some(v) if !v.key.is_empty() => format!("{}-{}", method.key, v.key),
+            _ => method.key.to_string(),
+        };
+        let dir = opts.base().join("runs").join(format!("{name}-seed{seed}"));
         let steps = if opts.quick { QUICK_STEPS } else { method.steps };
         let s = |x: &str| x.to_string();
         let mut train_args = vec![s("--algo"), s(method.algo)];
         train_args.extend(method.train_args.iter().map(|a| s(a)));
+        train_args.extend(variant.into_iter().flat_map(|v| v.args.iter().map(|a| s(a))));
         train_args.extend([s("--seed"), seed.to_string(), s("--steps"), steps.to_string()]);
         if opts.quick {
             train_args.extend(
@@ -98,11 +112,16 @@ impl Job {
                 args.extend([s("--output"), s(ROBUSTNESS_EVAL)]);
                 vec![Evaluation { output: s(ROBUSTNESS_EVAL), args }]
             }
+            Experiment::Ablations => {
+                let mut args = common.clone();
+                args.extend([s("--attacks"), s("none"), s("--output"), s(ABLATION_EVAL)]);
+                vec![Evaluation { output: s(ABLATION_EVAL), args }]
+            }
             Experiment::Curves => vec![],
         };
-        let id = format!("{}-seed{seed}", method.key);
+        let id = format!("{name}-seed{seed}");
         let log = opts.log_file(&format!("{}-{id}", exp.name()));
-        Self { id, experiment: exp, method, seed, dir, steps, train_args, evals, log }
+        Self { id, experiment: exp, method, variant, seed, dir, steps, train_args, evals, log }
     }
 
     /// What of it is on disk.
@@ -175,6 +194,8 @@ impl Job {
 pub const TABLE1_EVAL: &str = "eval-table1.json";
 /// The file Table III's evaluation writes in a run directory.
 pub const ROBUSTNESS_EVAL: &str = "eval-robustness.json";
+/// The file Table IV's evaluation writes in a run directory.
+pub const ABLATION_EVAL: &str = "eval-ablation.json";
 
 /// Environment steps of `dir`'s latest checkpoint (0 without one).
 fn trained_steps(dir: &Path) -> Result<u64, CliError> {

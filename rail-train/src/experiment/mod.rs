@@ -26,7 +26,7 @@ pub mod catalog;
 pub mod job;
 pub mod tables;
 
-pub use catalog::{Method, TABLE1};
+pub use catalog::{Method, Variant, ABLATIONS, TABLE1};
 pub use job::{Job, JobState};
 
 use std::path::PathBuf;
@@ -38,19 +38,24 @@ pub enum Experiment {
     Table1,
     /// Table III: PPO, HACO, HAIM-DRL and RAIL under CAN injection and LiDAR spoofing.
     Robustness,
+    /// Table IV: RAIL without each cue, with a fixed shield rule, with uniform weights,
+    /// without the shield penalty.
+    Ablations,
     /// Figure 3: takeover rate, disturbance, training cost and success over training.
     Curves,
 }
 
 impl Experiment {
     /// Every experiment, in the paper's order.
-    pub const ALL: [Experiment; 3] = [Experiment::Table1, Experiment::Robustness, Experiment::Curves];
+    pub const ALL: [Experiment; 4] =
+        [Experiment::Table1, Experiment::Robustness, Experiment::Ablations, Experiment::Curves];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Self::Table1 => "table1",
             Self::Robustness => "robustness",
+            Self::Ablations => "ablations",
             Self::Curves => "curves",
         }
     }
@@ -68,6 +73,7 @@ impl Experiment {
         match self {
             Self::Table1 => TABLE1.iter().collect(),
             Self::Robustness => catalog::table3().collect(),
+            Self::Ablations => catalog::method("rail").into_iter().collect(),
             Self::Curves => catalog::CURVES.iter().filter_map(|k| catalog::method(k)).collect(),
         }
     }
@@ -116,6 +122,15 @@ impl Options {
         self.base().join("runs").join(format!("{}-seed{seed}", method.key))
     }
 
+    /// The run directory of RAIL's ablation `variant` trained with `seed` (the full
+    /// method's is Table I's).
+    pub fn variant_dir(&self, variant: &catalog::Variant, seed: u64) -> PathBuf {
+        match variant.key {
+            "" => self.base().join("runs").join(format!("rail-seed{seed}")),
+            k => self.base().join("runs").join(format!("rail-{k}-seed{seed}")),
+        }
+    }
+
     /// A job's log file.
     pub fn log_file(&self, job_id: &str) -> PathBuf {
         self.base().join("logs").join(format!("{job_id}.log"))
@@ -132,8 +147,12 @@ impl Options {
 pub fn plan(exp: Experiment, opts: &Options) -> Vec<Job> {
     let mut jobs = Vec::new();
     for m in exp.methods().into_iter().filter(|m| m.available()) {
-        for &seed in &opts.seeds {
-            jobs.push(Job::new(exp, m, seed, opts));
+        if exp == Experiment::Ablations {
+            for v in catalog::ABLATIONS {
+                jobs.extend(opts.seeds.iter().map(|&seed| Job::new(exp, m, Some(v), seed, opts)));
+            }
+        } else {
+            jobs.extend(opts.seeds.iter().map(|&seed| Job::new(exp, m, None, seed, opts)));
         }
     }
     jobs

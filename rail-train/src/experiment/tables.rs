@@ -7,7 +7,7 @@
 //! not run yet, or no learner in `rail train` yet (and the issue that brings it).
 
 use super::catalog::{Figure, Method};
-use super::job::{ROBUSTNESS_EVAL, TABLE1_EVAL};
+use super::job::{ABLATION_EVAL, ROBUSTNESS_EVAL, TABLE1_EVAL};
 use super::{Experiment, Options};
 use crate::cli::CliError;
 use crate::metrics::{EvalReport, SettingReport, WindowReport};
@@ -286,6 +286,102 @@ pub fn robustness_markdown(rows: &[RobustnessRow], opts: &Options) -> String {
     s
 }
 
+/// One row of our Table IV.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AblationRow {
+    /// The variant's key (empty: the full method).
+    pub variant: String,
+    /// Its label.
+    pub label: String,
+    /// Seeds found or why none.
+    pub status: RowStatus,
+    /// Success rate (safe success of the agent behind RAIL's layer, no human).
+    pub sr: Option<Stat>,
+    /// Safety violations per episode.
+    pub sv: Option<Stat>,
+    /// Disturbance rate.
+    pub dr: Option<Stat>,
+    /// Average IRS per episode.
+    pub airs: Option<Stat>,
+    /// Average speed, km/h.
+    pub avg_speed_kmh: Option<Stat>,
+}
+
+/// Table IV from the run directories under `opts`: each variant's agent behind its
+/// layer with no human (`agent-alone`).
+pub fn ablations(opts: &Options) -> Result<Vec<AblationRow>, CliError> {
+    let rail = super::catalog::method("rail").expect("RAIL is in the catalogue");
+    let mut rows = Vec::new();
+    for v in super::catalog::ABLATIONS {
+        let mut found = Vec::new();
+        let mut blocks = Vec::new();
+        for &seed in &opts.seeds {
+            let p = opts.variant_dir(v, seed).join(ABLATION_EVAL);
+            if p.is_file() {
+                let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+                let r: EvalReport = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+                if let Some(b) = r.setting("agent-alone") {
+                    found.push(seed);
+                    blocks.push(b.clone());
+                }
+            }
+        }
+        let col = |f: fn(&SettingReport) -> f64| Stat::of(blocks.iter().map(f).collect());
+        rows.push(AblationRow {
+            variant: v.key.into(),
+            label: v.label.into(),
+            status: RowStatus::of(rail, found, opts),
+            sr: col(|b| b.tsr),
+            sv: col(|b| b.tsv),
+            dr: col(|b| b.dr),
+            airs: col(|b| b.airs),
+            avg_speed_kmh: col(|b| b.avg_speed * 3.6),
+        });
+    }
+    Ok(rows)
+}
+
+/// Table IV as Markdown.
+pub fn ablations_markdown(rows: &[AblationRow], opts: &Options) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Table IV: RAIL ablations
+"
+    );
+    let _ = writeln!(
+        s,
+        "RAIL's agent behind its layer with no human, mean ± std over the seeds found (of {:?}), {} test scenes, the best validation checkpoint; in brackets, the paper's.
+",
+        opts.seeds, opts.scenes
+    );
+    s.push_str(
+        "| Variant | Seeds | SR | SV | DR | AIRS | AS (km/h) |
+|---|---|---|---|---|---|---|
+",
+    );
+    for (r, v) in rows.iter().zip(super::catalog::ABLATIONS) {
+        let p = v.paper;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} ({:.2}) | {} ({:.2}) | {} ({:.4}) | {} ({:.2}) | {} ({:.1}) |",
+            r.label,
+            r.status.cell(),
+            fmt_stat(&r.sr, 2),
+            p[0],
+            fmt_stat(&r.sv, 2),
+            p[1],
+            fmt_stat(&r.dr, 4),
+            p[2],
+            fmt_stat(&r.airs, 2),
+            p[3],
+            fmt_stat(&r.avg_speed_kmh, 1),
+            p[4]
+        );
+    }
+    s
+}
+
 /// One method's training curves: per window, each metric over the seeds found.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Curves {
@@ -444,6 +540,11 @@ pub fn write(exp: Experiment, opts: &Options) -> Result<Vec<PathBuf>, CliError> 
         Experiment::Robustness => {
             let rows = robustness(opts)?;
             files.push(put("table.md", robustness_markdown(&rows, opts))?);
+            files.push(put("table.json", json(&rows)?)?);
+        }
+        Experiment::Ablations => {
+            let rows = ablations(opts)?;
+            files.push(put("table.md", ablations_markdown(&rows, opts))?);
             files.push(put("table.json", json(&rows)?)?);
         }
         Experiment::Curves => {

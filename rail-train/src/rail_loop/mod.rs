@@ -153,6 +153,11 @@ pub struct LoopConfig {
     /// Standardise the observation for actor and critics with the mean and deviation
     /// of the expert's drive on the OOD calibration scenes ([`observation_norm`]).
     pub obs_norm: bool,
+    /// RAIL's safety layer: rail-core's controller config in its serde form (weights,
+    /// authority map, cues, bandit; `layer.weights = [0.5, 0.0, 0.5]` drops the TTC cue).
+    /// Its OOD model is not part of it: that is calibrated on the expert's drive
+    /// ([`calibrated_layer`]), and its bandit seed is the run's.
+    pub layer: RailConfig<LIDAR_BEAMS, 9>,
     /// The learner, by [`crate::algo::KNOWN`] name.
     pub algo: String,
     /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
@@ -191,6 +196,7 @@ impl Default for LoopConfig {
             bc_weight: 0.0,
             bc_loss: crate::algo::BcLoss::Mse,
             obs_norm: false,
+            layer: RailConfig::default(),
             algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
             algo_settings: Overrides::new(),
         }
@@ -198,6 +204,12 @@ impl Default for LoopConfig {
 }
 
 impl LoopConfig {
+    /// The run's controller config: [`LoopConfig::layer`] with the OOD model calibrated
+    /// on `ood_calibration_scenes` expert drives and the bandit seeded from `seed`.
+    pub fn rail_config(&self) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
+        calibrated_layer(&self.layer, &self.sim, self.ood_calibration_scenes, self.seed)
+    }
+
     /// RAIL's learner as `rail train` runs it by default: the best configuration of the
     /// named switches measured on the learning target (results/learning, "SAC as PVP"):
     /// SAC with PVP's bounded proxy values on takeover rows and no environment reward in
@@ -274,6 +286,10 @@ impl LoopConfig {
         parse_attack(&self.attack)?;
         self.reward.validate()?;
         self.metrics.validate()?;
+        // The controller's own check, for the shield set and ring the loop runs it with.
+        use rail_core::ShieldSet as _;
+        let shields = rail_core::StandardShields::default().len();
+        self.layer.validate(shields, rail_core::state::DEFAULT_RING).map_err(LoopError::Core)?;
         Ok(())
     }
 
@@ -347,6 +363,17 @@ pub fn calibrated_rail_config(
     scenes: u64,
     seed: u64,
 ) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
+    calibrated_layer(&RailConfig::default(), sim, scenes, seed)
+}
+
+/// [`calibrated_rail_config`] around the controller config `layer` (its OOD model
+/// replaced by the calibrated one, its bandit seeded from `seed`).
+pub fn calibrated_layer(
+    layer: &RailConfig<LIDAR_BEAMS, 9>,
+    sim: &SimConfig,
+    scenes: u64,
+    seed: u64,
+) -> Result<RailConfig<LIDAR_BEAMS, 9>, LoopError> {
     let mut cal = rail_std::ood::OodCalibration::<LIDAR_BEAMS>::new();
     let mut heldout = Vec::new();
     expert_drive(sim, scenes, |t, _, scan| {
@@ -358,7 +385,7 @@ pub fn calibrated_rail_config(
         Ok(())
     })?;
     let (ood, _report) = cal.finish(&heldout, &rail_std::ood::CalibrationOptions::default())?;
-    let mut cfg = RailConfig::<LIDAR_BEAMS, 9> { ood, ..RailConfig::default() };
+    let mut cfg = RailConfig::<LIDAR_BEAMS, 9> { ood, ..layer.clone() };
     cfg.bandit.seed = seed;
     Ok(cfg)
 }

@@ -9,8 +9,7 @@
 
 use super::world::{build_world, Tick, World};
 use super::{
-    calibrated_rail_config, observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK,
-    STREAM_POLICY, STREAM_REPLAY,
+    observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK, STREAM_POLICY, STREAM_REPLAY,
 };
 use crate::algo::{settings, Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
 use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
@@ -98,7 +97,7 @@ impl<A: OffPolicy> RailTrainer<A> {
     /// must be the learner `cfg.algo` names.
     pub fn build(cfg: LoopConfig) -> Result<Self, LoopError> {
         cfg.validate()?;
-        let rail_cfg = calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed)?;
+        let rail_cfg = cfg.rail_config()?;
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let world =
             build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
