@@ -108,5 +108,14 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
     let no_ttc: serde_json::Value =
         serde_json::from_str(&read(&root.join("quick/runs/rail-no-ttc-seed0/config.json"))).unwrap();
     assert_eq!(no_ttc["layer"]["weights"]["ttc"], 0.0);
+
+    // What a repository commits: the tables and each run's small files, no checkpoints.
+    let results = root.join("results");
+    let out = rail(&["experiment", "ablations", "--quick", "--root", r, "--results", results.to_str().unwrap()]);
+    assert!(out.contains("copied"), "{out}");
+    assert_eq!(read(&results.join("ablations/table.md")), read(&root.join("quick/ablations/table.md")));
+    assert!(results.join("runs/rail-no-ttc-seed0/eval-ablation.json").is_file());
+    assert!(results.join("runs/rail-seed0/windows.jsonl").is_file());
+    assert!(!results.join("runs/rail-seed0/checkpoints").exists());
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -47,6 +47,11 @@ pub struct ExperimentArgs {
     /// Only build the tables from the run directories that exist.
     #[arg(long, conflicts_with = "plan")]
     pub tables_only: bool,
+    /// Also copy the tables and the jobs' small run files (config, evaluations,
+    /// training windows) into DIR (`DIR/<experiment>/`, `DIR/runs/<run>/`), e.g. a
+    /// repository's results folder.
+    #[arg(long, value_name = "DIR")]
+    pub results: Option<PathBuf>,
     /// Run the one job ID in this process (what both backends run per job).
     #[arg(long, value_name = "ID")]
     pub job: Option<String>,
@@ -139,6 +144,10 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     println!("\n{md}");
     for f in &files {
         println!("written {}", f.display());
+    }
+    if let Some(dir) = &args.results {
+        let copied = tables::export(exp, &opts, &jobs, dir)?;
+        println!("copied {} files into {}", copied.len(), dir.display());
     }
     if failed.is_empty() {
         Ok(())

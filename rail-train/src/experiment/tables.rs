@@ -561,6 +561,41 @@ pub fn write(exp: Experiment, opts: &Options) -> Result<Vec<PathBuf>, CliError> 
     Ok(files)
 }
 
+/// Copy `exp`'s outputs and the small files of its jobs' run directories (config,
+/// the experiment's evaluations, training windows; not the checkpoints) into `results`:
+/// `results/<experiment>/` and `results/runs/<run>/`. What a repository commits.
+pub fn export(exp: Experiment, opts: &Options, jobs: &[super::Job], results: &Path) -> Result<Vec<PathBuf>, CliError> {
+    let copy = |from: &Path, to: &Path| -> Result<(), CliError> {
+        if let Some(d) = to.parent() {
+            std::fs::create_dir_all(d).map_err(|e| format!("{}: create: {e}", d.display()))?;
+        }
+        std::fs::copy(from, to).map_err(|e| format!("copy {} to {}: {e}", from.display(), to.display()))?;
+        Ok(())
+    };
+    let mut out = Vec::new();
+    let tables = opts.table_dir(exp);
+    for entry in std::fs::read_dir(&tables).map_err(|e| format!("{}: {e}", tables.display()))? {
+        let p = entry.map_err(|e| format!("{}: {e}", tables.display()))?.path();
+        let to = results.join(exp.name()).join(p.file_name().expect("a directory entry has a name"));
+        copy(&p, &to)?;
+        out.push(to);
+    }
+    for j in jobs {
+        let name = j.dir.file_name().expect("run directories have names");
+        let mut files = vec!["config.json".to_string(), WINDOWS_FILE.to_string()];
+        files.extend(j.evals.iter().map(|e| e.output.clone()));
+        for f in files {
+            let from = j.dir.join(&f);
+            if from.is_file() {
+                let to = results.join("runs").join(name).join(&f);
+                copy(&from, &to)?;
+                out.push(to);
+            }
+        }
+    }
+    Ok(out)
+}
+
 fn json<T: Serialize>(v: &T) -> Result<String, CliError> {
     Ok(serde_json::to_string_pretty(v)? + "\n")
 }
