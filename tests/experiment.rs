@@ -83,6 +83,14 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("held by another job (pid 1 on elsewhere)"));
     std::fs::remove_file(root.join("quick/runs/rail-seed0.lock")).unwrap();
+    // A lock left by a killed job of this host (its process is gone) is taken over.
+    let host = std::fs::read_to_string("/etc/hostname").map(|s| s.trim().to_string()).unwrap_or("this host".into());
+    if std::path::Path::new("/proc").is_dir() {
+        std::fs::write(root.join("quick/runs/rail-seed0.lock"), format!("pid 4294967 on {host}")).unwrap();
+        rail(&["experiment", "table1", "--quick", "--root", r, "--job", "rail-seed0"]);
+        assert!(!root.join("quick/runs/rail-seed0.lock").exists(), "the job releases the lock it took over");
+        std::fs::remove_file(rail_dir.join("eval-table1.json")).unwrap();
+    }
 
     // Tables only: built from what exists, now without RAIL's evaluation.
     rail(&["experiment", "table1", "--quick", "--root", r, "--tables-only"]);

@@ -229,24 +229,42 @@ impl Lock {
     fn take(dir: &Path) -> Result<Self, CliError> {
         let p = lock_file(dir);
         let holder = format!("pid {} on {}", std::process::id(), hostname());
-        match std::fs::OpenOptions::new().write(true).create_new(true).open(&p) {
-            Ok(mut f) => {
-                use std::io::Write;
-                f.write_all(holder.as_bytes()).map_err(|e| format!("{}: write: {e}", p.display()))?;
-                Ok(Self(p))
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&p) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    f.write_all(holder.as_bytes()).map_err(|e| format!("{}: write: {e}", p.display()))?;
+                    return Ok(Self(p));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let by = std::fs::read_to_string(&p).unwrap_or_default();
+                    if is_stale(&by) {
+                        // Its job was killed on this host (no Drop ran): nothing holds it.
+                        std::fs::remove_file(&p).map_err(|e| format!("{}: remove stale lock: {e}", p.display()))?;
+                        continue;
+                    }
+                    return Err(format!(
+                        "{} is held by another job ({by}); if no job runs there any more, remove {} and rerun",
+                        dir.display(),
+                        p.display()
+                    )
+                    .into());
+                }
+                Err(e) => return Err(format!("{}: create: {e}", p.display()).into()),
             }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                let by = std::fs::read_to_string(&p).unwrap_or_default();
-                Err(format!(
-                    "{} is held by another job ({by}); if no job runs there any more, remove {} and rerun",
-                    dir.display(),
-                    p.display()
-                )
-                .into())
-            }
-            Err(e) => Err(format!("{}: create: {e}", p.display()).into()),
         }
+        Err(format!("{}: the lock keeps coming back; another job is starting there", p.display()).into())
     }
+}
+
+/// A lock written by a process of this host that no longer runs (`/proc` says so).
+/// Locks of other hosts (a cluster's nodes) are never judged stale from here.
+fn is_stale(holder: &str) -> bool {
+    let Some((pid, host)) = holder.strip_prefix("pid ").and_then(|r| r.split_once(" on ")) else {
+        return false;
+    };
+    let proc = Path::new("/proc");
+    host == hostname() && proc.is_dir() && pid.parse::<u32>().is_ok_and(|pid| !proc.join(pid.to_string()).exists())
 }
 
 impl Drop for Lock {
