@@ -117,6 +117,14 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
         serde_json::from_str(&read(&root.join("quick/runs/rail-no-ttc-seed0/config.json"))).unwrap();
     assert_eq!(no_ttc["layer"]["weights"]["ttc"], 0.0);
 
+    // Figure 4: one traced episode per attack of the first seed's RAIL run.
+    let out = rail(&["experiment", "cues", "--quick", "--root", r, "--quiet"]);
+    assert!(out.contains("| can | ") && out.contains("| spoof | "), "{out}");
+    let traces: serde_json::Value = serde_json::from_str(&read(&root.join("quick/cues/cues.json"))).unwrap();
+    assert_eq!(traces[0]["scene"], 1000);
+    assert!(traces[1]["ticks"].as_array().unwrap().iter().any(|t| t["burst"] == true), "the spoof bursts");
+    assert!(read(&root.join("quick/cues/cues-spoof.svg")).contains("cue risks"));
+
     // What a repository commits: the tables and each run's small files, no checkpoints.
     let results = root.join("results");
     let out = rail(&["experiment", "ablations", "--quick", "--root", r, "--results", results.to_str().unwrap()]);

@@ -8,14 +8,25 @@ use crate::run_dir::RunDir;
 use clap::Parser;
 use std::path::{Path, PathBuf};
 
-/// One evaluation of a job: `rail eval` with `args`, writing `output` in the run
-/// directory.
+/// One evaluation of a job, writing `output` in the run directory.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Evaluation {
     /// The file it writes (in the run directory).
     pub output: String,
-    /// `rail eval`'s arguments (after `eval`).
-    pub args: Vec<String>,
+    /// What it runs.
+    pub kind: EvalKind,
+}
+
+/// What an [`Evaluation`] runs.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EvalKind {
+    /// `rail eval` with these arguments (after `eval`).
+    Cli(Vec<String>),
+    /// Figure 4's traces ([`super::cues::trace_run`]) of the best validation checkpoint.
+    CueTrace {
+        /// Validation scenes per checkpoint.
+        val_scenes: u64,
+    },
 }
 
 /// A method x seed of an experiment ([`super::plan`]).
@@ -104,18 +115,21 @@ impl Job {
             Experiment::Table1 => {
                 let mut args = common.clone();
                 args.extend([s("--attacks"), s("none"), s("--output"), s(TABLE1_EVAL)]);
-                vec![Evaluation { output: s(TABLE1_EVAL), args }]
+                vec![Evaluation { output: s(TABLE1_EVAL), kind: EvalKind::Cli(args) }]
             }
             Experiment::Robustness => {
                 let mut args = common.clone();
                 args.extend([s("--attacks"), s("can,spoof"), s("--no-agent-alone"), s("--no-policy-alone")]);
                 args.extend([s("--output"), s(ROBUSTNESS_EVAL)]);
-                vec![Evaluation { output: s(ROBUSTNESS_EVAL), args }]
+                vec![Evaluation { output: s(ROBUSTNESS_EVAL), kind: EvalKind::Cli(args) }]
             }
             Experiment::Ablations => {
                 let mut args = common.clone();
                 args.extend([s("--attacks"), s("none"), s("--output"), s(ABLATION_EVAL)]);
-                vec![Evaluation { output: s(ABLATION_EVAL), args }]
+                vec![Evaluation { output: s(ABLATION_EVAL), kind: EvalKind::Cli(args) }]
+            }
+            Experiment::Cues => {
+                vec![Evaluation { output: s(CUES_TRACE), kind: EvalKind::CueTrace { val_scenes: opts.val_scenes } }]
             }
             Experiment::Curves => vec![],
         };
@@ -183,7 +197,12 @@ impl Job {
         }
         for e in &self.evals {
             if !self.dir.join(&e.output).is_file() {
-                run_cli("eval", &e.args)?;
+                match &e.kind {
+                    EvalKind::Cli(args) => run_cli("eval", args)?,
+                    EvalKind::CueTrace { val_scenes } => {
+                        super::cues::trace_run(&self.dir, *val_scenes, &e.output)?;
+                    }
+                }
             }
         }
         Ok(())
@@ -196,6 +215,8 @@ pub const TABLE1_EVAL: &str = "eval-table1.json";
 pub const ROBUSTNESS_EVAL: &str = "eval-robustness.json";
 /// The file Table IV's evaluation writes in a run directory.
 pub const ABLATION_EVAL: &str = "eval-ablation.json";
+/// The file Figure 4's traces are written to in a run directory.
+pub const CUES_TRACE: &str = "trace-cues.json";
 
 /// Environment steps of `dir`'s latest checkpoint (0 without one).
 fn trained_steps(dir: &Path) -> Result<u64, CliError> {

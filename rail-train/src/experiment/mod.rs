@@ -23,6 +23,7 @@
 
 pub mod backend;
 pub mod catalog;
+pub mod cues;
 pub mod job;
 pub mod tables;
 
@@ -43,12 +44,14 @@ pub enum Experiment {
     Ablations,
     /// Figure 3: takeover rate, disturbance, training cost and success over training.
     Curves,
+    /// Figure 4: cues, IRS, authority and shield over one attacked episode.
+    Cues,
 }
 
 impl Experiment {
     /// Every experiment, in the paper's order.
-    pub const ALL: [Experiment; 4] =
-        [Experiment::Table1, Experiment::Robustness, Experiment::Ablations, Experiment::Curves];
+    pub const ALL: [Experiment; 5] =
+        [Experiment::Table1, Experiment::Robustness, Experiment::Ablations, Experiment::Curves, Experiment::Cues];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -57,6 +60,7 @@ impl Experiment {
             Self::Robustness => "robustness",
             Self::Ablations => "ablations",
             Self::Curves => "curves",
+            Self::Cues => "cues",
         }
     }
 
@@ -75,6 +79,7 @@ impl Experiment {
             Self::Robustness => catalog::table3().collect(),
             Self::Ablations => catalog::method("rail").into_iter().collect(),
             Self::Curves => catalog::CURVES.iter().filter_map(|k| catalog::method(k)).collect(),
+            Self::Cues => catalog::method("rail").into_iter().collect(),
         }
     }
 }
@@ -151,6 +156,9 @@ pub fn plan(exp: Experiment, opts: &Options) -> Vec<Job> {
             for v in catalog::ABLATIONS {
                 jobs.extend(opts.seeds.iter().map(|&seed| Job::new(exp, m, Some(v), seed, opts)));
             }
+        } else if exp == Experiment::Cues {
+            // One episode of one run: the first seed's.
+            jobs.extend(opts.seeds.first().map(|&seed| Job::new(exp, m, None, seed, opts)));
         } else {
             jobs.extend(opts.seeds.iter().map(|&seed| Job::new(exp, m, None, seed, opts)));
         }

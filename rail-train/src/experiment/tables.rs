@@ -547,6 +547,29 @@ pub fn write(exp: Experiment, opts: &Options) -> Result<Vec<PathBuf>, CliError> 
             files.push(put("table.md", ablations_markdown(&rows, opts))?);
             files.push(put("table.json", json(&rows)?)?);
         }
+        Experiment::Cues => {
+            let rail = super::catalog::method("rail").expect("RAIL is in the catalogue");
+            let seed = opts.seeds.first().copied().unwrap_or(0);
+            let p = opts.run_dir(rail, seed).join(super::job::CUES_TRACE);
+            let source = format!("RAIL, seed {seed}");
+            let traces: Vec<super::cues::Trace> = if p.is_file() {
+                let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+            } else {
+                vec![]
+            };
+            let mut md = super::cues::markdown(&traces, &source);
+            if traces.is_empty() {
+                md.push_str("\nmissing: the run has not been traced yet\n");
+            }
+            files.push(put("table.md", md)?);
+            files.push(put("cues.json", json(&traces)?)?);
+            for tr in &traces {
+                let svg = dir.join(format!("cues-{}.svg", tr.attack));
+                super::cues::draw(tr, &svg)?;
+                files.push(svg);
+            }
+        }
         Experiment::Curves => {
             let c = curves(opts)?;
             files.push(put("table.md", curves_markdown(&c, opts))?);
