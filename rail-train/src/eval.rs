@@ -154,6 +154,8 @@ pub fn evaluate(
             let pi = GreedyActor::new(actor.clone());
             let eps = if layer {
                 let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
+                // The layer acts here whatever it did in training (`layer` decides).
+                world.lp.layer.acts = true;
                 run_setting(&mut world.lp, pi, cfg, ecfg, |a| a.irs, on_episode)
             } else {
                 let env = DrivingEnv::new(cfg.sim.clone())?;

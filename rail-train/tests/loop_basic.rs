@@ -252,3 +252,37 @@ fn evaluation_uses_the_checkpointed_controller() {
     assert_ne!(from_disk, untrained, "the learnt controller changes the evaluation");
     let _ = std::fs::remove_dir_all(dir.path());
 }
+
+#[test]
+fn an_observing_layer_computes_the_same_risk_and_never_touches_the_action() {
+    use rail_core::{Action, Rail};
+    use rail_train::rail_loop::{build_world, AttackKind};
+    let cfg = tiny(100);
+    let rail = Rail::new(cfg.rail_config().unwrap()).unwrap();
+    let observing = LoopConfig { layer_acts: false, ..cfg.clone() };
+    let mut acting = build_world(&cfg, rail.clone(), false, AttackKind::LidarSpoof, 7).unwrap();
+    let mut watching = build_world(&observing, rail, false, AttackKind::LidarSpoof, 7).unwrap();
+    let n = cfg.sim.obs_dim();
+    let (mut o1, mut o2) = (vec![0.0; n], vec![0.0; n]);
+    acting.reset(1000, &mut o1);
+    watching.reset(1000, &mut o2);
+    // Full throttle into whatever is ahead, under spoofing: the acting layer steps in.
+    let a = Action::new(0.0, 1.0);
+    let (mut shielded, mut compared) = (0, 0);
+    for _ in 0..60 {
+        let (t1, t2) = (acting.tick(a, &mut o1), watching.tick(a, &mut o2));
+        assert_eq!(t2.executed, a, "the observing layer executes the policy's action");
+        assert_eq!((t2.audit.alpha, t2.audit.arm, t2.audit.executed), (0.0, None, a));
+        shielded += usize::from(t1.audit.alpha > 0.0);
+        if t1.executed == t2.executed && o1 == o2 {
+            // Same state so far: the controller saw the same cues and scored the same risk.
+            assert_eq!((t1.audit.cues, t1.audit.irs), (t2.audit.cues, t2.audit.irs));
+            compared += 1;
+        }
+        if t1.outcome.done() || t2.outcome.done() {
+            break;
+        }
+    }
+    assert!(shielded > 0, "the acting layer blended its shield at least once");
+    assert!(compared > 0);
+}

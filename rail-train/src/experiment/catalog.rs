@@ -61,7 +61,8 @@ pub struct Method {
     pub category: &'static str,
     /// The learner (`rail train --algo`).
     pub algo: &'static str,
-    /// Further `rail train` options that make the method (after `--algo`).
+    /// Further `rail train` options that make the method (after `--algo`). A method
+    /// without RAIL's layer trains with the layer only observing (`layer_acts=false`).
     pub train_args: &'static [&'static str],
     /// Environment steps it trains for here.
     pub steps: u64,
@@ -90,7 +91,7 @@ pub const TABLE1: &[Method] = &[
         label: "SAC-RS",
         category: "RL",
         algo: "sac-rs",
-        train_args: &["--no-human"],
+        train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
         layer: false,
         paper: PaperTable1 {
@@ -109,7 +110,7 @@ pub const TABLE1: &[Method] = &[
         label: "PPO-RS",
         category: "RL",
         algo: "ppo-rs",
-        train_args: &["--no-human"],
+        train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
         layer: false,
         paper: PaperTable1 {
@@ -128,7 +129,7 @@ pub const TABLE1: &[Method] = &[
         label: "SAC-Lag",
         category: "Safe RL",
         algo: "sac-lag",
-        train_args: &["--no-human"],
+        train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
         layer: false,
         paper: PaperTable1 {
@@ -147,7 +148,7 @@ pub const TABLE1: &[Method] = &[
         label: "PPO-Lag",
         category: "Safe RL",
         algo: "ppo-lag",
-        train_args: &["--no-human"],
+        train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
         layer: false,
         paper: PaperTable1 {
@@ -166,7 +167,7 @@ pub const TABLE1: &[Method] = &[
         label: "CPO",
         category: "Safe RL",
         algo: "cpo",
-        train_args: &["--no-human"],
+        train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
         layer: false,
         paper: PaperTable1 {
@@ -185,7 +186,7 @@ pub const TABLE1: &[Method] = &[
         label: "CQL",
         category: "Offline RL",
         algo: "cql",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
         layer: false,
         paper: PaperTable1 {
@@ -204,7 +205,7 @@ pub const TABLE1: &[Method] = &[
         label: "BC",
         category: "IL",
         algo: "bc",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
         layer: false,
         paper: PaperTable1 {
@@ -223,7 +224,7 @@ pub const TABLE1: &[Method] = &[
         label: "GAIL",
         category: "IL",
         algo: "gail",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
         layer: false,
         paper: PaperTable1 {
@@ -242,7 +243,7 @@ pub const TABLE1: &[Method] = &[
         label: "HG-DAgger",
         category: "Conventional HITL",
         algo: "hg-dagger",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 50_000,
         layer: false,
         paper: PaperTable1 {
@@ -261,7 +262,7 @@ pub const TABLE1: &[Method] = &[
         label: "IWR",
         category: "Conventional HITL",
         algo: "iwr",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 50_000,
         layer: false,
         paper: PaperTable1 {
@@ -280,7 +281,7 @@ pub const TABLE1: &[Method] = &[
         label: "HACO",
         category: "Human-AI Copilot",
         algo: "haco",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 30_000,
         layer: false,
         paper: PaperTable1 {
@@ -299,7 +300,7 @@ pub const TABLE1: &[Method] = &[
         label: "HAIM-DRL",
         category: "Human as AI Mentor",
         algo: "haim-drl",
-        train_args: &[],
+        train_args: &["--config-set", "layer_acts=false"],
         steps: 30_000,
         layer: false,
         paper: PaperTable1 {
@@ -429,8 +430,11 @@ mod tests {
         assert!(method("rail").unwrap().available() && method("haco").unwrap().available());
         assert!(!method("cpo").unwrap().available(), "no CPO trainer yet");
         assert!(CURVES.iter().all(|k| method(k).is_some()));
-        // Only RAIL keeps its layer at test time.
+        // Only RAIL keeps its layer at test time, and only RAIL's acts in training.
         assert_eq!(TABLE1.iter().filter(|m| m.layer).map(|m| m.key).collect::<Vec<_>>(), ["rail"]);
+        for m in TABLE1.iter().filter(|m| !m.layer) {
+            assert!(m.train_args.windows(2).any(|w| w == ["--config-set", "layer_acts=false"]), "{}", m.key);
+        }
     }
 
     #[test]

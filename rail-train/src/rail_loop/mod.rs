@@ -37,7 +37,7 @@ mod world;
 pub use attacks::{make_attack, parse_attack};
 pub use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
 pub use trainer::{LoopState, RailTrainer, TrainProgress};
-pub use world::{build_world, Tick, World};
+pub use world::{build_world, RunLayer, Tick, World};
 
 /// Errors of building or running the loop: what, and why.
 #[derive(Debug, thiserror::Error)]
@@ -158,6 +158,11 @@ pub struct LoopConfig {
     /// Its OOD model is not part of it: that is calibrated on the expert's drive
     /// ([`calibrated_layer`]), and its bandit seed is the run's.
     pub layer: RailConfig<LIDAR_BEAMS, 9>,
+    /// RAIL's layer acts on the vehicle in training (its shield blends into the executed
+    /// action). Off for methods without such a layer (HACO and the other baselines): the
+    /// controller then only observes ([`RunLayer`]). Evaluation decides for
+    /// itself ([`crate::eval::EvalConfig::layer`]).
+    pub layer_acts: bool,
     /// The learner, by [`crate::algo::KNOWN`] name.
     pub algo: String,
     /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
@@ -197,6 +202,7 @@ impl Default for LoopConfig {
             bc_loss: crate::algo::BcLoss::Mse,
             obs_norm: false,
             layer: RailConfig::default(),
+            layer_acts: true,
             algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
             algo_settings: Overrides::new(),
         }

@@ -4,7 +4,7 @@ use super::{make_attack, LoopConfig, LoopError};
 use crate::metrics::TickRecord;
 use rail_core::{Action, AuditRecord, Rail};
 use rail_sim::attack::AttackKind;
-use rail_sim::closed_loop::ClosedLoop;
+use rail_sim::closed_loop::{ClosedLoop, RailProposal, SafetyLayer};
 use rail_sim::human::{Operator, SimulatedHuman};
 use rail_sim::DrivingEnv;
 
@@ -39,6 +39,51 @@ impl TickRecord {
     }
 }
 
+/// RAIL's controller as the loop's safety layer, acting or only observing.
+///
+/// Observing ([`LoopConfig::layer_acts`] off, for methods that have no such layer, e.g.
+/// HACO): the controller still runs every tick on the same inputs (its cues and IRS are
+/// recorded, its bandit and state advance), but the vehicle gets the policy's action, or
+/// the human's on a takeover, and the tick's record says no shield acted (`alpha` 0, no
+/// arm, `executed` the action executed).
+#[derive(Clone, Debug)]
+pub struct RunLayer {
+    /// The controller.
+    pub rail: Rail,
+    /// Its shield blends into the executed action.
+    pub acts: bool,
+}
+
+impl SafetyLayer for RunLayer {
+    type Audit = AuditRecord<9>;
+    type Proposal = (RailProposal<9>, Action);
+
+    fn propose(&mut self, env: &rail_sim::DrivingEnv, action: Action) -> (Action, Self::Proposal) {
+        let (blended, p) = SafetyLayer::propose(&mut self.rail, env, action);
+        (if self.acts { blended } else { action.saturate() }, (p, action))
+    }
+
+    fn commit(&mut self, (p, action): Self::Proposal, human: Option<Action>) -> (Action, AuditRecord<9>) {
+        let (executed, mut audit) = SafetyLayer::commit(&mut self.rail, p, human);
+        if self.acts {
+            return (executed, audit);
+        }
+        let executed = human.unwrap_or(action).saturate();
+        audit.alpha = 0.0;
+        audit.arm = None;
+        audit.executed = executed;
+        (executed, audit)
+    }
+
+    fn feedback(&mut self, takeover: bool) {
+        SafetyLayer::feedback(&mut self.rail, takeover);
+    }
+
+    fn begin_episode(&mut self) {
+        SafetyLayer::begin_episode(&mut self.rail);
+    }
+}
+
 /// The closed loop of a run ([`ClosedLoop`] over RAIL's controller and the simulated
 /// human). Training ([`RailTrainer`]) and evaluation both drive it.
 ///
@@ -46,18 +91,18 @@ impl TickRecord {
 #[derive(Debug)]
 pub struct World {
     /// Simulator, controller, human and attack.
-    pub lp: ClosedLoop<Rail, SimulatedHuman>,
+    pub lp: ClosedLoop<RunLayer, SimulatedHuman>,
 }
 
 impl World {
     /// The RAIL controller.
     pub fn rail(&self) -> &Rail {
-        &self.lp.layer
+        &self.lp.layer.rail
     }
 
     /// The RAIL controller, mutably.
     pub fn rail_mut(&mut self) -> &mut Rail {
-        &mut self.lp.layer
+        &mut self.lp.layer.rail
     }
 
     /// Start episode `seed`; the first observation goes into `obs`.
@@ -88,5 +133,6 @@ pub fn build_world(
     } else {
         None
     };
-    Ok(World { lp: ClosedLoop::new(env, rail, human, attack) })
+    let layer = RunLayer { rail, acts: cfg.layer_acts };
+    Ok(World { lp: ClosedLoop::new(env, layer, human, attack) })
 }
