@@ -105,14 +105,13 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     let done = states.iter().filter(|s| **s == JobState::Done).count();
     let parallel = args.jobs.max(1);
     println!(
-        "{}: {} jobs ({} done), about {} of work left at {} at a time ({} s per training step, {} s per evaluation, \
-         measured on the 2-core development machine)",
+        "{}: {} jobs ({} done), about {} of work left at {} at a time (each method's step time and {} s per \
+         evaluation, measured on the 2-core development machine)",
         exp.name(),
         jobs.len(),
         done,
         hours(experiment::estimate_seconds(&jobs, parallel)),
         parallel,
-        experiment::SECONDS_PER_STEP,
         experiment::SECONDS_PER_EVAL
     );
     let missing: Vec<_> = exp.methods().into_iter().filter(|m| !m.available()).map(|m| m.label).collect();

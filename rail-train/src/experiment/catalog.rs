@@ -66,6 +66,10 @@ pub struct Method {
     pub train_args: &'static [&'static str],
     /// Environment steps it trains for here.
     pub steps: u64,
+    /// Measured wall seconds per training step with `--threads 1`, two runs at a time
+    /// on the 2-core development machine (for `--plan`'s estimate; 0 where it has no
+    /// learner yet).
+    pub step_seconds: f64,
     /// RAIL's safety layer is part of the method: it stays on at test time. Methods
     /// without it are tested without it (`rail eval --no-layer`).
     pub layer: bool,
@@ -84,6 +88,9 @@ impl Method {
     }
 }
 
+/// HACO's measured step time (see [`Method::step_seconds`]).
+const HACO_STEP_SECONDS: f64 = 0.066;
+
 /// Every method of the paper's Table I, in its order.
 pub const TABLE1: &[Method] = &[
     Method {
@@ -93,6 +100,7 @@ pub const TABLE1: &[Method] = &[
         algo: "sac-rs",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(2780.0, 970.0),
@@ -112,6 +120,7 @@ pub const TABLE1: &[Method] = &[
         algo: "ppo-rs",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(27510.0, 3860.0),
@@ -131,6 +140,7 @@ pub const TABLE1: &[Method] = &[
         algo: "sac-lag",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(1980.0, 750.0),
@@ -150,6 +160,7 @@ pub const TABLE1: &[Method] = &[
         algo: "ppo-lag",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(15460.0, 5130.0),
@@ -169,6 +180,7 @@ pub const TABLE1: &[Method] = &[
         algo: "cpo",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(4360.0, 2220.0),
@@ -188,6 +200,7 @@ pub const TABLE1: &[Method] = &[
         algo: "cql",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: None,
@@ -207,6 +220,7 @@ pub const TABLE1: &[Method] = &[
         algo: "bc",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: None,
@@ -226,6 +240,7 @@ pub const TABLE1: &[Method] = &[
         algo: "gail",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 49_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(3680.0, 3170.0),
@@ -245,6 +260,7 @@ pub const TABLE1: &[Method] = &[
         algo: "hg-dagger",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 50_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f1(35.58),
@@ -264,6 +280,7 @@ pub const TABLE1: &[Method] = &[
         algo: "iwr",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 50_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f1(69.74),
@@ -283,6 +300,7 @@ pub const TABLE1: &[Method] = &[
         algo: "haco",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 30_000,
+        step_seconds: HACO_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(30.05, 10.89),
@@ -302,6 +320,7 @@ pub const TABLE1: &[Method] = &[
         algo: "haim-drl",
         train_args: &["--config-set", "layer_acts=false"],
         steps: 30_000,
+        step_seconds: 0.0,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(29.84, 10.25),
@@ -321,6 +340,8 @@ pub const TABLE1: &[Method] = &[
         algo: "sac",
         train_args: &["--preset", "rail"],
         steps: 30_000,
+        // 1,078 s for 30,000 steps.
+        step_seconds: 0.036,
         layer: true,
         paper: PaperTable1 {
             tsv_train: f(29.07, 11.36),
@@ -429,6 +450,10 @@ mod tests {
         assert_eq!(table3().map(|m| m.key).collect::<Vec<_>>(), ["ppo-rs", "haco", "haim-drl", "rail"]);
         assert!(method("rail").unwrap().available() && method("haco").unwrap().available());
         assert!(!method("cpo").unwrap().available(), "no CPO trainer yet");
+        assert!(
+            TABLE1.iter().all(|m| (m.step_seconds > 0.0) == m.available()),
+            "a measured step time for each learner"
+        );
         assert!(CURVES.iter().all(|k| method(k).is_some()));
         // Only RAIL keeps its layer at test time, and only RAIL's acts in training.
         assert_eq!(TABLE1.iter().filter(|m| m.layer).map(|m| m.key).collect::<Vec<_>>(), ["rail"]);

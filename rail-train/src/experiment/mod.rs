@@ -173,11 +173,8 @@ pub fn find_job(exp: Experiment, opts: &Options, id: &str) -> Result<Job, String
     })
 }
 
-/// Measured wall time of one training step of a 30K-step HITL run with `--threads 1`,
-/// two runs at a time on the 2-core development machine (1,078 s for 30,000 steps).
-pub const SECONDS_PER_STEP: f64 = 0.036;
-
-/// Measured wall time of a job's evaluations (validation choice and test settings).
+/// Wall time of one of a job's evaluations (validation choice and test settings); a
+/// generous figure (measured: 4-10 s for 50 scenes).
 pub const SECONDS_PER_EVAL: f64 = 30.0;
 
 /// An estimate of the wall time `jobs` (their pending part) take with `parallel`
@@ -185,7 +182,7 @@ pub const SECONDS_PER_EVAL: f64 = 30.0;
 pub fn estimate_seconds(jobs: &[Job], parallel: usize) -> f64 {
     let total: f64 = jobs
         .iter()
-        .map(|j| j.remaining_steps() as f64 * SECONDS_PER_STEP + j.pending_evals() as f64 * SECONDS_PER_EVAL)
+        .map(|j| j.remaining_steps() as f64 * j.method.step_seconds + j.pending_evals() as f64 * SECONDS_PER_EVAL)
         .sum();
     total / parallel.max(1) as f64
 }
