@@ -533,10 +533,10 @@ pub struct WindowReport {
     pub reasons: ReasonCounts,
     /// Safety-event ticks.
     pub safety_violations: u64,
-    /// Fraction of its ticks over the comfort bound (DR over training; 0 in windows
+    /// Fraction of its ticks over the comfort bound (DR over training; `None` in windows
     /// written before it was recorded).
-    #[serde(default)]
-    pub disturbance_rate: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance_rate: Option<f64>,
     /// Episodes that ended in it.
     pub episodes: u64,
     /// Their arrival rate (0 without episodes).
@@ -611,7 +611,7 @@ impl TrainWindow {
             takeovers: self.takeovers,
             reasons: self.reasons,
             safety_violations: self.safety_violations,
-            disturbance_rate: per(self.disturbances as f64, self.steps),
+            disturbance_rate: Some(per(self.disturbances as f64, self.steps)),
             episodes: e,
             arrival_rate: per(self.arrivals as f64, e),
             safe_success_rate: per(self.safe_successes as f64, e),

@@ -395,7 +395,8 @@ pub struct Curves {
     pub steps: Vec<u64>,
     /// Takeover rate: the human's share of the window's ticks.
     pub takeover_rate: Vec<Stat>,
-    /// Disturbance rate in the window.
+    /// Disturbance rate in the window, over the seeds that recorded it (empty when
+    /// none did).
     pub disturbance_rate: Vec<Stat>,
     /// Training cost: safety violations since the start of training.
     pub training_cost: Vec<Stat>,
@@ -418,6 +419,8 @@ pub fn curves(opts: &Options) -> Result<Vec<Curves>, CliError> {
         let at = |k: usize, f: &dyn Fn(&[WindowReport], usize) -> f64| {
             Stat::of(runs.iter().map(|(_, w)| f(w, k)).collect()).expect("at least one run when n > 0")
         };
+        // Over the runs that recorded it (windows written before it have none).
+        let dist = |k: usize| Stat::of(runs.iter().filter_map(|(_, w)| w[k].disturbance_rate).collect());
         let cum = |w: &[WindowReport], k: usize| w[..=k].iter().map(|x| x.safety_violations as f64).sum::<f64>();
         out.push(Curves {
             method: m.key.into(),
@@ -425,7 +428,7 @@ pub fn curves(opts: &Options) -> Result<Vec<Curves>, CliError> {
             status: RowStatus::of(m, runs.iter().map(|(s, _)| *s).collect(), opts),
             steps: runs.first().map(|(_, w)| w[..n].iter().map(|x| x.end_step).collect()).unwrap_or_default(),
             takeover_rate: (0..n).map(|k| at(k, &|w, k| w[k].human_share)).collect(),
-            disturbance_rate: (0..n).map(|k| at(k, &|w, k| w[k].disturbance_rate)).collect(),
+            disturbance_rate: (0..n).map_while(dist).collect(),
             training_cost: (0..n).map(|k| at(k, &cum)).collect(),
             success: (0..n).map(|k| at(k, &|w, k| w[k].safe_success_rate)).collect(),
         });
@@ -450,8 +453,8 @@ pub fn curves_markdown(c: &[Curves], opts: &Options) -> String {
     let _ = writeln!(s, "# Figure 3: training curves\n");
     let _ = writeln!(
         s,
-        "Per window of training steps, mean over the seeds found (of {:?}); the plot is `curves.svg`. At the \
-         end of training:\n",
+        "Per window of training steps, mean over the seeds found (of {:?}; the disturbance rate over those whose \
+         windows record it); the plot is `curves.svg`. At the end of training:\n",
         opts.seeds
     );
     s.push_str(
