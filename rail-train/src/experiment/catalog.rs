@@ -89,7 +89,8 @@ impl Method {
 }
 
 /// HACO's measured step time (see [`Method::step_seconds`]).
-const HACO_STEP_SECONDS: f64 = 0.066;
+// 3,037 s for 30,000 steps (beside another run and, for its last third, a CI build).
+const HACO_STEP_SECONDS: f64 = 0.1;
 
 /// Every method of the paper's Table I, in its order.
 pub const TABLE1: &[Method] = &[
