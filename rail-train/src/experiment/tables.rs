@@ -81,15 +81,19 @@ impl RowStatus {
     }
 }
 
+/// The JSON file `p` as a `T`; an error names the file.
+fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> Result<T, CliError> {
+    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+    Ok(serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?)
+}
+
 /// The evaluations `file` of `m`'s seeds that exist: `(seed, report)`.
 fn reports(m: &Method, opts: &Options, file: &str) -> Result<Vec<(u64, EvalReport)>, CliError> {
     let mut out = Vec::new();
     for &seed in &opts.seeds {
         let p = opts.run_dir(m, seed).join(file);
         if p.is_file() {
-            let s = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-            let r: EvalReport = serde_json::from_str(&s).map_err(|e| format!("{}: {e}", p.display()))?;
-            out.push((seed, r));
+            out.push((seed, read_json::<EvalReport>(&p)?));
         }
     }
     Ok(out)
@@ -318,8 +322,7 @@ pub fn ablations(opts: &Options) -> Result<Vec<AblationRow>, CliError> {
         for &seed in &opts.seeds {
             let p = opts.variant_dir(v, seed).join(ABLATION_EVAL);
             if p.is_file() {
-                let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-                let r: EvalReport = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+                let r: EvalReport = read_json(&p)?;
                 if let Some(b) = r.setting("agent-alone") {
                     found.push(seed);
                     blocks.push(b.clone());
@@ -555,12 +558,7 @@ pub fn write(exp: Experiment, opts: &Options) -> Result<Vec<PathBuf>, CliError> 
             let seed = opts.seeds.first().copied().unwrap_or(0);
             let p = opts.run_dir(rail, seed).join(super::job::CUES_TRACE);
             let source = format!("RAIL, seed {seed}");
-            let traces: Vec<super::cues::Trace> = if p.is_file() {
-                let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
-            } else {
-                vec![]
-            };
+            let traces: Vec<super::cues::Trace> = if p.is_file() { read_json(&p)? } else { vec![] };
             let mut md = super::cues::markdown(&traces, &source);
             if traces.is_empty() {
                 md.push_str("\nmissing: the run has not been traced yet\n");
