@@ -17,12 +17,12 @@
 use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
 use crate::nn::gemm::Par;
 use crate::nn::{Mlp, Tape};
-use crate::rail_loop::{build_world, make_attack, parse_attack, LoopConfig, LoopError};
+use crate::rail_loop::{build_loop, build_world, parse_attack, LoopConfig, LoopError};
 use rail_core::{Action, Rail};
 use rail_sim::attack::AttackKind;
 use rail_sim::closed_loop::{ClosedLoop, SafetyLayer};
-use rail_sim::human::{Operator, SimulatedHuman};
-use rail_sim::{DrivingEnv, Scenes};
+use rail_sim::human::SimulatedHuman;
+use rail_sim::Scenes;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -158,15 +158,7 @@ pub fn evaluate(
                 world.lp.layer.acts = true;
                 run_setting(&mut world.lp, pi, cfg, ecfg, |a| a.irs, on_episode)
             } else {
-                let env = DrivingEnv::new(cfg.sim.clone())?;
-                let operator = if human {
-                    let h = SimulatedHuman::new(cfg.human).map_err(|e| LoopError::Human(e.to_string()))?;
-                    Some(Operator::new(h))
-                } else {
-                    None
-                };
-                let attack = make_attack(kind, cfg.can_at_actuator, ecfg.seed)?;
-                let mut lp = ClosedLoop::new(env, rail_sim::closed_loop::NoLayer, operator, attack);
+                let mut lp = build_loop(cfg, rail_sim::closed_loop::NoLayer, human, kind, ecfg.seed)?;
                 run_setting(&mut lp, pi, cfg, ecfg, |_| 0.0, on_episode)
             };
             Ok(SettingReport::from_episodes(name, &eps))

@@ -86,12 +86,11 @@ impl Job {
         seed: u64,
         opts: &Options,
     ) -> Self {
-        let name = match variant {
-            Some(v) if !v.key.is_empty() => format!("{}-{}", method.key, v.key),
-            _ => method.key.to_string(),
+        let dir = match variant {
+            Some(v) => opts.variant_dir(v, seed),
+            None => opts.run_dir(method, seed),
         };
-        let dir = opts.base().join("runs").join(format!("{name}-seed{seed}"));
-        let steps = if opts.quick { QUICK_STEPS } else { method.steps };
+        let steps = opts.steps(method);
         let s = |x: &str| x.to_string();
         let mut train_args = vec![s("--algo"), s(method.algo)];
         train_args.extend(method.train_args.iter().map(|a| s(a)));
@@ -133,7 +132,7 @@ impl Job {
             }
             Experiment::Curves => vec![],
         };
-        let id = format!("{name}-seed{seed}");
+        let id = dir.file_name().and_then(|n| n.to_str()).expect("run directories have UTF-8 names").to_string();
         let log = opts.log_file(&format!("{}-{id}", exp.name()));
         Self { id, experiment: exp, method, variant, seed, dir, steps, train_args, evals, log }
     }
@@ -219,7 +218,7 @@ pub const ABLATION_EVAL: &str = "eval-ablation.json";
 pub const CUES_TRACE: &str = "trace-cues.json";
 
 /// Environment steps of `dir`'s latest checkpoint (0 without one).
-fn trained_steps(dir: &Path) -> Result<u64, CliError> {
+pub(super) fn trained_steps(dir: &Path) -> Result<u64, CliError> {
     let run = RunDir::open(dir)?;
     Ok(match run.latest_checkpoint()? {
         Some(ck) => RunDir::load_state(&ck)?.counters.env_steps,

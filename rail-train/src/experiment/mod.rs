@@ -122,6 +122,15 @@ impl Options {
         }
     }
 
+    /// The environment steps `method` trains for at this scale.
+    pub fn steps(&self, method: &Method) -> u64 {
+        if self.quick {
+            job::QUICK_STEPS
+        } else {
+            method.steps
+        }
+    }
+
     /// The run directory of `method` trained with `seed`.
     pub fn run_dir(&self, method: &Method, seed: u64) -> PathBuf {
         self.base().join("runs").join(format!("{}-seed{seed}", method.key))

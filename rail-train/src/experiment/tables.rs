@@ -442,12 +442,7 @@ pub fn curves(opts: &Options) -> Result<Vec<Curves>, CliError> {
 /// The run in `dir` trained to `m`'s budget (a run still training is left out of the
 /// curves, which would otherwise end early).
 fn finished(dir: &Path, m: &Method, opts: &Options) -> Result<bool, CliError> {
-    let budget = if opts.quick { super::job::QUICK_STEPS } else { m.steps };
-    let run = RunDir::open(dir)?;
-    Ok(match run.latest_checkpoint()? {
-        Some(ck) => RunDir::load_state(&ck)?.counters.env_steps >= budget,
-        None => false,
-    })
+    Ok(super::job::trained_steps(dir)? >= opts.steps(m))
 }
 
 /// Figure 3's curves as Markdown (the last window's values) and an SVG of every curve.

@@ -37,7 +37,7 @@ mod world;
 pub use attacks::{make_attack, parse_attack};
 pub use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
 pub use trainer::{LoopState, RailTrainer, TrainProgress};
-pub use world::{build_world, RunLayer, Tick, World};
+pub use world::{build_loop, build_world, RunLayer, Tick, World};
 
 /// Errors of building or running the loop: what, and why.
 #[derive(Debug, thiserror::Error)]

@@ -126,6 +126,20 @@ pub fn build_world(
     attack: AttackKind,
     attack_seed: u64,
 ) -> Result<World, LoopError> {
+    let layer = RunLayer { rail, acts: cfg.layer_acts };
+    Ok(World { lp: build_loop(cfg, layer, human, attack, attack_seed)? })
+}
+
+/// The closed loop of `cfg` around any safety `layer` (RAIL's in [`build_world`], none
+/// for a method without one): the simulator, the human if `human`, the attack `attack`
+/// seeded from `attack_seed`.
+pub fn build_loop<L: SafetyLayer>(
+    cfg: &LoopConfig,
+    layer: L,
+    human: bool,
+    attack: AttackKind,
+    attack_seed: u64,
+) -> Result<ClosedLoop<L, SimulatedHuman>, LoopError> {
     let attack = make_attack(attack, cfg.can_at_actuator, attack_seed)?;
     let env = DrivingEnv::new(cfg.sim.clone())?;
     let human = if human {
@@ -133,6 +147,5 @@ pub fn build_world(
     } else {
         None
     };
-    let layer = RunLayer { rail, acts: cfg.layer_acts };
-    Ok(World { lp: ClosedLoop::new(env, layer, human, attack) })
+    Ok(ClosedLoop::new(env, layer, human, attack))
 }
