@@ -153,6 +153,10 @@ impl TensorFile {
         for (i, l) in net.layers.iter().enumerate() {
             self.put_f32(&format!("{prefix}.{i}.w"), &[l.in_dim, l.out_dim], &l.w);
             self.put_f32(&format!("{prefix}.{i}.b"), &[l.out_dim], &l.b);
+            if let Some(n) = &l.norm {
+                self.put_f32(&format!("{prefix}.{i}.ln_g"), &[l.out_dim], &n.g);
+                self.put_f32(&format!("{prefix}.{i}.ln_b"), &[l.out_dim], &n.b);
+            }
         }
     }
 
@@ -161,6 +165,10 @@ impl TensorFile {
         for (i, l) in net.layers.iter_mut().enumerate() {
             l.w = self.f32(&format!("{prefix}.{i}.w"), l.in_dim * l.out_dim)?;
             l.b = self.f32(&format!("{prefix}.{i}.b"), l.out_dim)?;
+            if let Some(n) = &mut l.norm {
+                n.g = self.f32(&format!("{prefix}.{i}.ln_g"), l.out_dim)?;
+                n.b = self.f32(&format!("{prefix}.{i}.ln_b"), l.out_dim)?;
+            }
         }
         Ok(())
     }

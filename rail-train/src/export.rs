@@ -38,6 +38,9 @@ pub enum ExportError {
     /// The policy has no deterministic MLP path to export.
     #[error("this policy is not an MLP actor and cannot be exported to rail-core")]
     NotAnMlp,
+    /// The actor normalises a layer, which rail-core's actor does not.
+    #[error("the actor has layer normalisation, which rail-core's Actor does not compute")]
+    LayerNorm,
 }
 
 /// `[in x out]` row-major to `[out][in]` rows, keeping only output columns `cols`.
@@ -57,6 +60,9 @@ pub fn export_mlp<const IN: usize, const H: usize, const OUT: usize>(
 ) -> Result<(), ExportError> {
     if actor.sizes() != [IN, H, H, 2 * OUT] {
         return Err(ExportError::Shape { got: actor.sizes(), want_in: IN, want_h: H, want_out: OUT });
+    }
+    if actor.has_norm() {
+        return Err(ExportError::LayerNorm);
     }
     let [l1, l2, l3] = [&actor.layers[0], &actor.layers[1], &actor.layers[2]];
     target
@@ -88,7 +94,7 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
     let mut mlp = Mlp {
         layers: [(IN, H), (H, H), (H, 2 * OUT)]
             .iter()
-            .map(|&(i, o)| crate::nn::Linear { in_dim: i, out_dim: o, w: vec![], b: vec![] })
+            .map(|&(i, o)| crate::nn::Linear { in_dim: i, out_dim: o, w: vec![], b: vec![], norm: None })
             .collect(),
     };
     f.get_mlp("actor", &mut mlp).map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
@@ -115,6 +121,14 @@ mod tests {
         let sac = Sac::new(SacConfig { hidden: vec![8, 8], ..SacConfig::default() }).unwrap();
         let e = export_actor::<3, 16, 1>(&sac).unwrap_err().to_string();
         assert!(e.contains("[3, 8, 8, 2]") && e.contains("Actor<3, 16, 1>"), "{e}");
+    }
+
+    #[test]
+    fn a_normalised_actor_is_refused_not_exported_without_its_norm() {
+        let net = crate::nn::Mlp::with_norm(&[4, 8, 8, 4], true, &mut rng_for(0, 0));
+        let mut a = Box::new(Actor::<4, 8, 2>::ZERO);
+        let e = export_mlp(&net, &mut a).unwrap_err();
+        assert!(matches!(e, ExportError::LayerNorm), "{e}");
     }
 
     #[test]

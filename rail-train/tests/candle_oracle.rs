@@ -15,6 +15,25 @@ type R<T> = candle_core::Result<T>;
 
 struct CNet {
     vars: Vec<(Var, Var)>,
+    /// Per layer, the layer normalisation's gains and offsets.
+    norms: Vec<Option<(Var, Var)>>,
+}
+
+/// Layer norm in candle ops, as PyTorch's `nn.LayerNorm` over the last dimension.
+fn layer_norm(h: &Tensor, g: &Tensor, b: &Tensor) -> R<Tensor> {
+    let c = h.broadcast_sub(&h.mean_keepdim(1)?)?;
+    let var = c.sqr()?.mean_keepdim(1)?;
+    c.broadcast_div(&(var + f64::from(rail_train::nn::LAYER_NORM_EPS))?.sqrt()?)?.broadcast_mul(g)?.broadcast_add(b)
+}
+
+/// Gains and offsets away from their identity start, so a test sees them act.
+fn jitter_norms(net: &mut Mlp, rng: &mut impl Rng) {
+    for l in &mut net.layers {
+        if let Some(n) = &mut l.norm {
+            n.g.iter_mut().for_each(|g| *g = rng.random_range(0.5..1.5));
+            n.b.iter_mut().for_each(|b| *b = rng.random_range(-0.3..0.3));
+        }
+    }
 }
 
 impl CNet {
@@ -29,7 +48,22 @@ impl CNet {
                 ))
             })
             .collect::<R<_>>()?;
-        Ok(Self { vars })
+        let norms = net
+            .layers
+            .iter()
+            .map(|l| {
+                l.norm
+                    .as_ref()
+                    .map(|n| {
+                        Ok((
+                            Var::from_tensor(&Tensor::from_slice(&n.g, l.out_dim, dev)?)?,
+                            Var::from_tensor(&Tensor::from_slice(&n.b, l.out_dim, dev)?)?,
+                        ))
+                    })
+                    .transpose()
+            })
+            .collect::<R<_>>()?;
+        Ok(Self { vars, norms })
     }
 
     fn forward(&self, x: &Tensor) -> R<Tensor> {
@@ -37,6 +71,9 @@ impl CNet {
         let last = self.vars.len() - 1;
         for (i, (w, b)) in self.vars.iter().enumerate() {
             h = h.matmul(w.as_tensor())?.broadcast_add(b.as_tensor())?;
+            if let Some((g, nb)) = &self.norms[i] {
+                h = layer_norm(&h, g.as_tensor(), nb.as_tensor())?;
+            }
             if i != last {
                 h = h.relu()?;
             }
@@ -44,11 +81,15 @@ impl CNet {
         Ok(h)
     }
 
-    /// Gradients in the order of `Mlp::params` (w0, b0, w1, b1, ...).
+    /// Gradients in the order of `Mlp::params` (w0, b0, [g0, beta0,] w1, b1, ...).
     fn grads(&self, g: &candle_core::backprop::GradStore) -> R<Vec<Vec<f32>>> {
         let mut out = Vec::new();
-        for (w, b) in &self.vars {
-            for v in [w, b] {
+        for ((w, b), n) in self.vars.iter().zip(&self.norms) {
+            let mut vs = vec![w, b];
+            if let Some((ng, nb)) = n {
+                vs.extend([ng, nb]);
+            }
+            for v in vs {
                 out.push(g.get(v.as_tensor()).expect("parameter has a gradient").flatten_all()?.to_vec1::<f32>()?);
             }
         }
@@ -64,6 +105,7 @@ fn assert_close(ours: &[f32], reference: &[f32], what: &str) {
 }
 
 fn assert_grads(ours: &Mlp, reference: &[Vec<f32>], what: &str) {
+    assert_eq!(ours.params().count(), reference.len(), "{what}: tensor count");
     for (i, (g, r)) in ours.params().zip(reference).enumerate() {
         assert_close(g, r, &format!("{what} tensor {i}"));
     }
@@ -71,9 +113,23 @@ fn assert_grads(ours: &Mlp, reference: &[Vec<f32>], what: &str) {
 
 #[test]
 fn mlp_forward_and_backward_match_candle() -> R<()> {
+    mlp_case(false)
+}
+
+/// Layer-normalised hidden layers: outputs, parameter and input gradients, and a
+/// backward pass over a gathered subset of rows (as the actor's pass through the
+/// smaller critic takes it).
+#[test]
+fn layer_norm_mlp_forward_and_backward_match_candle() -> R<()> {
+    mlp_case(true)
+}
+
+fn mlp_case(ln: bool) -> R<()> {
     let dev = Device::Cpu;
     let mut rng = rng_for(1, 0);
-    let net = Mlp::new(&[7, 64, 48, 5], &mut rng);
+    let mut net = Mlp::with_norm(&[7, 64, 48, 5], ln, &mut rng);
+    jitter_norms(&mut net, &mut rng);
+    assert_eq!(net.has_norm(), ln);
     let rows = 33;
     let x: Vec<f32> = (0..rows * 7).map(|_| rng.random_range(-2.0..2.0)).collect();
     let dy: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -93,6 +149,18 @@ fn mlp_forward_and_backward_match_candle() -> R<()> {
     assert_grads(&g, &c.grads(&grads)?, "mlp");
     let dxc = grads.get(xv.as_tensor()).unwrap().narrow(1, 4, 3)?.flatten_all()?.to_vec1::<f32>()?;
     assert_close(&dx, &dxc, "input gradient columns 4..7");
+
+    // Rows 2, 5 and 30 alone, from the gathered tape: the same input gradients.
+    let idx = [2usize, 5, 30];
+    let mut sub = Tape::default();
+    net.forward(&x, rows, &mut tape, Par::Seq);
+    tape.gather_rows(&net, &idx, &mut sub);
+    let sub_x: Vec<f32> = idx.iter().flat_map(|&i| x[i * 7..(i + 1) * 7].to_vec()).collect();
+    let sub_dy: Vec<f32> = idx.iter().flat_map(|&i| dy[i * 5..(i + 1) * 5].to_vec()).collect();
+    let mut sub_dx = vec![0.0f32; idx.len() * 3];
+    net.backward(&sub_x, idx.len(), &mut sub, &sub_dy, None, Some((&mut sub_dx, 4..7)), Par::Seq);
+    let want: Vec<f32> = idx.iter().flat_map(|&i| dx[i * 3..(i + 1) * 3].to_vec()).collect();
+    assert_close(&sub_dx, &want, "input gradient of gathered rows");
     Ok(())
 }
 
@@ -117,23 +185,29 @@ fn critic_in(obs: &Tensor, act: &Tensor) -> R<Tensor> {
 
 #[test]
 fn sac_update_gradients_match_candle() -> R<()> {
-    sac_update_case(0.0, None)
+    sac_update_case(0.0, None, false)
+}
+
+/// Layer-normalised critics (`critic_layer_norm`): the same update through the norm.
+#[test]
+fn sac_update_with_critic_layer_norm_gradients_match_candle() -> R<()> {
+    sac_update_case(0.0, None, true)
 }
 
 /// Standardised observations: the reference sees `(s - shift) / scale` directly.
 #[test]
 fn sac_update_with_obs_norm_gradients_match_candle() -> R<()> {
-    sac_update_case(0.7, Some(ObsNorm { shift: vec![0.1, -0.3, 0.5], scale: vec![0.5, 2.0, 0.25] }))
+    sac_update_case(0.7, Some(ObsNorm { shift: vec![0.1, -0.3, 0.5], scale: vec![0.5, 2.0, 0.25] }), false)
 }
 
 /// The behaviour-cloning term on human rows, `w_bc * sum_demo ||tanh(mu) - a||^2 / n_demo`,
 /// added to the actor loss.
 #[test]
 fn sac_update_with_bc_term_gradients_match_candle() -> R<()> {
-    sac_update_case(0.7, None)
+    sac_update_case(0.7, None, false)
 }
 
-fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
+fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>, ln: bool) -> R<()> {
     let dev = Device::Cpu;
     let (od, ad, b) = (3usize, 2usize, 24usize);
     let cfg = SacConfig {
@@ -143,6 +217,7 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
         seed: 4,
         init_alpha: 0.3,
         obs_norm: obs_norm.clone(),
+        critic_layer_norm: ln,
         ..SacConfig::default()
     };
     let mut sac = Sac::new(cfg.clone()).expect("valid config");
@@ -151,9 +226,13 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>) -> R<()> {
     }
     // Targets differ from the critics, as they do after some training.
     let mut r = rng_for(8, 0);
-    let t0 = Mlp::new(&[od + ad, 32, 32, 1], &mut r);
-    let t1 = Mlp::new(&[od + ad, 32, 32, 1], &mut r);
-    let (a0, c0, c1) = (sac.actor().clone(), sac.critic(0).clone(), sac.critic(1).clone());
+    let mut t0 = Mlp::with_norm(&[od + ad, 32, 32, 1], ln, &mut r);
+    let mut t1 = Mlp::with_norm(&[od + ad, 32, 32, 1], ln, &mut r);
+    let (a0, mut c0, mut c1) = (sac.actor().clone(), sac.critic(0).clone(), sac.critic(1).clone());
+    assert_eq!(c0.has_norm(), ln);
+    for n in [&mut t0, &mut t1, &mut c0, &mut c1] {
+        jitter_norms(n, &mut r);
+    }
     sac.set_params(a0.clone(), [c0.clone(), c1.clone()], [t0.clone(), t1.clone()], 0.3f32.ln());
 
     let mut batch = Batch::with_capacity(b, od, ad);

@@ -12,6 +12,11 @@
 //!
 //! Layout: activations are row-major `[rows x features]`; a layer's weight matrix is
 //! row-major `[in x out]`, so the forward product is `X W` without a transpose.
+//!
+//! A hidden layer may carry a [`LayerNorm`] between its product and its ReLU,
+//! `relu(g * (h - mean(h)) / sqrt(var(h) + eps) + beta)` over the layer's features
+//! (PyTorch's `nn.LayerNorm` with its affine parameters): what lets a critic take many
+//! gradient steps per sample without its values running away (RLPD, DroQ).
 
 pub mod gemm;
 
@@ -29,6 +34,27 @@ pub struct Linear {
     pub w: Vec<f32>,
     /// `[out_dim]` biases.
     pub b: Vec<f32>,
+    /// Layer normalisation of the output before the activation (hidden layers only).
+    pub norm: Option<LayerNorm>,
+}
+
+/// The affine parameters of a layer normalisation over `g.len()` features.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerNorm {
+    /// `[features]` gains (initialised to 1).
+    pub g: Vec<f32>,
+    /// `[features]` offsets (initialised to 0).
+    pub b: Vec<f32>,
+}
+
+/// PyTorch's `nn.LayerNorm` default.
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+
+impl LayerNorm {
+    /// Identity gains and zero offsets, as PyTorch initialises them.
+    pub fn new(features: usize) -> Self {
+        Self { g: vec![1.0; features], b: vec![0.0; features] }
+    }
 }
 
 /// A stack of [`Linear`] layers with ReLU between them and a linear output.
@@ -47,18 +73,32 @@ impl Mlp {
     /// If `sizes` has fewer than two entries or a zero width (configs are validated
     /// before networks are built).
     pub fn new<R: Rng + ?Sized>(sizes: &[usize], rng: &mut R) -> Self {
+        Self::with_norm(sizes, false, rng)
+    }
+
+    /// [`Mlp::new`], with a [`LayerNorm`] on every hidden layer when `layer_norm` (the
+    /// same draws from `rng`: the normalisation's parameters start at identity).
+    pub fn with_norm<R: Rng + ?Sized>(sizes: &[usize], layer_norm: bool, rng: &mut R) -> Self {
         assert!(sizes.len() >= 2 && sizes.iter().all(|&s| s > 0), "bad MLP sizes {sizes:?}");
+        let last = sizes.len() - 2;
         let layers = sizes
             .windows(2)
-            .map(|io| {
+            .enumerate()
+            .map(|(k, io)| {
                 let (i, o) = (io[0], io[1]);
                 let bound = 1.0 / (i as f32).sqrt();
                 let w = (0..i * o).map(|_| rng.random_range(-bound..bound)).collect();
                 let b = (0..o).map(|_| rng.random_range(-bound..bound)).collect();
-                Linear { in_dim: i, out_dim: o, w, b }
+                let norm = (layer_norm && k != last).then(|| LayerNorm::new(o));
+                Linear { in_dim: i, out_dim: o, w, b, norm }
             })
             .collect();
         Self { layers }
+    }
+
+    /// Whether any layer is normalised.
+    pub fn has_norm(&self) -> bool {
+        self.layers.iter().any(|l| l.norm.is_some())
     }
 
     /// A network of the same shape with every parameter zero (gradients, Adam moments).
@@ -66,7 +106,13 @@ impl Mlp {
         let layers = self
             .layers
             .iter()
-            .map(|l| Linear { in_dim: l.in_dim, out_dim: l.out_dim, w: vec![0.0; l.w.len()], b: vec![0.0; l.b.len()] })
+            .map(|l| Linear {
+                in_dim: l.in_dim,
+                out_dim: l.out_dim,
+                w: vec![0.0; l.w.len()],
+                b: vec![0.0; l.b.len()],
+                norm: l.norm.as_ref().map(|n| LayerNorm { g: vec![0.0; n.g.len()], b: vec![0.0; n.b.len()] }),
+            })
             .collect();
         Self { layers }
     }
@@ -90,17 +136,24 @@ impl Mlp {
 
     /// Total number of parameters.
     pub fn num_params(&self) -> usize {
-        self.layers.iter().map(|l| l.w.len() + l.b.len()).sum()
+        self.params().map(<[f32]>::len).sum()
     }
 
-    /// The parameter tensors in a fixed order: `w0, b0, w1, b1, ...`.
+    /// The parameter tensors in a fixed order: `w0, b0, [g0, beta0,] w1, b1, ...` (a
+    /// normalised layer's gains and offsets after its bias).
     pub fn params(&self) -> impl Iterator<Item = &[f32]> {
-        self.layers.iter().flat_map(|l| [l.w.as_slice(), l.b.as_slice()])
+        self.layers.iter().flat_map(|l| {
+            let n = l.norm.as_ref().map(|n| [n.g.as_slice(), n.b.as_slice()]);
+            [l.w.as_slice(), l.b.as_slice()].into_iter().chain(n.into_iter().flatten())
+        })
     }
 
     /// Mutable parameter tensors in the order of [`Mlp::params`].
     pub fn params_mut(&mut self) -> impl Iterator<Item = &mut Vec<f32>> {
-        self.layers.iter_mut().flat_map(|l| [&mut l.w, &mut l.b])
+        self.layers.iter_mut().flat_map(|l| {
+            let n = l.norm.as_mut().map(|n| [&mut n.g, &mut n.b]);
+            [&mut l.w, &mut l.b].into_iter().chain(n.into_iter().flatten())
+        })
     }
 
     /// Whether every parameter is finite.
@@ -155,11 +208,37 @@ impl Mlp {
                 par,
             );
             let relu = i != last;
-            for row in out.chunks_exact_mut(layer.out_dim) {
-                for (y, &b) in row.iter_mut().zip(&layer.b) {
-                    let v = *y + b;
-                    // `v < 0` keeps NaN visible instead of hiding it behind a zero.
-                    *y = if relu && v < 0.0 { 0.0 } else { v };
+            match &layer.norm {
+                None => {
+                    for row in out.chunks_exact_mut(layer.out_dim) {
+                        for (y, &b) in row.iter_mut().zip(&layer.b) {
+                            let v = *y + b;
+                            // `v < 0` keeps NaN visible instead of hiding it behind a zero.
+                            *y = if relu && v < 0.0 { 0.0 } else { v };
+                        }
+                    }
+                }
+                Some(n) => {
+                    let normed = &mut tape.normed[i][..rows * layer.out_dim];
+                    let rstd = &mut tape.rstd[i][..rows];
+                    for ((row, xh), r) in
+                        out.chunks_exact_mut(layer.out_dim).zip(normed.chunks_exact_mut(layer.out_dim)).zip(rstd)
+                    {
+                        let inv = 1.0 / layer.out_dim as f32;
+                        let mut mean = 0.0f32;
+                        for (y, &b) in row.iter_mut().zip(&layer.b) {
+                            *y += b;
+                            mean += *y;
+                        }
+                        mean *= inv;
+                        let var = row.iter().map(|&y| (y - mean) * (y - mean)).sum::<f32>() * inv;
+                        *r = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+                        for (((y, xh), &g), &b) in row.iter_mut().zip(xh.iter_mut()).zip(&n.g).zip(&n.b) {
+                            *xh = (*y - mean) * *r;
+                            let v = g * *xh + b;
+                            *y = if relu && v < 0.0 { 0.0 } else { v };
+                        }
+                    }
                 }
             }
         }
@@ -185,7 +264,7 @@ impl Mlp {
     ) {
         assert!(rows <= tape.rows, "backward over {rows} rows after a forward of {}", tape.rows);
         let last = self.layers.len() - 1;
-        let Tape { acts, scratch, .. } = tape;
+        let Tape { acts, scratch, normed, rstd, .. } = tape;
         let [cur, nxt] = scratch;
         cur[..rows * self.out_dim()].copy_from_slice(&dy[..rows * self.out_dim()]);
         let mut dx = dx;
@@ -219,6 +298,10 @@ impl Mlp {
                 for (g, &a) in dprev.iter_mut().zip(input) {
                     *g = if a > 0.0 { *g } else { 0.0 };
                 }
+                if let Some(n) = &self.layers[i - 1].norm {
+                    let gn = grads.as_deref_mut().and_then(|g| g.layers[i - 1].norm.as_mut());
+                    norm_backward(n, &normed[i - 1][..rows * din], &rstd[i - 1][..rows], dprev, gn);
+                }
                 core::mem::swap(cur, nxt);
             } else if let Some((dx, cols)) = dx.take() {
                 let ncols = cols.len();
@@ -232,6 +315,36 @@ impl Mlp {
     }
 }
 
+/// Through a layer normalisation: `d` holds `dL/dz` of `z = g * xh + beta` on entry and
+/// `dL/dh` of its input `h` on exit (`dh = rstd (dxh - mean(dxh) - xh mean(dxh xh))`,
+/// `dxh = g dz`); the gains' and offsets' gradients are written into `grads` when given.
+fn norm_backward(n: &LayerNorm, xh: &[f32], rstd: &[f32], d: &mut [f32], grads: Option<&mut LayerNorm>) {
+    let f = n.g.len();
+    if let Some(gn) = grads {
+        gn.g.fill(0.0);
+        gn.b.fill(0.0);
+        for (drow, xrow) in d.chunks_exact(f).zip(xh.chunks_exact(f)) {
+            for (((gg, gb), &dz), &x) in gn.g.iter_mut().zip(gn.b.iter_mut()).zip(drow).zip(xrow) {
+                *gg += dz * x;
+                *gb += dz;
+            }
+        }
+    }
+    let inv = 1.0 / f as f32;
+    for ((drow, xrow), &r) in d.chunks_exact_mut(f).zip(xh.chunks_exact(f)).zip(rstd) {
+        let (mut m1, mut m2) = (0.0f32, 0.0f32);
+        for ((dz, &x), &g) in drow.iter_mut().zip(xrow).zip(&n.g) {
+            *dz *= g;
+            m1 += *dz;
+            m2 += *dz * x;
+        }
+        let (m1, m2) = (m1 * inv, m2 * inv);
+        for (dz, &x) in drow.iter_mut().zip(xrow) {
+            *dz = r * (*dz - m1 - x * m2);
+        }
+    }
+}
+
 /// Reusable buffers for one network's forward/backward passes on up to `capacity` rows.
 #[derive(Clone, Debug, Default)]
 pub struct Tape {
@@ -239,6 +352,11 @@ pub struct Tape {
     capacity: usize,
     acts: Vec<Vec<f32>>,
     scratch: [Vec<f32>; 2],
+    /// Per layer, the normalised pre-activation `(h - mean) / std` of a normalised
+    /// layer (empty for the others).
+    normed: Vec<Vec<f32>>,
+    /// Per layer, each row's `1 / std` of a normalised layer (empty for the others).
+    rstd: Vec<Vec<f32>>,
 }
 
 impl Tape {
@@ -250,11 +368,18 @@ impl Tape {
     }
 
     fn reserve(&mut self, net: &Mlp, rows: usize) {
-        if rows <= self.capacity && self.acts.len() == net.layers.len() {
+        let normed_ok = self.normed.len() == net.layers.len()
+            && net.layers.iter().zip(&self.rstd).all(|(l, r)| l.norm.is_some() != r.is_empty());
+        if rows <= self.capacity && self.acts.len() == net.layers.len() && normed_ok {
             return;
         }
         let cap = rows.max(self.capacity);
         self.acts = net.layers.iter().map(|l| vec![0.0; cap * l.out_dim]).collect();
+        let sized = |per_row: fn(&Linear) -> usize| {
+            net.layers.iter().map(|l| if l.norm.is_some() { vec![0.0; cap * per_row(l)] } else { Vec::new() }).collect()
+        };
+        self.normed = sized(|l| l.out_dim);
+        self.rstd = sized(|_| 1);
         let widest = net.sizes().into_iter().max().unwrap_or(0);
         self.scratch = [vec![0.0; cap * widest], vec![0.0; cap * widest]];
         self.capacity = cap;
@@ -266,10 +391,17 @@ impl Tape {
     pub fn gather_rows(&self, net: &Mlp, idx: &[usize], dst: &mut Tape) {
         dst.reserve(net, idx.len());
         dst.rows = idx.len();
-        for ((src, out), layer) in self.acts.iter().zip(dst.acts.iter_mut()).zip(&net.layers) {
+        for (l, layer) in net.layers.iter().enumerate() {
             let w = layer.out_dim;
-            for (k, &i) in idx.iter().enumerate() {
-                out[k * w..(k + 1) * w].copy_from_slice(&src[i * w..(i + 1) * w]);
+            let copy = |src: &[f32], out: &mut [f32], w: usize| {
+                for (k, &i) in idx.iter().enumerate() {
+                    out[k * w..(k + 1) * w].copy_from_slice(&src[i * w..(i + 1) * w]);
+                }
+            };
+            copy(&self.acts[l], &mut dst.acts[l], w);
+            if layer.norm.is_some() {
+                copy(&self.normed[l], &mut dst.normed[l], w);
+                copy(&self.rstd[l], &mut dst.rstd[l], 1);
             }
         }
     }
@@ -371,8 +503,8 @@ mod tests {
         // 2 -> 2 -> 1 with hand-chosen weights.
         Mlp {
             layers: vec![
-                Linear { in_dim: 2, out_dim: 2, w: vec![1.0, -1.0, 2.0, 0.5], b: vec![0.0, 0.5] },
-                Linear { in_dim: 2, out_dim: 1, w: vec![1.0, -2.0], b: vec![0.25] },
+                Linear { in_dim: 2, out_dim: 2, w: vec![1.0, -1.0, 2.0, 0.5], b: vec![0.0, 0.5], norm: None },
+                Linear { in_dim: 2, out_dim: 1, w: vec![1.0, -2.0], b: vec![0.25], norm: None },
             ],
         }
     }

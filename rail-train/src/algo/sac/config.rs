@@ -43,6 +43,10 @@ pub struct SacConfig {
     /// SAC.
     #[serde(default)]
     pub hitl: HitlConfig,
+    /// Layer-normalise the critics' hidden layers (module docs of [`super`]); off in
+    /// SB3's SAC.
+    #[serde(default)]
+    pub critic_layer_norm: bool,
 }
 
 /// The value term on takeover rows ([`HitlConfig::proxy`]).
@@ -157,6 +161,7 @@ impl Default for SacConfig {
             seed: 0,
             obs_norm: None,
             hitl: HitlConfig::default(),
+            critic_layer_norm: false,
         }
     }
 }

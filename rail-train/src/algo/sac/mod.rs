@@ -40,6 +40,13 @@
 //! - `human_fraction`, which the runner reads ([`crate::algo::OffPolicy::human_fraction`])
 //!   to sample balanced batches.
 //!
+//! # Critic layer normalisation
+//! With [`SacConfig::critic_layer_norm`] every hidden layer of each critic (reward and
+//! cost) is layer-normalised before its ReLU ([`crate::nn::LayerNorm`]), as RLPD's and
+//! DroQ's critics are: it bounds how far a critic extrapolates to actions it has not
+//! seen, which is what breaks SAC when it takes more than one update per sample. The
+//! actor is not normalised (rail-core's exported actor has no such layer).
+//!
 //! # Observation standardisation
 //! With [`SacConfig::obs_norm`], actor and critics see `(s - shift) / scale` instead of
 //! `s` (fixed statistics, e.g. of an expert drive, chosen once for the run): rail-sim's
@@ -158,12 +165,13 @@ impl Sac {
         let actor = Mlp::new(&sizes, &mut init);
         sizes[0] = cfg.obs_dim + cfg.act_dim;
         *sizes.last_mut().expect("sizes has at least two entries") = 1;
-        let c0 = Mlp::new(&sizes, &mut init);
-        let c1 = Mlp::new(&sizes, &mut init);
+        let ln = cfg.critic_layer_norm;
+        let c0 = Mlp::with_norm(&sizes, ln, &mut init);
+        let c1 = Mlp::with_norm(&sizes, ln, &mut init);
         // Drawn after the reward critics, so plain SAC's initialisation is unchanged.
         let cost = cfg.hitl.cost_critic.map(|_| {
-            let q0 = Mlp::new(&sizes, &mut init);
-            let q1 = Mlp::new(&sizes, &mut init);
+            let q0 = Mlp::with_norm(&sizes, ln, &mut init);
+            let q1 = Mlp::with_norm(&sizes, ln, &mut init);
             Box::new([CriticSlot::new(q0, cfg.critic_lr), CriticSlot::new(q1, cfg.critic_lr)])
         });
         let pool = if cfg.threads > 1 {

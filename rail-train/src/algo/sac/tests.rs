@@ -154,6 +154,31 @@ fn save_and_load_through_the_trait_continue_the_same_updates() {
 }
 
 #[test]
+fn layer_normalised_critics_save_load_and_learn() {
+    use crate::algo::Algorithm;
+    let cfg = SacConfig { critic_layer_norm: true, hitl: super::HitlConfig::haco(), ..small_cfg() };
+    let mut a = Sac::new(cfg).unwrap();
+    assert!(a.critic(0).has_norm() && a.target_critic(1).has_norm() && !a.actor().has_norm());
+    assert!(a.cost.as_deref().unwrap().iter().all(|c| c.net.has_norm()));
+    let mut b = batch(16, 3, 2, 2);
+    b.takeover.iter_mut().step_by(2).for_each(|t| *t = 1.0);
+    for _ in 0..3 {
+        a.update(&b);
+    }
+    // The norms' parameters moved off their identity start and are in the checkpoint.
+    let ln = a.critic(0).layers[0].norm.as_ref().unwrap();
+    assert!(ln.g.iter().any(|&g| g != 1.0) && ln.b.iter().any(|&v| v != 0.0));
+    let dir = std::env::temp_dir().join(format!("rail-sac-ln-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("sac.safetensors");
+    Algorithm::save(&a, &p).unwrap();
+    let mut l = <Sac as Algorithm>::load(&p).unwrap();
+    assert_eq!(l.critic(0), a.critic(0));
+    assert_eq!(a.update(&b), l.update(&b));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn the_base_config_takes_the_shared_settings() {
     use crate::algo::{Algorithm, LearnerContext};
     let ctx = LearnerContext {
