@@ -426,9 +426,15 @@ mod tests {
         let e = Sac::load(Path::new("/nonexistent/x.safetensors")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.safetensors") && e.contains("read"), "{e}");
         // A replay file is not an agent.
-        let r =
-            Replay::new(ReplayConfig { capacity: 4, obs_dim: 3, act_dim: 1, priority: None, balanced_priority: false })
-                .unwrap();
+        let r = Replay::new(ReplayConfig {
+            capacity: 4,
+            obs_dim: 3,
+            act_dim: 1,
+            priority: None,
+            balanced_priority: false,
+            n_step: None,
+        })
+        .unwrap();
         let p = tmp("replay-as-sac");
         r.save(&p).unwrap();
         let e = Sac::load(&p).unwrap_err().to_string();
@@ -443,6 +449,7 @@ mod tests {
             act_dim: 1,
             priority: Some(PriorityConfig::default()),
             balanced_priority: false,
+            n_step: None,
         };
         let mut r = Replay::new(cfg).unwrap();
         for i in 0..7 {

@@ -25,6 +25,11 @@ pub struct Batch {
     pub next_obs: Vec<f32>,
     /// `[size]` 1.0 where the transition ended in a terminal state (not a time limit).
     pub terminated: Vec<f32>,
+    /// `[size]` environment steps from `s` to the `s'` the row bootstraps from: 1, or up
+    /// to `n` for an n-step replay ([`crate::buffer::NStep`]), whose `rewards` and costs
+    /// are then the discounted sums over those steps. The learner discounts the
+    /// bootstrap by `gamma^bootstrap_steps`.
+    pub bootstrap_steps: Vec<f32>,
     /// `[size]` importance weights (all 1 for uniform replay).
     pub weights: Vec<f32>,
     /// `[size]` replay slots the transitions came from (for priority updates).
@@ -95,6 +100,7 @@ impl Batch {
         self.costs.resize(size, 0.0);
         self.next_obs.resize(size * obs_dim, 0.0);
         self.terminated.resize(size, 0.0);
+        self.bootstrap_steps.resize(size, 1.0);
         self.weights.resize(size, 1.0);
         self.indices.resize(size, 0);
         self.takeover.resize(size, 0.0);

@@ -18,7 +18,7 @@ pub mod sumtree;
 pub use batch::{Batch, OnPolicyColumns};
 pub use dataset::{Dataset, DatasetError};
 pub use replay::{
-    PriorityConfig, RailAnnotation, Replay, ReplayConfig, ReplayError, StoredAnnotation, Transition, TransitionFlags,
-    NUM_CUES,
+    NStep, PriorityConfig, RailAnnotation, Replay, ReplayConfig, ReplayError, StoredAnnotation, Transition,
+    TransitionFlags, MAX_N_STEP, NUM_CUES,
 };
 pub use rollout::{GaeConfig, RolloutBuffer, RolloutError, RolloutStep};

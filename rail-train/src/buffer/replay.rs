@@ -37,6 +37,18 @@
 //! sum_{j in G} p_j`, stratified per part, with the weight `(N_G P(i | G))^-beta`
 //! normalised by the batch's largest. Each group's priorities then sit in a sum tree of
 //! their own (the other group's slots at 0), kept beside the one over all slots.
+//!
+//! # n-step returns
+//! With [`ReplayConfig::n_step`] a sampled row `t` reaches up to `n` steps ahead along
+//! its episode: with `m` the steps taken (it stops after a terminal step, at the
+//! episode's end, and at the newest stored step), the batch holds
+//! `r_t + gamma r_{t+1} + ... + gamma^{m-1} r_{t+m-1}` (the safety cost and the takeover
+//! cost summed the same way), `s_{t+m}` as the next observation, the last step's
+//! `terminated`, and `m` in [`Batch::bootstrap_steps`]; the action, the flags and the
+//! priorities stay row `t`'s. A stored step continues the one before it when it sits in
+//! the next slot and its observation is that step's next observation, so nothing about
+//! episodes needs storing. The sums use no off-policy correction (as Rainbow's and
+//! DrQ-v2's n-step targets).
 
 use super::count_tree::CountTree;
 use super::sumtree::SumTree;
@@ -49,6 +61,9 @@ pub const NUM_CUES: usize = 3;
 
 /// Marks "no arm chosen" (authority 0) in [`RailAnnotation::arm`] storage.
 const NO_ARM: u8 = u8::MAX;
+
+/// The longest n-step sum [`NStep`] allows.
+pub const MAX_N_STEP: usize = 64;
 
 /// Boolean facts about one transition.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -207,6 +222,18 @@ pub struct ReplayConfig {
     /// instead of uniformly (module docs). Needs `priority`.
     #[serde(default)]
     pub balanced_priority: bool,
+    /// n-step returns in sampled batches (module docs); `None`: one step.
+    #[serde(default)]
+    pub n_step: Option<NStep>,
+}
+
+/// How far a sampled row reaches ahead ([`ReplayConfig::n_step`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NStep {
+    /// The most steps a row sums over (`n`, at least 1).
+    pub steps: usize,
+    /// The discount of the sums: the learner's.
+    pub gamma: f32,
 }
 
 /// Why a replay config, a transition or a saved buffer was refused.
@@ -259,6 +286,14 @@ impl ReplayConfig {
         }
         if self.obs_dim == 0 || self.act_dim == 0 {
             return bad("obs_dim/act_dim", format!("{}/{}", self.obs_dim, self.act_dim), "must be positive");
+        }
+        if let Some(n) = &self.n_step {
+            if !(1..=MAX_N_STEP).contains(&n.steps) {
+                return bad("n_step.steps", n.steps.to_string(), "must be in 1..=64");
+            }
+            if !(n.gamma.is_finite() && (0.0..=1.0).contains(&n.gamma)) {
+                return bad("n_step.gamma", n.gamma.to_string(), "must be in [0, 1]");
+            }
         }
         if self.balanced_priority && self.priority.is_none() {
             return bad("balanced_priority", "true".into(), "needs priority (risk-prioritized replay)");
@@ -596,6 +631,36 @@ impl Replay {
             batch.takeover[k] = if flags.takeover { 1.0 } else { 0.0 };
             batch.takeover_start[k] = if flags.takeover_start { 1.0 } else { 0.0 };
             batch.takeover_cost[k] = self.takeover_cost[i];
+            batch.bootstrap_steps[k] = 1.0;
+            if let Some(n) = self.cfg.n_step.filter(|n| n.steps > 1) {
+                self.extend_row(k, i, n, batch);
+            }
+        }
+    }
+
+    /// Row `k` (slot `i`, already filled as one step) summed over up to `n.steps` steps
+    /// of its episode (module docs).
+    fn extend_row(&self, k: usize, i: usize, n: NStep, batch: &mut Batch) {
+        let od = self.cfg.obs_dim;
+        let (mut last, mut m, mut disc) = (i, 1usize, 1.0f32);
+        while m < n.steps && self.terminated[last] == 0 {
+            let next = (last + 1) % self.cfg.capacity;
+            let continues = next != self.head
+                && next < self.len
+                && self.obs[next * od..(next + 1) * od] == self.next_obs[last * od..(last + 1) * od];
+            if !continues {
+                break;
+            }
+            disc *= n.gamma;
+            batch.rewards[k] += disc * self.reward[next];
+            batch.costs[k] += disc * self.cost[next];
+            batch.takeover_cost[k] += disc * self.takeover_cost[next];
+            (last, m) = (next, m + 1);
+        }
+        if last != i {
+            batch.next_obs[k * od..(k + 1) * od].copy_from_slice(&self.next_obs[last * od..(last + 1) * od]);
+            batch.terminated[k] = self.terminated[last] as f32;
+            batch.bootstrap_steps[k] = m as f32;
         }
     }
 
@@ -671,6 +736,7 @@ mod tests {
             act_dim: 1,
             priority: prio.then(PriorityConfig::default),
             balanced_priority: false,
+            n_step: None,
         }
     }
 
@@ -707,6 +773,97 @@ mod tests {
             assert_eq!((b.takeover[k], b.takeover_cost[k]), (0.0, 0.0));
             assert_eq!(b.next_obs[2 * k], v + 1.0);
             assert_eq!(b.weights[k], 1.0);
+        }
+    }
+
+    /// A step from `[o, 0]` to `[next, 0]` with reward `reward` and cost `reward / 4`.
+    fn push_step(r: &mut Replay, o: f32, next: f32, reward: f32, terminated: bool) {
+        r.push(&Transition {
+            obs: &[o, 0.0],
+            action: &[0.0],
+            reward,
+            cost: reward / 4.0,
+            next_obs: &[next, 0.0],
+            terminated,
+            rail: None,
+        })
+        .unwrap();
+    }
+
+    /// Per stored first observation: (reward sum, cost sum, next obs, terminated, steps).
+    fn n_step_rows(r: &mut Replay) -> std::collections::BTreeMap<i32, (f32, f32, f32, f32, f32)> {
+        let mut b = Batch::default();
+        r.sample(256, &mut b, &mut rng_for(1, 0)).unwrap();
+        (0..b.size)
+            .map(|k| {
+                let row = (b.rewards[k], b.costs[k], b.next_obs[2 * k], b.terminated[k], b.bootstrap_steps[k]);
+                (b.obs[2 * k] as i32, row)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn n_step_rows_sum_along_their_episode_and_stop_at_its_end() {
+        let mut c = cfg(8, false);
+        c.n_step = Some(NStep { steps: 3, gamma: 0.5 });
+        let mut r = Replay::new(c).unwrap();
+        // Episode A ends in a terminal state; B is cut by a time limit after two steps
+        // (the next stored step is C's first, from a reset); C's step is the newest.
+        for t in 0..4 {
+            push_step(&mut r, t as f32, t as f32 + 1.0, t as f32 + 1.0, t == 3);
+        }
+        push_step(&mut r, 10.0, 11.0, 10.0, false);
+        push_step(&mut r, 11.0, 12.0, 11.0, false);
+        push_step(&mut r, 20.0, 21.0, 20.0, false);
+        let rows = n_step_rows(&mut r);
+        let want = [
+            (0, (1.0 + 0.5 * 2.0 + 0.25 * 3.0, 2.75 / 4.0, 3.0, 0.0, 3.0)),
+            (1, (2.0 + 0.5 * 3.0 + 0.25 * 4.0, 4.5 / 4.0, 4.0, 1.0, 3.0)),
+            (2, (3.0 + 0.5 * 4.0, 5.0 / 4.0, 4.0, 1.0, 2.0)),
+            (3, (4.0, 1.0, 4.0, 1.0, 1.0)),
+            (10, (10.0 + 0.5 * 11.0, 15.5 / 4.0, 12.0, 0.0, 2.0)),
+            (11, (11.0, 11.0 / 4.0, 12.0, 0.0, 1.0)),
+            (20, (20.0, 5.0, 21.0, 0.0, 1.0)),
+        ];
+        assert_eq!(rows.len(), want.len(), "{rows:?}");
+        for (o, w) in want {
+            assert_eq!(rows[&o], w, "row from obs {o}");
+        }
+        // One step is the plain replay, bit for bit.
+        let mut plain = cfg(8, false);
+        plain.n_step = Some(NStep { steps: 1, gamma: 0.5 });
+        let mut r1 = Replay::new(plain).unwrap();
+        let mut r0 = Replay::new(cfg(8, false)).unwrap();
+        for t in 0..5 {
+            push_step(&mut r1, t as f32, t as f32 + 1.0, 1.0, false);
+            push_step(&mut r0, t as f32, t as f32 + 1.0, 1.0, false);
+        }
+        assert_eq!(n_step_rows(&mut r1), n_step_rows(&mut r0));
+        assert!(n_step_rows(&mut r0).values().all(|row| row.4 == 1.0));
+    }
+
+    #[test]
+    fn n_step_rows_stop_at_the_newest_step_across_the_ring_wrap() {
+        let mut c = cfg(4, false);
+        c.n_step = Some(NStep { steps: 3, gamma: 1.0 });
+        let mut r = Replay::new(c).unwrap();
+        // Six steps of one episode in four slots: steps 2..=5 remain, step 5 newest.
+        for t in 0..6 {
+            push_step(&mut r, t as f32, t as f32 + 1.0, 1.0, false);
+        }
+        let rows = n_step_rows(&mut r);
+        let steps: Vec<(i32, f32)> = rows.iter().map(|(&o, row)| (o, row.4)).collect();
+        assert_eq!(steps, [(2, 3.0), (3, 3.0), (4, 2.0), (5, 1.0)]);
+        assert_eq!(rows[&3].2, 6.0, "step 3 bootstraps from step 5's next observation");
+    }
+
+    #[test]
+    fn n_step_config_is_checked() {
+        for (steps, gamma) in [(0usize, 0.9f32), (65, 0.9), (3, 1.5), (3, f32::NAN)] {
+            let mut c = cfg(4, false);
+            c.n_step = Some(NStep { steps, gamma });
+            let e = Replay::new(c).unwrap_err().to_string();
+            assert!(e.contains("n_step"), "{e}");
         }
     }
 

@@ -91,6 +91,7 @@ pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(Se
         act_dim: 1,
         priority: args.prioritized.then(|| PriorityConfig { beta_steps: args.steps, ..PriorityConfig::default() }),
         balanced_priority: false,
+        n_step: None,
     })?;
     let rc = RunnerConfig {
         total_steps: args.steps,

@@ -114,6 +114,9 @@ pub struct LoopConfig {
     /// by the risk priorities within its group instead of uniformly
     /// ([`crate::buffer::ReplayConfig::balanced_priority`]). Needs `priority`.
     pub balanced_priority: bool,
+    /// Steps each replayed row sums its reward and cost over before it bootstraps
+    /// ([`crate::buffer::NStep`], discounted by [`LoopConfig::gamma`]); 1: one-step TD.
+    pub n_step: usize,
     /// Dual-reward weights.
     pub reward: DualRewardConfig,
     /// Attack during training, by rail-sim's name (`none`, `can`, `spoof`, `mask`,
@@ -187,6 +190,7 @@ impl Default for LoopConfig {
             replay_capacity: 100_000,
             priority: Some(PriorityConfig::default()),
             balanced_priority: false,
+            n_step: 1,
             reward: DualRewardConfig::default(),
             attack: "none".to_string(),
             can_at_actuator: false,
@@ -277,6 +281,9 @@ impl LoopConfig {
         if self.replay_capacity < self.batch {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
         }
+        if self.n_step == 0 {
+            return Err(bad("n_step", self.n_step, "must be >= 1 (1: one-step TD)"));
+        }
         self.replay_config().validate()?;
         if self.window_steps == 0 {
             return Err(bad("window_steps", self.window_steps, "must be >= 1"));
@@ -323,6 +330,7 @@ impl LoopConfig {
             act_dim: 2,
             priority: self.priority.clone(),
             balanced_priority: self.balanced_priority,
+            n_step: (self.n_step != 1).then_some(crate::buffer::NStep { steps: self.n_step, gamma: self.gamma }),
         }
     }
 }

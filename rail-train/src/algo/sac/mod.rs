@@ -7,8 +7,9 @@
 //!    agent's own seeded RNG);
 //! 2. entropy coefficient: `alpha = exp(log_alpha)` is read *before* its Adam step on
 //!    `-(log_alpha * (log pi(a_pi|s) + target_entropy)).mean()`;
-//! 3. target `y = r + gamma (1 - terminated) (min_j Q'_j(s', a') - alpha log pi(a'|s'))`
-//!    with `a' ~ pi(.|s')`;
+//! 3. target `y = r + gamma^m (1 - terminated) (min_j Q'_j(s', a') - alpha log pi(a'|s'))`
+//!    with `a' ~ pi(.|s')` and `m` the row's [`Batch::bootstrap_steps`] (1 but for an
+//!    n-step replay, whose `r` is then the discounted sum);
 //! 4. critic loss `0.5 sum_j mean(w (Q_j(s, a) - y)^2)` (`w`: importance weights of a
 //!    prioritized replay, 1 for uniform replay), one Adam step per critic;
 //! 5. actor loss `mean(alpha log pi(a_pi|s) - min_j Q_j(s, a_pi))` with the *updated*
@@ -340,6 +341,7 @@ impl Sac {
                 && batch.actions.len() >= b * ad
                 && batch.rewards.len() >= b
                 && batch.terminated.len() >= b
+                && batch.bootstrap_steps.len() >= b
                 && batch.weights.len() >= b,
             "batch buffers shorter than its size {b}"
         );
@@ -409,10 +411,18 @@ impl Sac {
         let [c0, c1] = &self.critics;
         ws.y.resize(b, 0.0);
         let reward_scale = if self.cfg.hitl.reward { self.cfg.hitl.reward_scale } else { 0.0 };
+        let discount = |i: usize| {
+            let m = batch.bootstrap_steps[i];
+            if m == 1.0 {
+                gamma
+            } else {
+                gamma.powi(m as i32)
+            }
+        };
         for (i, y) in ws.y.iter_mut().enumerate() {
             let next_v = c0.qt[i].min(c1.qt[i]) - alpha * ws.logp[b + i];
             let r = reward_scale * batch.rewards[i];
-            *y = r + gamma * (1.0 - batch.terminated[i]) * next_v;
+            *y = r + discount(i) * (1.0 - batch.terminated[i]) * next_v;
         }
         // Cost target `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as
         // HACO's), on the agent's action.
@@ -425,7 +435,7 @@ impl Sac {
             let [k0, k1] = &*cc;
             ws.yc.resize(b, 0.0);
             for (i, y) in ws.yc.iter_mut().enumerate() {
-                *y = c[i] + gamma * (1.0 - batch.terminated[i]) * k0.qt[i].min(k1.qt[i]);
+                *y = c[i] + discount(i) * (1.0 - batch.terminated[i]) * k0.qt[i].min(k1.qt[i]);
             }
             ws.agent_in.resize(b * cd, 0.0);
             for ((row, s), a) in

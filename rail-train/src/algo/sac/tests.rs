@@ -154,6 +154,27 @@ fn save_and_load_through_the_trait_continue_the_same_updates() {
 }
 
 #[test]
+fn an_n_step_row_bootstraps_with_gamma_to_the_n() {
+    // Rows reaching 3 steps ahead under gamma 0.9 train exactly as one-step rows under
+    // gamma 0.9^3, reward and cost critics both.
+    let g = 0.9f32;
+    let hitl = super::HitlConfig { cost_critic: Some(super::CostSignal::Environment), ..Default::default() };
+    let mut b3 = batch(16, 3, 2, 6);
+    b3.bootstrap_steps.fill(3.0);
+    b3.costs.iter_mut().enumerate().for_each(|(i, c)| *c = (i % 4) as f32 * 0.25);
+    let mut b1 = b3.clone();
+    b1.bootstrap_steps.fill(1.0);
+    let mut a = Sac::new(SacConfig { gamma: g, hitl: hitl.clone(), ..small_cfg() }).unwrap();
+    let mut c = Sac::new(SacConfig { gamma: g.powi(3), hitl: hitl.clone(), ..small_cfg() }).unwrap();
+    let mut d = Sac::new(SacConfig { gamma: g, hitl, ..small_cfg() }).unwrap();
+    for _ in 0..3 {
+        let (sa, sc, sd) = (a.update(&b3), c.update(&b1), d.update(&b1));
+        assert_eq!(sa, sc);
+        assert_ne!(sa, sd, "the discount must depend on the row's steps");
+    }
+}
+
+#[test]
 fn layer_normalised_critics_save_load_and_learn() {
     use crate::algo::Algorithm;
     let cfg = SacConfig { critic_layer_norm: true, hitl: super::HitlConfig::haco(), ..small_cfg() };
