@@ -43,6 +43,7 @@ fn main() {
         act_dim: 1,
         priority: None,
         balanced_priority: false,
+        n_step: None,
     })
     .expect("valid config");
     let mut env = Pendulum::new();

@@ -19,6 +19,7 @@ fn train(hidden: usize, steps: u64, batch: usize, seed: u64) -> Sac {
         act_dim: 1,
         priority: None,
         balanced_priority: false,
+        n_step: None,
     })
     .unwrap();
     let rc = RunnerConfig { total_steps: steps, batch_size: batch, seed, ..RunnerConfig::default() };
