@@ -144,6 +144,23 @@ impl StepInfo {
     pub fn crash(&self) -> bool {
         self.crash_vehicle || self.crash_object
     }
+
+    /// How an episode whose last step this is ended, by the first that holds of
+    /// `arrived`, `crash_vehicle`, `crash_object`, `out_of_road`, else `timeout` (the
+    /// names of the evaluation's episode-end counts).
+    pub fn end_name(&self) -> &'static str {
+        if self.success {
+            "arrived"
+        } else if self.crash_vehicle {
+            "crash_vehicle"
+        } else if self.crash_object {
+            "crash_object"
+        } else if self.out_of_road {
+            "out_of_road"
+        } else {
+            "timeout"
+        }
+    }
 }
 
 /// A safety event predicted by [`DrivingEnv::predict_danger`].

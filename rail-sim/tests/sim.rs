@@ -393,3 +393,15 @@ fn expert_completes_most_validation_scenes() {
     // 20/20 when written; BENCHMARKS.md has the full splits.
     assert!(ok >= 14, "expert succeeded in {ok}/20 validation scenes");
 }
+
+#[test]
+fn an_episode_end_is_named_by_the_first_event_that_holds() {
+    use rail_sim::StepInfo;
+    let base = StepInfo::default();
+    assert_eq!(base.end_name(), "timeout");
+    let all = StepInfo { success: true, crash_vehicle: true, crash_object: true, out_of_road: true, ..base };
+    assert_eq!(all.end_name(), "arrived");
+    assert_eq!(StepInfo { success: false, ..all }.end_name(), "crash_vehicle");
+    assert_eq!(StepInfo { success: false, crash_vehicle: false, ..all }.end_name(), "crash_object");
+    assert_eq!(StepInfo { out_of_road: true, ..base }.end_name(), "out_of_road");
+}

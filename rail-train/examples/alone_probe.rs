@@ -89,17 +89,7 @@ fn main() {
             n += 1;
             let out = env.step_action(Action::new(a.steer, a.accel), Some(&mut obs));
             if out.done() {
-                let end = if out.info.success {
-                    "ok"
-                } else if out.info.crash_vehicle {
-                    "crash_vehicle"
-                } else if out.info.crash() {
-                    "crash_object"
-                } else if out.info.out_of_road {
-                    "out_of_road"
-                } else {
-                    "timeout"
-                };
+                let end = out.info.end_name();
                 let loc = env.ego_location();
                 let lane = env.map().lane(loc.lane);
                 let block = format!("{:?}", env.map().blocks[lane.block as usize].kind);

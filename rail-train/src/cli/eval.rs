@@ -14,7 +14,8 @@ use crate::metrics::{CheckpointScore, CheckpointSelection, EvalReport};
 use crate::run_dir::RunDir;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use rail_core::Rail;
+use rail_core::{Rail, RailConfig};
+use rail_sim::LIDAR_BEAMS;
 use std::path::PathBuf;
 
 /// Options of `rail eval`.
@@ -123,10 +124,12 @@ impl CheckpointChoice {
 
 /// The checkpoint `choice` names in `dir`, with how it was chosen (`None` for the
 /// latest). `BestVal` evaluates every checkpoint's policy alone on the validation split
-/// (in parallel).
+/// (in parallel), with the run's controller config `rail_cfg` (its calibrated
+/// [`crate::rail_loop::LoopConfig::rail_config`], which the caller computes once).
 pub fn choose_checkpoint(
     dir: &RunDir,
     choice: &CheckpointChoice,
+    rail_cfg: &RailConfig<LIDAR_BEAMS, 9>,
     quiet: bool,
 ) -> Result<(std::path::PathBuf, Option<CheckpointSelection>), CliError> {
     let none = || format!("{}: no checkpoint to evaluate", dir.path().display());
@@ -147,7 +150,6 @@ pub fn choose_checkpoint(
             if cks.is_empty() {
                 return Err(none().into());
             }
-            let rail_cfg = cfg.rail_config()?;
             let ecfg = EvalConfig {
                 scenes: *scenes,
                 attacks: vec![],
@@ -221,11 +223,11 @@ pub fn eval_checkpoint(
     quiet: bool,
 ) -> Result<EvalReport, CliError> {
     let cfg = dir.read_config()?;
-    let (ck, selection) = choose_checkpoint(dir, choice, quiet)?;
+    let rail_cfg = cfg.rail_config()?;
+    let (ck, selection) = choose_checkpoint(dir, choice, &rail_cfg, quiet)?;
     let sac = RunDir::load_learner::<Sac>(&ck)?;
     let state = RunDir::load_state(&ck)?;
     let saved = RunDir::load_rail_state(&ck)?;
-    let rail_cfg = cfg.rail_config()?;
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
     let rs = ck.join(crate::run_dir::RAIL_STATE_FILE);
     rail.restore_state(saved).map_err(|e| format!("{}: {e}", rs.display()))?;

@@ -57,9 +57,10 @@ pub struct Trace {
 pub fn trace_run(dir: &Path, val_scenes: u64, output: &str) -> Result<Vec<Trace>, CliError> {
     let run = RunDir::open(dir)?;
     let cfg = run.read_config()?;
-    let (ck, _) = choose_checkpoint(&run, &CheckpointChoice::BestVal(val_scenes), true)?;
+    let rail_cfg = cfg.rail_config()?;
+    let (ck, _) = choose_checkpoint(&run, &CheckpointChoice::BestVal(val_scenes), &rail_cfg, true)?;
     let sac = RunDir::load_learner::<crate::algo::Sac>(&ck)?;
-    let mut rail = Rail::new(cfg.rail_config()?).map_err(|e| format!("rail-core config: {e:?}"))?;
+    let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
     rail.restore_state(RunDir::load_rail_state(&ck)?).map_err(|e| format!("{}: {e}", ck.display()))?;
     let scene = Scenes::test().seed(0);
     let mut traces = Vec::new();
@@ -90,18 +91,7 @@ pub fn trace_run(dir: &Path, val_scenes: u64, output: &str) -> Result<Vec<Trace>
             });
             std::mem::swap(&mut obs, &mut next);
             if tick.outcome.done() {
-                let i = &tick.outcome.info;
-                break if i.success {
-                    "arrived"
-                } else if i.crash_vehicle {
-                    "crash_vehicle"
-                } else if i.crash_object {
-                    "crash_object"
-                } else if i.out_of_road {
-                    "out_of_road"
-                } else {
-                    "timeout"
-                };
+                break tick.outcome.info.end_name();
             }
         };
         traces.push(Trace { attack: attack.into(), scene, end: end.into(), ticks });
