@@ -61,6 +61,11 @@ pub struct SimConfig {
     /// its look-ups reach. At the LiDAR's range the human changes lanes for what the
     /// sensors could show, and [`LaneCommand::Planner`] is its own lane choice.
     pub expert_sight: Option<f64>,
+    /// Observation v2's range rates: a beam whose range changes faster than this, m/s,
+    /// has changed what it hits (an object's edge passed it) rather than measured a
+    /// motion, and reads 0.5 (no rate) instead of the clipped jump; `None`: every change
+    /// is a rate, clipped at +-20 m/s.
+    pub range_rate_jump: Option<f64>,
     /// Ego top speed, km/h (MetaDrive's vehicles 80; HACO caps at 40).
     pub ego_max_speed_kmh: f64,
     /// Speed that normalises the speed reward and observation, km/h.
@@ -106,6 +111,7 @@ impl Default for SimConfig {
             lidar_range: None,
             lane_command: LaneCommand::None,
             expert_sight: None,
+            range_rate_jump: None,
             ego_max_speed_kmh: 80.0,
             max_speed_kmh: 80.0,
             driving_reward: 1.0,
@@ -188,6 +194,9 @@ impl SimConfig {
         }
         if let Some(d) = self.expert_sight {
             check(finite_in(d, 1.0, 1000.0), "expert_sight", d, "must be in [1, 1000] m")?;
+        }
+        if let Some(v) = self.range_rate_jump {
+            check(finite_in(v, 1.0, 1000.0), "range_rate_jump", v, "must be in [1, 1000] m/s")?;
         }
         if let Some(b) = self.lidar_beams {
             match self.observation {

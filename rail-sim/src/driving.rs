@@ -593,7 +593,8 @@ impl DrivingEnv {
         }
     }
 
-    /// The v2 entries after the state: nearest objects, ranges, range rates.
+    /// The v2 entries after the state: nearest objects, ranges, range rates (a jump
+    /// beyond [`SimConfig::range_rate_jump`] reads 0.5).
     fn write_v2(&self, obs: &mut [f32]) {
         let pose = self.ego.pose;
         let range = self.lidar.range;
@@ -631,8 +632,11 @@ impl DrivingEnv {
         let rate_scale = range / (self.cfg.dt * ob::SPEED_SCALE);
         let (ranges, rates) = obs[ob::LIDAR_V2..].split_at_mut(b);
         self.observed_scan(ranges);
+        // In units of the clip bound (20 m/s): beyond `jump` the change is not a rate.
+        let jump = self.cfg.range_rate_jump.map_or(f64::INFINITY, |v| v / ob::SPEED_SCALE);
         for ((rate, &r), &p) in rates.iter_mut().zip(ranges.iter()).zip(&self.prev) {
-            *rate = signed01((r - p) as f64 * rate_scale);
+            let x = (r - p) as f64 * rate_scale;
+            *rate = if x.abs() > jump { 0.5 } else { signed01(x) };
         }
     }
 

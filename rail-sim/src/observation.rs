@@ -33,7 +33,7 @@
 //! |---|---|
 //! | 23..43 | the [`NEAREST`] = 4 perceived objects nearest to the ego (centre distance, nearest first), 5 entries each: present (1, or 0 for an empty slot whose other entries are 0.5), forward and left offset of its centre in the ego frame `0.5 + 0.5 * clip(x / range)`, its velocity relative to the ego's in the ego frame `0.5 + 0.5 * clip(v / 20 m/s)` |
 //! | 43..43+B | LiDAR, `B` normalised ranges, beam `k` at `k * 360 / B` degrees, counter-clockwise from ahead |
-//! | 43+B..43+2B | per-beam range rate over the last control step, `0.5 + 0.5 * clip((r_t - r_{t-1}) / dt / 20 m/s)` (below 0.5: closing); 0.5 on the first frame of an episode. A beam that starts or stops hitting an object jumps, which the clip bounds |
+//! | 43+B..43+2B | per-beam range rate over the last control step, `0.5 + 0.5 * clip((r_t - r_{t-1}) / dt / 20 m/s)` (below 0.5: closing); 0.5 on the first frame of an episode. A beam that starts or stops hitting an object jumps, which the clip bounds, or which reads 0.5 when it exceeds [`crate::SimConfig::range_rate_jump`] |
 //!
 //! Closing speed is in v2 twice: the nearest objects' relative velocity (exact, for the
 //! objects the perception reports) and the range rates (for everything the LiDAR sees,

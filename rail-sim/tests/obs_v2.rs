@@ -100,6 +100,31 @@ fn range_rate_and_relative_velocity_show_closing_and_opening() {
 }
 
 #[test]
+fn a_range_jump_beyond_range_rate_jump_reads_no_rate_instead_of_a_clipped_one() {
+    // The ego jumps a lane to the left between two frames: the beams that hit the car
+    // ahead now miss it (a change of target, hundreds of m/s) and the others hardly move.
+    let rates = |jump: Option<f64>| {
+        let cfg = SimConfig { range_rate_jump: jump, ..empty(ObsVersion::V2) };
+        let (mut env, mut obs) = scene_with(cfg, 0.0, &[(ObjectKind::BrokenDownCar, 20.0, 0.0)]);
+        let ego = env.ego().pose;
+        env.set_ego(Pose { pos: ego.offset(0.0, 3.5), heading: ego.heading }, 0.0);
+        env.write_observation(&mut obs);
+        obs[ob::LIDAR_V2 + 240..].to_vec()
+    };
+    let (clipped, held) = (rates(None), rates(Some(30.0)));
+    let mut jumps = 0;
+    for (k, (&c, &h)) in clipped.iter().zip(&held).enumerate() {
+        if c != h {
+            assert!(h == 0.5 && (c == 0.0 || c == 1.0), "beam {k}: clipped {c}, held {h}");
+            jumps += 1;
+        }
+    }
+    assert!(jumps >= 3, "the car's beams jump: {jumps}");
+    let bad = SimConfig { range_rate_jump: Some(0.5), ..empty(ObsVersion::V2) };
+    assert!(bad.validate().unwrap_err().to_string().contains("range_rate_jump"));
+}
+
+#[test]
 fn the_240_beam_scan_sees_a_cone_between_the_72_beams() {
     // A cone 30 m away at 3 deg: 240 beams (1.5 deg apart) have one on it; the 72 beams
     // at 0 and 5 deg pass it by 1.5 m and 1.0 m.

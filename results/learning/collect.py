@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Copy the small summary files of a RAIL training run into results/learning/NAME.
 
-    results/learning/collect.py RUN_DIR NAME "the rail train command" "the rail eval command"
+    results/learning/collect.py RUN_DIR NAME "the rail train command" "a rail eval command" ...
 
-Copies config.json, eval.json and windows.jsonl (the per-1000-step diagnostics) and
+Copies config.json, every eval*.json and windows.jsonl (the per-1000-step diagnostics) and
 writes commands.txt and train_episodes.json (per training episode: end step, steps,
 human ticks, success, from metrics.jsonl). Then run summarize.py for the table.
 """
@@ -14,11 +14,11 @@ import sys
 
 
 def main():
-    run, name, train_cmd, eval_cmd = sys.argv[1:5]
+    run, name, commands = sys.argv[1], sys.argv[2], sys.argv[3:]
     run = pathlib.Path(run)
     out = pathlib.Path(__file__).parent / name
     out.mkdir(parents=True, exist_ok=True)
-    for f in ["config.json", "eval.json", "windows.jsonl"]:
+    for f in ["config.json", "windows.jsonl"] + sorted(p.name for p in run.glob("eval*.json")):
         if (run / f).exists():
             shutil.copy(run / f, out / f)
     episodes = []
@@ -32,7 +32,7 @@ def main():
             "safety_violations_so_far": d["counters"]["safety_violations"],
         })
     (out / "train_episodes.json").write_text(json.dumps(episodes, indent=1) + "\n")
-    (out / "commands.txt").write_text(train_cmd + "\n" + eval_cmd + "\n")
+    (out / "commands.txt").write_text("".join(c + "\n" for c in commands))
     print(f"written {out}")
 
 
