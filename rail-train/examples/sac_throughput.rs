@@ -37,15 +37,7 @@ fn main() {
     let threads: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1);
     let bs: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(256);
     let mut sac = Sac::new(SacConfig { threads, ..SacConfig::default() }).expect("valid config");
-    let mut replay = Replay::new(ReplayConfig {
-        capacity: 1_000_000,
-        obs_dim: 3,
-        act_dim: 1,
-        priority: None,
-        balanced_priority: false,
-        n_step: None,
-    })
-    .expect("valid config");
+    let mut replay = Replay::new(ReplayConfig::uniform(1_000_000, 3, 1)).expect("valid config");
     let mut env = Pendulum::new();
     let t0 = Instant::now();
     let warm = RunnerConfig { total_steps: 1000, batch_size: bs, ..RunnerConfig::default() };

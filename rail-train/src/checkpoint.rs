@@ -426,15 +426,7 @@ mod tests {
         let e = Sac::load(Path::new("/nonexistent/x.safetensors")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.safetensors") && e.contains("read"), "{e}");
         // A replay file is not an agent.
-        let r = Replay::new(ReplayConfig {
-            capacity: 4,
-            obs_dim: 3,
-            act_dim: 1,
-            priority: None,
-            balanced_priority: false,
-            n_step: None,
-        })
-        .unwrap();
+        let r = Replay::new(ReplayConfig::uniform(4, 3, 1)).unwrap();
         let p = tmp("replay-as-sac");
         r.save(&p).unwrap();
         let e = Sac::load(&p).unwrap_err().to_string();
@@ -443,14 +435,7 @@ mod tests {
 
     #[test]
     fn replay_round_trip_keeps_transitions_priorities_and_sampling() {
-        let cfg = ReplayConfig {
-            capacity: 5,
-            obs_dim: 3,
-            act_dim: 1,
-            priority: Some(PriorityConfig::default()),
-            balanced_priority: false,
-            n_step: None,
-        };
+        let cfg = ReplayConfig { priority: Some(PriorityConfig::default()), ..ReplayConfig::uniform(5, 3, 1) };
         let mut r = Replay::new(cfg).unwrap();
         for i in 0..7 {
             let v = i as f32;

@@ -13,15 +13,7 @@ use rand::Rng;
 
 fn train(hidden: usize, steps: u64, batch: usize, seed: u64) -> Sac {
     let mut sac = Sac::new(SacConfig { hidden: vec![hidden, hidden], seed, ..SacConfig::default() }).unwrap();
-    let mut replay = Replay::new(ReplayConfig {
-        capacity: steps as usize,
-        obs_dim: 3,
-        act_dim: 1,
-        priority: None,
-        balanced_priority: false,
-        n_step: None,
-    })
-    .unwrap();
+    let mut replay = Replay::new(ReplayConfig::uniform(steps as usize, 3, 1)).unwrap();
     let rc = RunnerConfig { total_steps: steps, batch_size: batch, seed, ..RunnerConfig::default() };
     let report = off_policy::train(&mut Pendulum::new(), &mut sac, &mut replay, &rc, |_| {});
     assert_eq!(report.updates, steps - rc.learning_starts);

@@ -278,6 +278,11 @@ pub enum ReplayError {
 }
 
 impl ReplayConfig {
+    /// A uniformly sampled one-step buffer of `capacity` transitions.
+    pub fn uniform(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self { capacity, obs_dim, act_dim, priority: None, balanced_priority: false, n_step: None }
+    }
+
     /// Check every field once.
     pub fn validate(&self) -> Result<(), ReplayError> {
         let bad = |field, value: String, why| Err(ReplayError::Config { field, value, why });
@@ -730,14 +735,7 @@ mod tests {
     use crate::rng::rng_for;
 
     fn cfg(cap: usize, prio: bool) -> ReplayConfig {
-        ReplayConfig {
-            capacity: cap,
-            obs_dim: 2,
-            act_dim: 1,
-            priority: prio.then(PriorityConfig::default),
-            balanced_priority: false,
-            n_step: None,
-        }
+        ReplayConfig { priority: prio.then(PriorityConfig::default), ..ReplayConfig::uniform(cap, 2, 1) }
     }
 
     fn push_plain(r: &mut Replay, v: f32) -> usize {

@@ -86,12 +86,8 @@ pub fn run_seed(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(Se
     let sac_cfg = sac_config(args, seed);
     let mut sac = Sac::new(sac_cfg)?;
     let mut replay = Replay::new(ReplayConfig {
-        capacity: args.buffer_size.min(args.steps.max(1) as usize),
-        obs_dim: 3,
-        act_dim: 1,
         priority: args.prioritized.then(|| PriorityConfig { beta_steps: args.steps, ..PriorityConfig::default() }),
-        balanced_priority: false,
-        n_step: None,
+        ..ReplayConfig::uniform(args.buffer_size.min(args.steps.max(1) as usize), 3, 1)
     })?;
     let rc = RunnerConfig {
         total_steps: args.steps,
