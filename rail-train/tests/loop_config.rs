@@ -82,7 +82,13 @@ fn the_config_is_validated_once_with_the_world_the_human_and_the_sampler() {
     let mut c = LoopConfig::rail();
     c.sim.traffic_density = -0.1;
     assert!(c.validate().unwrap_err().to_string().contains("traffic_density"));
-    // An old config without the key reads as uniform balanced sampling.
+    for n in [0, 65] {
+        let e = LoopConfig { n_step: n, ..LoopConfig::rail() }.validate().unwrap_err();
+        assert!(e.to_string().contains("n_step"), "n_step {n}: {e}");
+    }
+    assert!(LoopConfig { n_step: 3, ..LoopConfig::rail() }.validate().is_ok());
+    // An old config without the keys reads as uniform balanced sampling, one-step TD.
     let old: LoopConfig = serde_json::from_str("{}").unwrap();
     assert!(!old.balanced_priority);
+    assert_eq!(old.n_step, 1);
 }

@@ -649,10 +649,10 @@ impl Replay {
         let od = self.cfg.obs_dim;
         let (mut last, mut m, mut disc) = (i, 1usize, 1.0f32);
         while m < n.steps && self.terminated[last] == 0 {
+            // The slot after the newest is `head` (the oldest, or unwritten).
             let next = (last + 1) % self.cfg.capacity;
-            let continues = next != self.head
-                && next < self.len
-                && self.obs[next * od..(next + 1) * od] == self.next_obs[last * od..(last + 1) * od];
+            let continues =
+                next != self.head && self.obs[next * od..(next + 1) * od] == self.next_obs[last * od..(last + 1) * od];
             if !continues {
                 break;
             }

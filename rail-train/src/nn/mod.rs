@@ -221,10 +221,10 @@ impl Mlp {
                 Some(n) => {
                     let normed = &mut tape.normed[i][..rows * layer.out_dim];
                     let rstd = &mut tape.rstd[i][..rows];
+                    let inv = 1.0 / layer.out_dim as f32;
                     for ((row, xh), r) in
                         out.chunks_exact_mut(layer.out_dim).zip(normed.chunks_exact_mut(layer.out_dim)).zip(rstd)
                     {
-                        let inv = 1.0 / layer.out_dim as f32;
                         let mut mean = 0.0f32;
                         for (y, &b) in row.iter_mut().zip(&layer.b) {
                             *y += b;

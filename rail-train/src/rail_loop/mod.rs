@@ -281,9 +281,7 @@ impl LoopConfig {
         if self.replay_capacity < self.batch {
             return Err(bad("replay_capacity", self.replay_capacity, "must be >= batch"));
         }
-        if self.n_step == 0 {
-            return Err(bad("n_step", self.n_step, "must be >= 1 (1: one-step TD)"));
-        }
+        // `n_step` (0 and beyond the replay's bound too) is checked by the replay config.
         self.replay_config().validate()?;
         if self.window_steps == 0 {
             return Err(bad("window_steps", self.window_steps, "must be >= 1"));

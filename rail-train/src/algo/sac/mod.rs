@@ -411,20 +411,14 @@ impl Sac {
         let [c0, c1] = &self.critics;
         ws.y.resize(b, 0.0);
         let reward_scale = if self.cfg.hitl.reward { self.cfg.hitl.reward_scale } else { 0.0 };
-        let discount = |i: usize| {
-            let m = batch.bootstrap_steps[i];
-            if m == 1.0 {
-                gamma
-            } else {
-                gamma.powi(m as i32)
-            }
-        };
+        // `gamma^1` is `gamma` exactly, so one-step rows train as before.
+        let discount = |i: usize| gamma.powi(batch.bootstrap_steps[i] as i32);
         for (i, y) in ws.y.iter_mut().enumerate() {
             let next_v = c0.qt[i].min(c1.qt[i]) - alpha * ws.logp[b + i];
             let r = reward_scale * batch.rewards[i];
             *y = r + discount(i) * (1.0 - batch.terminated[i]) * next_v;
         }
-        // Cost target `c + gamma (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as
+        // Cost target `c + gamma^m (1 - d) min_j Qbar_c,j(s', a')` (no entropy term, as
         // HACO's), on the agent's action.
         if let (Some(cc), Some(signal)) = (self.cost.as_deref_mut(), self.cfg.hitl.cost_critic) {
             twin.both(cc, |c, par| c.target_q(target_in, b, par));
