@@ -57,7 +57,7 @@
 //! # Motion against the plan
 //!
 //! The expert's plan is its pure-pursuit path to its target lane
-//! ([`Expert::target_lane`]). Three measurements, each against its threshold:
+//! ([`Expert::target_lane`]). Four measurements, each against its threshold:
 //! - **lane offset**: the ego's distance from the target lane's centre line; during a
 //!   lane change (target lane not the current one) an ego between the two centre lines
 //!   has offset 0, otherwise the nearer centre line counts; the same holds on the way
@@ -73,6 +73,14 @@
 //!   by an exponential average ([`MotionConfig::yaw_rate_smoothing`]) so exploration
 //!   noise, which is white, averages out while a bias or a fault, which persists, does
 //!   not.
+//! - **acceleration error** (off unless [`MotionConfig::accel_error`] is set): the ego's
+//!   longitudinal acceleration over the last tick against what the plan's pedal would
+//!   have achieved from the same speed (within standstill and the speed cap), smoothed
+//!   the same way ([`MotionConfig::accel_smoothing`]). Only *faster than the plan*
+//!   counts: a co-driver takes over from a car that does not slow for the queue or the
+//!   ring traffic ahead when the plan would, long before a short look-ahead sees the
+//!   crash; a car more cautious than the plan is a matter for the route's time limit,
+//!   not a hazard.
 //!
 //! # Takeover cost (HACO)
 //!
@@ -183,6 +191,12 @@ pub struct MotionConfig {
     pub yaw_rate_smoothing: f32,
     /// Speed below which heading and yaw rate are not judged, m/s (`>= 0`).
     pub min_speed: f32,
+    /// Smoothed longitudinal acceleration above the plan's beyond which the human takes
+    /// over, m/s^2 (`> 0`); `None` (the default) does not judge it.
+    pub accel_error: Option<f32>,
+    /// Weight of the newest tick in the acceleration error's exponential average, in
+    /// `(0, 1]`.
+    pub accel_smoothing: f32,
 }
 
 impl Default for MotionConfig {
@@ -194,6 +208,8 @@ impl Default for MotionConfig {
             yaw_rate_error: 0.25,
             yaw_rate_smoothing: 0.25,
             min_speed: 2.0,
+            accel_error: None,
+            accel_smoothing: 0.25,
         }
     }
 }
@@ -308,6 +324,14 @@ impl HumanConfig {
         if !m.min_speed.is_finite() || m.min_speed < 0.0 {
             return err("motion.min_speed", m.min_speed.to_string(), "must be finite and >= 0");
         }
+        if let Some(a) = m.accel_error {
+            if !a.is_finite() || a <= 0.0 {
+                return err("motion.accel_error", a.to_string(), "must be finite and > 0");
+            }
+        }
+        if !(m.accel_smoothing > 0.0 && m.accel_smoothing <= 1.0) {
+            return err("motion.accel_smoothing", m.accel_smoothing.to_string(), "must be in (0, 1]");
+        }
         if self.danger_horizon_steps > 1000 {
             return err("danger_horizon_steps", self.danger_horizon_steps.to_string(), "must be at most 1000 ticks");
         }
@@ -356,6 +380,8 @@ pub enum MotionChannel {
     Heading,
     /// Smoothed yaw rate against the plan's.
     YawRate,
+    /// Smoothed longitudinal acceleration above the plan's.
+    Accel,
 }
 
 /// Why the simulated human took over.
@@ -383,6 +409,9 @@ pub struct MotionError {
     pub heading: f64,
     /// Smoothed yaw rate minus the plan's, rad/s (signed).
     pub yaw_rate: f64,
+    /// Smoothed longitudinal acceleration minus the plan's, m/s^2 (signed, positive:
+    /// faster than the plan).
+    pub accel: f64,
     /// The ego's speed, m/s.
     pub speed: f64,
 }
@@ -400,6 +429,9 @@ impl MotionError {
             if self.yaw_rate.abs() > m.yaw_rate_error as f64 {
                 return Some(MotionChannel::YawRate);
             }
+        }
+        if m.accel_error.is_some_and(|a| self.accel > a as f64) {
+            return Some(MotionChannel::Accel);
         }
         None
     }
@@ -545,10 +577,14 @@ enum Phase {
 struct MotionMemory {
     /// The tick of the last `poll`.
     last_tick: Option<u32>,
-    /// The expert's steering command at that tick (its plan for the step since).
-    plan_steer: f32,
+    /// The expert's command at that tick (its plan for the step since).
+    plan: Action,
+    /// The ego's speed at that tick.
+    speed: f64,
     /// The smoothed yaw-rate error.
     yaw_error: f64,
+    /// The smoothed longitudinal acceleration error.
+    accel_error: f64,
     /// The lane a lane change of the plan started from, until the ego reaches the
     /// target's centre line.
     change_from: Option<crate::map::LaneId>,
@@ -675,18 +711,29 @@ impl SimulatedHuman {
         // after a gap (reset, or a tick the human was not asked) there is no such plan.
         let consecutive = m.last_tick.is_some_and(|t| t + 1 == tick);
         if consecutive {
-            let delta = m.plan_steer.clamp(-1.0, 1.0) as f64 * p.max_steer;
+            let plan = m.plan.saturate();
+            let delta = plan.steer as f64 * p.max_steer;
             let l = p.wheelbase();
             let tan = libm::tan(delta);
             let beta = libm::atan(p.lr * tan / l);
             let planned = ego.speed * libm::cos(beta) * tan / l;
             let w = self.cfg.motion.yaw_rate_smoothing as f64;
             m.yaw_error += w * ((ego.yaw_rate - planned) - m.yaw_error);
+            // The plan's acceleration is what its pedal would have achieved from the last
+            // tick's speed: a car cannot brake below standstill or speed past its cap, so
+            // a standing ego under a braking plan is no error.
+            let dt = env.config().dt;
+            let v_max = env.config().ego_max_speed_kmh / 3.6;
+            let planned = ((m.speed + p.accel_of(plan.accel) * dt).clamp(0.0, v_max) - m.speed) / dt;
+            let w = self.cfg.motion.accel_smoothing as f64;
+            m.accel_error += w * ((ego.accel_long - planned) - m.accel_error);
         } else {
             m.yaw_error = 0.0;
+            m.accel_error = 0.0;
         }
         m.last_tick = Some(tick);
-        m.plan_steer = expert.steer;
+        m.plan = expert;
+        m.speed = ego.speed;
 
         let (target, _) = env.expert().target_lane(env, env.expert().cruise_in(env));
         let loc = env.ego_location();
@@ -748,7 +795,7 @@ impl SimulatedHuman {
                 heading = h;
             }
         }
-        m.now = MotionError { lane_offset, heading, yaw_rate: m.yaw_error, speed: ego.speed };
+        m.now = MotionError { lane_offset, heading, yaw_rate: m.yaw_error, accel: m.accel_error, speed: ego.speed };
     }
 
     /// The action the density rule judges this tick.

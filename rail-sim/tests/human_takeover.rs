@@ -459,6 +459,20 @@ fn new_fields_are_validated_by_name() {
             },
         ),
         (
+            "motion.accel_error",
+            HumanConfig {
+                motion: MotionConfig { accel_error: Some(0.0), ..Default::default() },
+                ..HumanConfig::default()
+            },
+        ),
+        (
+            "motion.accel_smoothing",
+            HumanConfig {
+                motion: MotionConfig { accel_smoothing: 1.5, ..Default::default() },
+                ..HumanConfig::default()
+            },
+        ),
+        (
             "motion.min_speed",
             HumanConfig {
                 motion: MotionConfig { min_speed: f32::INFINITY, ..Default::default() },
@@ -483,11 +497,16 @@ fn the_expert_itself_is_never_taken_over() {
     let mut obs = [0.0f32; OBS_DIM];
     for seed in [1001, 1004, 1016, 1035, 1036, 1047, 1073, 1084] {
         env.reset(seed, &mut obs);
-        let mut op = Operator::new(SimulatedHuman::new(HumanConfig::default()).unwrap());
+        // With the acceleration channel at a hair's threshold: the expert's car does
+        // exactly what its pedal plans, standstill and speed cap included.
+        let motion = MotionConfig { accel_error: Some(1e-6), ..MotionConfig::default() };
+        let cfg = HumanConfig { motion, ..HumanConfig::default() };
+        let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
         loop {
             let a = env.expert_action();
             let d = op.observe(&env, a);
             assert!(!d.takeover, "scene {seed}, tick {}: took over from the expert ({:?})", env.steps(), d.reason);
+            assert_eq!(op.input().motion_error().accel, 0.0, "scene {seed}, tick {}", env.steps());
             if env.step_action(a, None).done() {
                 break;
             }
@@ -525,4 +544,55 @@ fn a_takeover_carries_the_humans_lane_intent() {
         }
     }
     assert!(takeovers > 50 && changes > 0, "{takeovers} takeover ticks, {changes} with a lane change");
+}
+
+/// From tick 38 of the dangerous scene, where the expert brakes to pass the broken-down
+/// car, the agent brakes `offset` less than the expert (more, for a negative offset); the
+/// density rule and the look-ahead are off. Returns the first takeover (tick, reason) and
+/// the acceleration errors of the ticks before it from tick 38.
+fn brakes_off_plan(offset: f32, threshold: f32) -> (Option<(u32, TakeoverReason)>, Vec<f64>) {
+    let motion = MotionConfig { accel_error: Some(threshold), ..MotionConfig::default() };
+    let cfg = HumanConfig { free_level: 1.0, danger_horizon_steps: 0, motion, ..HumanConfig::default() };
+    let mut op = Operator::new(SimulatedHuman::new(cfg).unwrap());
+    let mut env = dangerous();
+    let mut errors = vec![];
+    for t in 0..60 {
+        let e = env.expert_action();
+        let a = if t >= 38 { Action::new(e.steer, e.accel + offset).saturate() } else { e };
+        if t >= 38 && offset > 0.0 {
+            // Both pedals stay in the brake range, so every step's error is exactly
+            // `offset * max_brake`.
+            assert!(a.accel <= 0.0, "tick {t}: {e:?} {a:?}");
+        }
+        let d = op.observe(&env, a);
+        if t >= 38 {
+            errors.push(op.input().motion_error().accel);
+        }
+        if d.first_step {
+            return (Some((t, d.reason.unwrap())), errors);
+        }
+        env.step_action(a, None);
+    }
+    (None, errors)
+}
+
+#[test]
+fn accel_channel_takes_over_from_a_car_that_does_not_slow_with_the_plan() {
+    // 0.25 less brake is 1 m/s^2 faster than the plan every tick; the 0.25-weighted
+    // average after k such steps is 1 - 0.75^k, past 0.8 at k = 6 (0.822): tick 44.
+    let (first, errors) = brakes_off_plan(0.25, 0.8);
+    assert_eq!(first, Some((44, TakeoverReason::Motion(MotionChannel::Accel))), "{errors:?}");
+    assert_eq!(errors.len(), 7);
+    for (k, e) in errors.iter().enumerate() {
+        let want = 1.0 - 0.75f64.powi(k as i32);
+        assert!((e - want).abs() < 1e-9, "tick {}: {e} against {want}", 38 + k);
+    }
+    // A threshold above the error's limit never fires.
+    assert_eq!(brakes_off_plan(0.25, 1.01).0, None);
+    // Braking harder than the plan is not judged: the error is negative.
+    let (first, errors) = brakes_off_plan(-0.25, 0.01);
+    assert_eq!(first, None);
+    assert!(errors.iter().all(|&e| e <= 0.0) && errors.iter().any(|&e| e < -0.5), "{errors:?}");
+    // Off by default.
+    assert_eq!(MotionConfig::default().accel_error, None);
 }
