@@ -41,6 +41,9 @@ pub enum ExportError {
     /// The actor normalises a layer, which rail-core's actor does not.
     #[error("the actor has layer normalisation, which rail-core's Actor does not compute")]
     LayerNorm,
+    /// The actor's hidden nonlinearity is not rail-core's ReLU.
+    #[error("the actor's hidden layers use {0:?}; rail-core's Actor computes ReLU only")]
+    Activation(crate::nn::Activation),
 }
 
 /// `[in x out]` row-major to `[out][in]` rows, keeping only output columns `cols`.
@@ -63,6 +66,9 @@ pub fn export_mlp<const IN: usize, const H: usize, const OUT: usize>(
     }
     if actor.has_norm() {
         return Err(ExportError::LayerNorm);
+    }
+    if actor.activation != crate::nn::Activation::Relu {
+        return Err(ExportError::Activation(actor.activation));
     }
     let [l1, l2, l3] = [&actor.layers[0], &actor.layers[1], &actor.layers[2]];
     target
@@ -96,6 +102,7 @@ pub fn load_actor_checkpoint<const IN: usize, const H: usize, const OUT: usize>(
             .iter()
             .map(|&(i, o)| crate::nn::Linear { in_dim: i, out_dim: o, w: vec![], b: vec![], norm: None })
             .collect(),
+        activation: crate::nn::Activation::Relu,
     };
     f.get_mlp("actor", &mut mlp).map_err(|e| ExportError::File(format!("{}: {e}", path.display())))?;
     // An agent trained on standardised observations: fold the map in, as
@@ -129,6 +136,9 @@ mod tests {
         let mut a = Box::new(Actor::<4, 8, 2>::ZERO);
         let e = export_mlp(&net, &mut a).unwrap_err();
         assert!(matches!(e, ExportError::LayerNorm), "{e}");
+        let net = crate::nn::Mlp::orthogonal(&[4, 8, 8, 4], crate::nn::Activation::Tanh, 1.0, 1.0, &mut rng_for(0, 0));
+        let e = export_mlp(&net, &mut a).unwrap_err();
+        assert!(matches!(e, ExportError::Activation(crate::nn::Activation::Tanh)), "{e}");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use candle_core::{Device, Tensor, Var};
 use rail_train::algo::BehaviourCloning;
 use rail_train::nn::gemm::Par;
-use rail_train::nn::{Mlp, Tape};
+use rail_train::nn::{Activation, Mlp, Tape};
 use rail_train::rng::rng_for;
 use rail_train::ObsNorm;
 use rail_train::{Batch, Sac, SacConfig};
@@ -17,6 +17,8 @@ struct CNet {
     vars: Vec<(Var, Var)>,
     /// Per layer, the layer normalisation's gains and offsets.
     norms: Vec<Option<(Var, Var)>>,
+    /// Hidden layers use tanh instead of ReLU.
+    tanh: bool,
 }
 
 /// Layer norm in candle ops, as PyTorch's `nn.LayerNorm` over the last dimension.
@@ -63,7 +65,7 @@ impl CNet {
                     .transpose()
             })
             .collect::<R<_>>()?;
-        Ok(Self { vars, norms })
+        Ok(Self { vars, norms, tanh: net.activation == Activation::Tanh })
     }
 
     fn forward(&self, x: &Tensor) -> R<Tensor> {
@@ -75,7 +77,7 @@ impl CNet {
                 h = layer_norm(&h, g.as_tensor(), nb.as_tensor())?;
             }
             if i != last {
-                h = h.relu()?;
+                h = if self.tanh { h.tanh()? } else { h.relu()? };
             }
         }
         Ok(h)
@@ -113,7 +115,14 @@ fn assert_grads(ours: &Mlp, reference: &[Vec<f32>], what: &str) {
 
 #[test]
 fn mlp_forward_and_backward_match_candle() -> R<()> {
-    mlp_case(false)
+    mlp_case(false, Activation::Relu)
+}
+
+/// Tanh hidden layers (PPO's networks), plain and normalised.
+#[test]
+fn tanh_mlp_forward_and_backward_match_candle() -> R<()> {
+    mlp_case(false, Activation::Tanh)?;
+    mlp_case(true, Activation::Tanh)
 }
 
 /// Layer-normalised hidden layers: outputs, parameter and input gradients, and a
@@ -121,13 +130,14 @@ fn mlp_forward_and_backward_match_candle() -> R<()> {
 /// smaller critic takes it).
 #[test]
 fn layer_norm_mlp_forward_and_backward_match_candle() -> R<()> {
-    mlp_case(true)
+    mlp_case(true, Activation::Relu)
 }
 
-fn mlp_case(ln: bool) -> R<()> {
+fn mlp_case(ln: bool, activation: Activation) -> R<()> {
     let dev = Device::Cpu;
     let mut rng = rng_for(1, 0);
     let mut net = Mlp::with_norm(&[7, 64, 48, 5], ln, &mut rng);
+    net.activation = activation;
     jitter_norms(&mut net, &mut rng);
     assert_eq!(net.has_norm(), ln);
     let rows = 33;

@@ -15,11 +15,13 @@
 
 pub mod aux;
 pub mod haco;
+pub mod ppo;
 pub mod sac;
 pub mod settings;
 
 pub use aux::{ActorAuxLoss, BcConfig, BcLoss, BehaviourCloning};
 pub use haco::Haco;
+pub use ppo::{Ppo, PpoConfig, PpoStats};
 pub use sac::{CostSignal, HitlConfig, Proxy, Sac, SacConfig, SacError, SacStats};
 
 use crate::buffer::{Batch, RolloutBuffer};
@@ -121,6 +123,16 @@ pub trait OnPolicy: Algorithm + Policy {
 
     /// The [`crate::buffer::GaeConfig`] its advantages use.
     fn gae(&self) -> crate::buffer::GaeConfig;
+
+    /// Sample the action the rollout stores into `action` and return its
+    /// `log pi(action | obs)`. A policy whose distribution reaches outside `[-1, 1]` (an
+    /// unsquashed Gaussian, as Stable-Baselines3's PPO) writes the raw sample, which the
+    /// runner clips only for the environment, so the ratio of the update is taken at the
+    /// action that was drawn. The default: [`Policy::act`] and [`Policy::log_prob`].
+    fn explore<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], rng: &mut R, action: &mut [f32]) -> f32 {
+        self.act(obs, false, rng, action);
+        self.log_prob(obs, action)
+    }
 
     /// Update on a rollout whose advantages [`RolloutBuffer::finish`] has computed.
     fn update(&mut self, rollout: &RolloutBuffer) -> Self::Stats;

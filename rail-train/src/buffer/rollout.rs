@@ -16,6 +16,11 @@
 //! and the same with `c`, `V_c`, `cost_gamma`, `cost_lambda` for the cost. A time-limit
 //! cut bootstraps from the value of the state it cut off (it is not a terminal state), but
 //! the advantage chain still stops there: the next row belongs to another episode.
+//!
+//! A rollout of `n_envs` environments stepped together ([`RolloutBuffer::with_envs`])
+//! stores one row per environment per step, environment after environment (row
+//! `t n_envs + e`, Stable-Baselines3's `[n_steps, n_envs]` layout); the recursion runs
+//! along each environment's own rows.
 
 use super::Batch;
 use rand::seq::SliceRandom;
@@ -72,6 +77,7 @@ pub struct RolloutStep<'a> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct RolloutBuffer {
     capacity: usize,
+    n_envs: usize,
     obs_dim: usize,
     act_dim: usize,
     len: usize,
@@ -114,11 +120,23 @@ pub enum RolloutError {
 }
 
 impl RolloutBuffer {
-    /// An empty buffer for `capacity` steps.
+    /// An empty buffer for `capacity` steps of one environment.
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self::with_envs(capacity, 1, obs_dim, act_dim)
+    }
+
+    /// An empty buffer for `steps` steps of each of `n_envs` environments (module docs:
+    /// rows are pushed environment after environment within a step).
+    ///
+    /// # Panics
+    /// If `n_envs` is zero.
+    pub fn with_envs(steps: usize, n_envs: usize, obs_dim: usize, act_dim: usize) -> Self {
+        assert!(n_envs > 0, "a rollout needs at least one environment");
+        let capacity = steps * n_envs;
         let z = |k: usize| vec![0.0f32; capacity * k];
         Self {
             capacity,
+            n_envs,
             obs_dim,
             act_dim,
             len: 0,
@@ -139,9 +157,14 @@ impl RolloutBuffer {
         }
     }
 
-    /// Steps stored.
+    /// Rows stored (steps times environments).
     pub fn len(&self) -> usize {
         self.len
+    }
+
+    /// Environments stepped together.
+    pub fn n_envs(&self) -> usize {
+        self.n_envs
     }
 
     /// Nothing stored.
@@ -185,33 +208,47 @@ impl RolloutBuffer {
         Ok(())
     }
 
-    /// Compute advantages and returns of the stored steps (module docs); `last` is
-    /// `(V(s_T), V_c(s_T))` of the state after the last step, used unless that step
-    /// ended its episode.
-    pub fn finish(&mut self, cfg: &GaeConfig, last: (f32, f32)) {
+    /// Compute advantages and returns of the stored steps (module docs); `last[e]` is
+    /// `(V(s_T), V_c(s_T))` of environment `e`'s state after its last step, used unless
+    /// that step ended its episode.
+    ///
+    /// # Panics
+    /// If `last` does not hold one pair per environment or the rows stored are not whole
+    /// steps of every environment (a caller's bug, not data).
+    pub fn finish(&mut self, cfg: &GaeConfig, last: &[(f32, f32)]) {
+        let k = self.n_envs;
+        assert_eq!(last.len(), k, "one bootstrap value pair per environment");
+        assert_eq!(self.len % k, 0, "{} rows are not whole steps of {k} environments", self.len);
         let n = self.len;
-        let (mut a, mut ac) = (0.0f32, 0.0f32);
-        for t in (0..n).rev() {
-            let done = self.terminated[t] || self.truncated[t];
-            let (next, next_c) = if self.terminated[t] {
-                (0.0, 0.0)
-            } else if self.truncated[t] {
-                self.bootstrap[t]
-            } else if t + 1 < n {
-                (self.values[t + 1], self.cost_values[t + 1])
-            } else {
-                last
-            };
-            let keep = if done { 0.0 } else { 1.0 };
-            let delta = self.rewards[t] + cfg.gamma * next - self.values[t];
-            a = delta + cfg.gamma * cfg.lambda * keep * a;
-            let delta_c = self.costs[t] + cfg.cost_gamma * next_c - self.cost_values[t];
-            ac = delta_c + cfg.cost_gamma * cfg.cost_lambda * keep * ac;
-            self.advantages[t] = a;
-            self.returns[t] = a + self.values[t];
-            self.cost_advantages[t] = ac;
-            self.cost_returns[t] = ac + self.cost_values[t];
+        for (e, &last) in last.iter().enumerate() {
+            let (mut a, mut ac) = (0.0f32, 0.0f32);
+            for t in (e..n).step_by(k).rev() {
+                let done = self.terminated[t] || self.truncated[t];
+                let (next, next_c) = if self.terminated[t] {
+                    (0.0, 0.0)
+                } else if self.truncated[t] {
+                    self.bootstrap[t]
+                } else if t + k < n {
+                    (self.values[t + k], self.cost_values[t + k])
+                } else {
+                    last
+                };
+                let keep = if done { 0.0 } else { 1.0 };
+                let delta = self.rewards[t] + cfg.gamma * next - self.values[t];
+                a = delta + cfg.gamma * cfg.lambda * keep * a;
+                let delta_c = self.costs[t] + cfg.cost_gamma * next_c - self.cost_values[t];
+                ac = delta_c + cfg.cost_gamma * cfg.cost_lambda * keep * ac;
+                self.advantages[t] = a;
+                self.returns[t] = a + self.values[t];
+                self.cost_advantages[t] = ac;
+                self.cost_returns[t] = ac + self.cost_values[t];
+            }
         }
+    }
+
+    /// `V(s_t)` of the stored steps, as estimated while acting.
+    pub fn values(&self) -> &[f32] {
+        &self.values[..self.len]
     }
 
     /// Rewards of the stored steps.
@@ -297,7 +334,7 @@ mod tests {
     fn gae_and_cost_gae_match_hand_computed_values() {
         let mut b = four_steps();
         let cfg = GaeConfig { gamma: 0.5, lambda: 0.5, cost_gamma: 0.5, cost_lambda: 0.5 };
-        b.finish(&cfg, (6.0, 2.0));
+        b.finish(&cfg, &[(6.0, 2.0)]);
         // Reward, gamma lambda = 0.25:
         //   t3: 4 + 0.5 * 6 - 2 = 5                 (rollout end: bootstraps from last)
         //   t2: 3 + 0.5 * 4 - 1.5 = 3.5             (cut: bootstraps, chain stops)
@@ -325,7 +362,7 @@ mod tests {
         // at the cut). Cost with its own gamma 1: the undiscounted cost to go.
         let mut b = four_steps();
         let cfg = GaeConfig { gamma: 0.5, lambda: 1.0, cost_gamma: 1.0, cost_lambda: 1.0 };
-        b.finish(&cfg, (6.0, 2.0));
+        b.finish(&cfg, &[(6.0, 2.0)]);
         // Episode 1: steps 0-1, returns 1 + 0.5 * 2 = 2 and 2.
         // Episode 2: step 2 cut with V = 4: 3 + 0.5 * 4 = 5. Step 3: 4 + 0.5 * 6 = 7.
         assert_eq!(&b.returns[..], &[2.0, 2.0, 5.0, 7.0]);
@@ -336,7 +373,7 @@ mod tests {
     #[test]
     fn minibatches_cover_every_step_once_and_fill_copies_columns() {
         let mut b = four_steps();
-        b.finish(&GaeConfig::default(), (0.0, 0.0));
+        b.finish(&GaeConfig::default(), &[(0.0, 0.0)]);
         let mut rng = rng_for(1, 0);
         let mbs = b.minibatch_indices(3, &mut rng);
         assert_eq!(mbs.iter().map(Vec::len).collect::<Vec<_>>(), vec![3, 1]);
@@ -376,5 +413,35 @@ mod tests {
         assert_eq!(b.push(&RolloutStep { obs: &[0.0, 1.0], ..s }), Err(RolloutError::Full(1)));
         b.clear();
         assert!(b.is_empty());
+    }
+
+    #[test]
+    fn interleaved_environments_each_follow_their_own_chain() {
+        // Two environments, three steps: env 0 is four_steps()' rows 0..3 pattern-free
+        // rewards 1, 2, 3 with a terminal at step 1; env 1 rewards 10, 20, 30 and no end.
+        // gamma = 0.5, lambda = 1, values 0: the advantage is the discounted return.
+        let mut b = RolloutBuffer::with_envs(3, 2, 1, 1);
+        let rows = [(1.0, false), (10.0, false), (2.0, true), (20.0, false), (3.0, false), (30.0, false)];
+        for (r, terminated) in rows {
+            let s = RolloutStep {
+                obs: &[0.0],
+                action: &[0.0],
+                log_prob: 0.0,
+                reward: r,
+                cost: 0.0,
+                value: 0.0,
+                cost_value: 0.0,
+                terminated,
+                truncated: false,
+                bootstrap: (0.0, 0.0),
+            };
+            b.push(&s).unwrap();
+        }
+        assert!(b.is_full() && b.n_envs() == 2);
+        let cfg = GaeConfig { gamma: 0.5, lambda: 1.0, cost_gamma: 0.5, cost_lambda: 1.0 };
+        b.finish(&cfg, &[(8.0, 0.0), (40.0, 0.0)]);
+        // env 0: step 2 = 3 + 0.5 * 8 = 7; step 1 terminal = 2; step 0 = 1 + 0.5 * 2 = 2.
+        // env 1: step 2 = 30 + 20 = 50; step 1 = 20 + 25 = 45; step 0 = 10 + 22.5 = 32.5.
+        assert_eq!(&b.returns[..6], &[2.0, 32.5, 2.0, 45.0, 7.0, 50.0]);
     }
 }

@@ -1,5 +1,6 @@
-//! A small fused multilayer perceptron for SAC: Linear+ReLU stacks with hand-written
-//! batched forward and backward passes over a GEMM kernel, and torch-compatible Adam.
+//! A small fused multilayer perceptron for SAC and PPO: Linear+ReLU (or tanh) stacks with
+//! hand-written batched forward and backward passes over a GEMM kernel, torch-compatible
+//! Adam, and PyTorch's default and orthogonal initialisations.
 //!
 //! Why not a general autograd crate: SAC's networks are three tiny MLPs whose every
 //! product is a dense GEMM, and a general tensor library spends more time allocating
@@ -57,11 +58,24 @@ impl LayerNorm {
     }
 }
 
-/// A stack of [`Linear`] layers with ReLU between them and a linear output.
+/// The nonlinearity after each hidden layer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// `max(0, x)`: SAC's networks (Stable-Baselines3's SAC default).
+    #[default]
+    Relu,
+    /// `tanh(x)`: Stable-Baselines3's PPO default.
+    Tanh,
+}
+
+/// A stack of [`Linear`] layers with an [`Activation`] between them and a linear output.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
     /// The layers, input first.
     pub layers: Vec<Linear>,
+    /// The hidden layers' nonlinearity.
+    pub activation: Activation,
 }
 
 impl Mlp {
@@ -93,7 +107,36 @@ impl Mlp {
                 Linear { in_dim: i, out_dim: o, w, b, norm }
             })
             .collect();
-        Self { layers }
+        Self { layers, activation: Activation::Relu }
+    }
+
+    /// A network with layer widths `sizes` and hidden nonlinearity `activation`,
+    /// initialised as Stable-Baselines3's `ortho_init` does (`torch.nn.init.orthogonal_`):
+    /// each weight matrix (semi-)orthogonal scaled by `hidden_gain` (SB3: `sqrt(2)`), the
+    /// output layer's by `out_gain` (SB3: 0.01 for a policy, 1 for a value), biases zero.
+    ///
+    /// # Panics
+    /// As [`Mlp::new`].
+    pub fn orthogonal<R: Rng + ?Sized>(
+        sizes: &[usize],
+        activation: Activation,
+        hidden_gain: f32,
+        out_gain: f32,
+        rng: &mut R,
+    ) -> Self {
+        assert!(sizes.len() >= 2 && sizes.iter().all(|&s| s > 0), "bad MLP sizes {sizes:?}");
+        let last = sizes.len() - 2;
+        let layers = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(k, io)| {
+                let (i, o) = (io[0], io[1]);
+                let gain = if k == last { out_gain } else { hidden_gain };
+                let w = orthogonal(i, o, rng).into_iter().map(|v| v * gain).collect();
+                Linear { in_dim: i, out_dim: o, w, b: vec![0.0; o], norm: None }
+            })
+            .collect();
+        Self { layers, activation }
     }
 
     /// Whether any layer is normalised.
@@ -114,7 +157,7 @@ impl Mlp {
                 norm: l.norm.as_ref().map(|n| LayerNorm { g: vec![0.0; n.g.len()], b: vec![0.0; n.b.len()] }),
             })
             .collect();
-        Self { layers }
+        Self { layers, activation: self.activation }
     }
 
     /// Layer widths `[in, hidden.., out]`.
@@ -207,7 +250,7 @@ impl Mlp {
                 false,
                 par,
             );
-            let relu = i != last;
+            let relu = i != last && self.activation == Activation::Relu;
             match &layer.norm {
                 None => {
                     for row in out.chunks_exact_mut(layer.out_dim) {
@@ -240,6 +283,9 @@ impl Mlp {
                         }
                     }
                 }
+            }
+            if i != last && self.activation == Activation::Tanh {
+                out.iter_mut().for_each(|y| *y = y.tanh());
             }
         }
         &tape.acts[last][..rows * self.out_dim()]
@@ -291,12 +337,22 @@ impl Mlp {
                 }
             }
             if i > 0 {
-                // dX = dY W^T, then through the ReLU of the layer below.
+                // dX = dY W^T, then through the nonlinearity of the layer below.
                 let dprev = &mut nxt[..rows * din];
                 matmul(dprev, MatRef::row_major(d, rows, dout), MatRef::row_major(&layer.w, din, dout).t(), false, par);
-                // An unconditional select (not a conditional store) so it vectorises.
-                for (g, &a) in dprev.iter_mut().zip(input) {
-                    *g = if a > 0.0 { *g } else { 0.0 };
+                match self.activation {
+                    // An unconditional select (not a conditional store) so it vectorises.
+                    Activation::Relu => {
+                        for (g, &a) in dprev.iter_mut().zip(input) {
+                            *g = if a > 0.0 { *g } else { 0.0 };
+                        }
+                    }
+                    // d tanh(x) / dx = 1 - tanh(x)^2, from the kept output.
+                    Activation::Tanh => {
+                        for (g, &a) in dprev.iter_mut().zip(input) {
+                            *g *= 1.0 - a * a;
+                        }
+                    }
                 }
                 if let Some(n) = &self.layers[i - 1].norm {
                     let gn = grads.as_deref_mut().and_then(|g| g.layers[i - 1].norm.as_mut());
@@ -313,6 +369,36 @@ impl Mlp {
             }
         }
     }
+}
+
+/// A `[rows x cols]` row-major matrix with orthonormal rows (`rows <= cols`) or columns
+/// (`rows >= cols`), as `torch.nn.init.orthogonal_`: the Q of a QR factorisation of a
+/// standard normal matrix with R's diagonal made positive (modified Gram-Schmidt gives
+/// that R directly).
+pub fn orthogonal<R: Rng + ?Sized>(rows: usize, cols: usize, rng: &mut R) -> Vec<f32> {
+    use rand_distr::StandardNormal;
+    // Orthonormalise the `k = min` vectors of length `n = max` in f64, then lay them out.
+    let (n, k) = (rows.max(cols), rows.min(cols));
+    let mut q: Vec<Vec<f64>> = (0..k).map(|_| (0..n).map(|_| rng.sample::<f64, _>(StandardNormal)).collect()).collect();
+    for j in 0..k {
+        let (done, rest) = q.split_at_mut(j);
+        let v = &mut rest[0];
+        for u in done.iter() {
+            let d: f64 = u.iter().zip(v.iter()).map(|(a, b)| a * b).sum();
+            v.iter_mut().zip(u).for_each(|(x, &a)| *x -= d * a);
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        v.iter_mut().for_each(|x| *x /= norm);
+    }
+    let mut w = vec![0.0f32; rows * cols];
+    for (j, v) in q.iter().enumerate() {
+        for (i, &x) in v.iter().enumerate() {
+            // Vectors are columns of a tall matrix, rows of a wide one.
+            let at = if rows >= cols { i * cols + j } else { j * cols + i };
+            w[at] = x as f32;
+        }
+    }
+    w
 }
 
 /// Through a layer normalisation: `d` holds `dL/dz` of `z = g * xh + beta` on entry and
@@ -451,13 +537,63 @@ impl Adam {
         for (((p, g), m), v) in
             params.params_mut().zip(grads.params()).zip(self.m.params_mut()).zip(self.v.params_mut())
         {
-            for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                *m += (g - *m) * (1.0 - b1);
-                *v = *v * b2 + (1.0 - b2) * g * g;
-                let denom = v.sqrt() / bc2_sqrt + eps;
-                *p -= step_size * *m / denom;
-            }
+            adam_slice(p, g, m, v, (b1, b2, eps), step_size, bc2_sqrt);
         }
+    }
+}
+
+/// The moment updates and the step of one parameter tensor (PyTorch's formula).
+fn adam_slice(
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    hyper: (f32, f32, f32),
+    step_size: f32,
+    bc2_sqrt: f32,
+) {
+    let (b1, b2, eps) = hyper;
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *m += (g - *m) * (1.0 - b1);
+        *v = *v * b2 + (1.0 - b2) * g * g;
+        let denom = v.sqrt() / bc2_sqrt + eps;
+        *p -= step_size * *m / denom;
+    }
+}
+
+/// [`Adam`] for a plain parameter vector (PPO's state-independent log-std).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VecAdam {
+    /// Learning rate.
+    pub lr: f32,
+    /// First-moment decay.
+    pub beta1: f32,
+    /// Second-moment decay.
+    pub beta2: f32,
+    /// Denominator guard.
+    pub eps: f32,
+    /// Steps taken so far.
+    pub t: u64,
+    /// First moments.
+    pub m: Vec<f32>,
+    /// Second moments.
+    pub v: Vec<f32>,
+}
+
+impl VecAdam {
+    /// A fresh optimiser for `len` parameters with learning rate `lr` (PyTorch's
+    /// defaults otherwise).
+    pub fn new(len: usize, lr: f32) -> Self {
+        Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: vec![0.0; len], v: vec![0.0; len] }
+    }
+
+    /// One step of `params` along `grads`.
+    pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
+        self.t += 1;
+        let t = self.t.min(i32::MAX as u64) as i32;
+        let (b1, b2) = (self.beta1, self.beta2);
+        let (bc1, bc2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
+        adam_slice(params, grads, &mut self.m, &mut self.v, (b1, b2, self.eps), self.lr / bc1, bc2.sqrt());
     }
 }
 
@@ -506,6 +642,7 @@ mod tests {
                 Linear { in_dim: 2, out_dim: 2, w: vec![1.0, -1.0, 2.0, 0.5], b: vec![0.0, 0.5], norm: None },
                 Linear { in_dim: 2, out_dim: 1, w: vec![1.0, -2.0], b: vec![0.25], norm: None },
             ],
+            activation: Activation::Relu,
         }
     }
 
@@ -614,5 +751,55 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert!(a.layers[0].w.iter().all(|w| w.abs() <= 1.0 / 3f32.sqrt()));
+    }
+
+    #[test]
+    fn orthogonal_init_is_orthonormal_scaled_and_seeded() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for (rows, cols) in [(5, 3), (3, 5), (4, 4), (1, 6)] {
+            let w = orthogonal(rows, cols, &mut rng);
+            // Gram matrix of the shorter side: the identity.
+            let (k, n, at): (usize, usize, &dyn Fn(usize, usize) -> f32) = if rows >= cols {
+                (cols, rows, &|v, i| w[i * cols + v])
+            } else {
+                (rows, cols, &|v, i| w[v * cols + i])
+            };
+            for a in 0..k {
+                for b in 0..k {
+                    let d: f32 = (0..n).map(|i| at(a, i) * at(b, i)).sum();
+                    let want = if a == b { 1.0 } else { 0.0 };
+                    assert!((d - want).abs() < 1e-5, "{rows}x{cols}: <{a},{b}> = {d}");
+                }
+            }
+        }
+        let net = Mlp::orthogonal(&[3, 8, 2], Activation::Tanh, 2f32.sqrt(), 0.01, &mut ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(
+            net,
+            Mlp::orthogonal(&[3, 8, 2], Activation::Tanh, 2f32.sqrt(), 0.01, &mut ChaCha8Rng::seed_from_u64(9))
+        );
+        assert!(net.layers.iter().all(|l| l.b.iter().all(|&b| b == 0.0)));
+        // Columns of the 3x8 first layer... rows (it is wide): each of norm sqrt(2).
+        let l0 = &net.layers[0];
+        let n0: f32 = l0.w[..8].iter().map(|w| w * w).sum();
+        assert!((n0 - 2.0).abs() < 1e-5, "{n0}");
+        // The 8x2 output layer's columns have norm 0.01.
+        let l1 = &net.layers[1];
+        let c0: f32 = (0..8).map(|i| l1.w[i * 2] * l1.w[i * 2]).sum();
+        assert!((c0.sqrt() - 0.01).abs() < 1e-6, "{c0}");
+    }
+
+    #[test]
+    fn tanh_hidden_layers_by_hand() {
+        // tiny() with tanh: x = [1, 1]: h = tanh([3, 0]) -> y = tanh(3) + 0.25.
+        let mut net = tiny();
+        net.activation = Activation::Tanh;
+        let mut tape = Tape::new(&net, 1);
+        let y = net.forward(&[1.0, 1.0], 1, &mut tape, Par::Seq)[0];
+        assert!((y - (3f32.tanh() + 0.25)).abs() < 1e-6, "{y}");
+        // dy/dx0 = (1 - tanh(3)^2) * 1 * 1 + (1 - 0) * (-1) * (-2) = sech^2(3) + 2.
+        let mut dx = [0.0f32; 2];
+        net.backward(&[1.0, 1.0], 1, &mut tape, &[1.0], None, Some((&mut dx, 0..2)), Par::Seq);
+        let s = 1.0 - 3f32.tanh().powi(2);
+        assert!((dx[0] - (s + 2.0)).abs() < 1e-5, "{dx:?}");
     }
 }

@@ -60,6 +60,18 @@ impl ObsNorm {
     }
 }
 
+/// `obs` as a learner's networks see it: standardised into `buf` when there is a map,
+/// else itself.
+pub fn standardised<'a>(norm: &Option<ObsNorm>, obs: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
+    match norm {
+        Some(n) => {
+            n.apply(obs, buf);
+            buf
+        }
+        None => obs,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,18 +1,25 @@
-//! The on-policy runner: any [`OnPolicy`] learner on any [`Env`]. It acts with the
-//! stochastic policy for `rollout_steps` steps, storing each step's log-probability and
-//! value estimates in a [`RolloutBuffer`], then bootstraps from the state after the last
-//! step, computes the reward and cost advantages ([`RolloutBuffer::finish`]) and hands the
-//! rollout to the learner's update; a shorter last rollout ends the run.
+//! The on-policy runner: any [`OnPolicy`] learner on `n_envs` copies of any [`Env`]
+//! stepped together (in parallel with rayon when there are several). Each step it samples
+//! every environment's action with [`OnPolicy::explore`] (in environment order, from one
+//! seeded RNG), steps the environments with the actions clipped to `[-1, 1]`, and stores
+//! the raw actions with their log-probabilities and value estimates in a
+//! [`RolloutBuffer`]; after `rollout_steps` steps of each environment it bootstraps from
+//! the states after the last step, computes the reward and cost advantages
+//! ([`RolloutBuffer::finish`]) and hands the rollout to the learner's update; a shorter
+//! last rollout ends the run (Stable-Baselines3's `collect_rollouts` and `learn`).
 //!
 //! A time-limit cut stores the values of the state it cut off (the rollout buffer
-//! bootstraps from them); a terminal state bootstraps from nothing. Episode seeds are
-//! [`super::episodes::episode_seed`]'s, as in the off-policy runner.
+//! bootstraps from them); a terminal state bootstraps from nothing. Environment `e`'s
+//! `k`-th episode has seed [`super::episodes::episode_seed`]`(seed, k n_envs + e)`: one
+//! environment gives the off-policy runner's sequence, and the run is the same whatever
+//! the thread count.
 
 use super::episodes::episode_seed;
 use crate::algo::{OnPolicy, UpdateStats};
 use crate::buffer::{RolloutBuffer, RolloutStep};
 use crate::rng::rng_for;
-use rail_sim::Env;
+use rail_sim::{Env, StepOutcome};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -20,17 +27,19 @@ use std::time::Instant;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OnPolicyConfig {
-    /// Environment steps to take.
+    /// Environment steps to take, all environments together (SB3's `total_timesteps`).
     pub total_steps: u64,
-    /// Steps per rollout (SB3's PPO: 2048).
+    /// Steps of each environment per rollout (SB3's PPO `n_steps`: 2048).
     pub rollout_steps: usize,
+    /// Environments stepped together (SB3's `n_envs`).
+    pub n_envs: usize,
     /// Seed of env resets and of the action noise.
     pub seed: u64,
 }
 
 impl Default for OnPolicyConfig {
     fn default() -> Self {
-        Self { total_steps: 100_000, rollout_steps: 2048, seed: 0 }
+        Self { total_steps: 100_000, rollout_steps: 2048, n_envs: 1, seed: 0 }
     }
 }
 
@@ -41,7 +50,8 @@ pub struct OnPolicyReport {
     pub steps: u64,
     /// Rollouts handed to the learner (updates).
     pub rollouts: u64,
-    /// Returns of the finished training episodes.
+    /// Returns of the finished training episodes, in the order they finished
+    /// (environment order within a step).
     pub episode_returns: Vec<f32>,
     /// Costs of the finished training episodes.
     pub episode_costs: Vec<f32>,
@@ -54,56 +64,109 @@ pub struct OnPolicyReport {
 const STREAM_ACT: u64 = 21;
 
 /// Train `algo` on `env`; `on_update` sees each finished rollout's statistics.
-pub fn train<E: Env, A: OnPolicy>(
+pub fn train<E: Env + Send, A: OnPolicy>(
     env: &mut E,
     algo: &mut A,
     cfg: &OnPolicyConfig,
+    on_update: impl FnMut(u64, &A::Stats),
+) -> OnPolicyReport
+where
+    E::Info: Send,
+{
+    assert_eq!(cfg.n_envs, 1, "one environment given: set n_envs = 1 or use train_vec");
+    train_vec(core::slice::from_mut(env), algo, cfg, on_update)
+}
+
+/// Train `algo` on the environments `envs` (`cfg.n_envs` of them) stepped together.
+///
+/// # Panics
+/// If `envs` does not hold `cfg.n_envs` environments or they differ in shape.
+pub fn train_vec<E: Env + Send, A: OnPolicy>(
+    envs: &mut [E],
+    algo: &mut A,
+    cfg: &OnPolicyConfig,
     mut on_update: impl FnMut(u64, &A::Stats),
-) -> OnPolicyReport {
-    let (od, ad) = (env.obs_dim(), env.act_dim());
+) -> OnPolicyReport
+where
+    E::Info: Send,
+{
+    let k = cfg.n_envs;
+    assert!(k > 0 && envs.len() == k, "{} environments for n_envs = {k}", envs.len());
+    let (od, ad) = (envs[0].obs_dim(), envs[0].act_dim());
+    assert!(envs.iter().all(|e| e.obs_dim() == od && e.act_dim() == ad), "environments of different shapes");
     let mut rng = rng_for(cfg.seed, STREAM_ACT);
-    let mut buf = RolloutBuffer::new(cfg.rollout_steps.max(1), od, ad);
-    let (mut obs, mut next_obs, mut action) = (vec![0.0f32; od], vec![0.0f32; od], vec![0.0f32; ad]);
+    let mut buf = RolloutBuffer::with_envs(cfg.rollout_steps.max(1), k, od, ad);
+    let (mut obs, mut next_obs) = (vec![0.0f32; k * od], vec![0.0f32; k * od]);
+    let (mut raw, mut clipped) = (vec![0.0f32; k * ad], vec![0.0f32; k * ad]);
+    let mut log_probs = vec![0.0f32; k];
+    let mut values = vec![(0.0f32, 0.0f32); k];
     let mut report = OnPolicyReport::default();
-    let (mut episodes, mut ep_return, mut ep_cost) = (0u64, 0.0f32, 0.0f32);
+    // Per environment: episodes begun, running return and cost.
+    let mut episodes = vec![0u64; k];
+    let (mut ep_return, mut ep_cost) = (vec![0.0f32; k], vec![0.0f32; k]);
     let t0 = Instant::now();
-    env.reset(episode_seed(cfg.seed, 0), &mut obs);
-    for step in 0..cfg.total_steps {
-        algo.act(&obs, false, &mut rng, &mut action);
-        let log_prob = algo.log_prob(&obs, &action);
-        let (value, cost_value) = algo.values(&obs);
-        let out = env.step(&action, &mut next_obs);
-        let truncated = out.truncated && !out.terminated;
-        let bootstrap = if truncated { algo.values(&next_obs) } else { (0.0, 0.0) };
-        buf.push(&RolloutStep {
-            obs: &obs,
-            action: &action,
-            log_prob,
-            reward: out.reward,
-            cost: out.cost,
-            value,
-            cost_value,
-            terminated: out.terminated,
-            truncated,
-            bootstrap,
-        })
-        .expect("the buffer is emptied whenever it fills, and env dimensions are its own");
-        ep_return += out.reward;
-        ep_cost += out.cost;
-        if out.done() {
-            report.episode_returns.push(ep_return);
-            report.episode_costs.push(ep_cost);
-            (ep_return, ep_cost) = (0.0, 0.0);
-            episodes += 1;
-            env.reset(episode_seed(cfg.seed, episodes), &mut obs);
-        } else {
-            core::mem::swap(&mut obs, &mut next_obs);
+    for (e, env) in envs.iter_mut().enumerate() {
+        env.reset(episode_seed(cfg.seed, e as u64), &mut obs[e * od..(e + 1) * od]);
+    }
+    let mut steps = 0u64;
+    while steps < cfg.total_steps {
+        for e in 0..k {
+            let o = &obs[e * od..(e + 1) * od];
+            log_probs[e] = algo.explore(o, &mut rng, &mut raw[e * ad..(e + 1) * ad]);
+            values[e] = algo.values(o);
         }
-        if buf.is_full() || step + 1 == cfg.total_steps {
-            // `obs` is the state after the last step (unused if that step ended its
-            // episode: the buffer then bootstraps from the step itself).
-            let last = algo.values(&obs);
-            buf.finish(&algo.gae(), last);
+        for (c, &r) in clipped.iter_mut().zip(&raw) {
+            *c = r.clamp(-1.0, 1.0);
+        }
+        let outs: Vec<StepOutcome<E::Info>> = if k == 1 {
+            vec![envs[0].step(&clipped, &mut next_obs)]
+        } else {
+            envs.par_iter_mut()
+                .zip(clipped.par_chunks(ad))
+                .zip(next_obs.par_chunks_mut(od))
+                .map(|((env, a), o)| env.step(a, o))
+                .collect()
+        };
+        for (e, out) in outs.iter().enumerate() {
+            let next = &next_obs[e * od..(e + 1) * od];
+            let truncated = out.truncated && !out.terminated;
+            let bootstrap = if truncated { algo.values(next) } else { (0.0, 0.0) };
+            buf.push(&RolloutStep {
+                obs: &obs[e * od..(e + 1) * od],
+                action: &raw[e * ad..(e + 1) * ad],
+                log_prob: log_probs[e],
+                reward: out.reward,
+                cost: out.cost,
+                value: values[e].0,
+                cost_value: values[e].1,
+                terminated: out.terminated,
+                truncated,
+                bootstrap,
+            })
+            .expect("the buffer is emptied whenever it fills, and env dimensions are its own");
+            ep_return[e] += out.reward;
+            ep_cost[e] += out.cost;
+        }
+        for (e, out) in outs.iter().enumerate() {
+            let o = &mut obs[e * od..(e + 1) * od];
+            if out.done() {
+                report.episode_returns.push(ep_return[e]);
+                report.episode_costs.push(ep_cost[e]);
+                (ep_return[e], ep_cost[e]) = (0.0, 0.0);
+                episodes[e] += 1;
+                envs[e].reset(episode_seed(cfg.seed, episodes[e] * k as u64 + e as u64), o);
+            } else {
+                o.copy_from_slice(&next_obs[e * od..(e + 1) * od]);
+            }
+        }
+        steps += k as u64;
+        if buf.is_full() || steps >= cfg.total_steps {
+            // `obs` holds the states after the last step (unused where that step ended
+            // its episode: the buffer then bootstraps from the step itself).
+            for e in 0..k {
+                values[e] = algo.values(&obs[e * od..(e + 1) * od]);
+            }
+            buf.finish(&algo.gae(), &values);
             let stats = algo.update(&buf);
             report.rollouts += 1;
             on_update(report.rollouts, &stats);
@@ -111,7 +174,7 @@ pub fn train<E: Env, A: OnPolicy>(
             buf.clear();
         }
     }
-    report.steps = cfg.total_steps;
+    report.steps = steps;
     report.wall_s = t0.elapsed().as_secs_f64();
     report
 }
@@ -243,7 +306,7 @@ mod tests {
     fn the_runner_drives_a_test_learner_to_the_optimum() {
         let mut algo = Reinforce::build(()).unwrap();
         let mut env = Peak { t: 0 };
-        let cfg = OnPolicyConfig { total_steps: 3_010, rollout_steps: 100, seed: 3 };
+        let cfg = OnPolicyConfig { total_steps: 3_010, rollout_steps: 100, n_envs: 1, seed: 3 };
         let mut means = Vec::new();
         let rep = train(&mut env, &mut algo, &cfg, |k, s| means.push((k, s.0)));
         // 30 full rollouts and the 10-step remainder.

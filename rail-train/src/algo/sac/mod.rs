@@ -66,6 +66,7 @@ use super::aux::ActorAuxLoss;
 use crate::buffer::Batch;
 use crate::nn::gemm::Par;
 use crate::nn::{Adam, Mlp, ScalarAdam, Tape};
+use crate::policy::obs_norm::standardised;
 use crate::policy::squashed_gaussian::{act_from, clamp_log_std, log_density_term, LOG_STD_MAX, LOG_STD_MIN};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rand::Rng;
@@ -575,17 +576,5 @@ impl Sac {
         }
         self.log_alpha = log_alpha;
         self.alpha_opt = ScalarAdam::new(self.cfg.alpha_lr);
-    }
-}
-
-/// `obs` as the actor sees it: standardised into `buf` when the config has an
-/// observation normaliser, else itself.
-fn standardised<'a>(norm: &Option<crate::policy::ObsNorm>, obs: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
-    match norm {
-        Some(n) => {
-            n.apply(obs, buf);
-            buf
-        }
-        None => obs,
     }
 }
