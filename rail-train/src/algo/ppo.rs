@@ -20,6 +20,20 @@
 //! - `target_kl`: the update stops at the first minibatch whose approximate KL
 //!   `mean((r - 1) - log r)` exceeds `1.5 target_kl`, before its step.
 //!
+//! # PPO-Lag
+//! With [`PpoConfig::lagrangian`] ([`LagrangeConfig`]) the agent also learns a cost value
+//! `V_c` (its own MLP, loss `vf_coef mean((R_c - V_c)^2)` on cost-GAE returns) and a
+//! multiplier `lambda >= 0` on the mean episodic cost `J_c` of the episodes that ended
+//! in the rollout, once per rollout before the policy epochs. By default by plain
+//! projected gradient ascent, `lambda <- max(0, lambda + lambda_lr (J_c - cost_limit))`
+//! (the Lagrangian baseline of Ray et al. 2019); with `kp` or `kd` set, Stooke et al.
+//! 2020's PID form, `I <- max(0, I + lambda_lr e)`, `lambda = max(0, kp e + I + kd
+//! max(0, J_c - J_c,prev))` with `e = J_c - cost_limit`, whose proportional term damps the
+//! plain ascent's oscillation about the limit; the
+//! surrogate's advantage is `(A - lambda A_c) / (1 + lambda)`, with `A` standardised and
+//! `A_c` centred per minibatch (OmniSafe's PPO-Lag). A rollout in which no episode ended
+//! leaves `lambda` where it is.
+//!
 //! The gradient is written by hand over the fused [`crate::nn::Mlp`]; the tests check it
 //! against finite differences of the loss. Learning rate schedules and gSDE are not
 //! implemented: the learning rate is constant.
@@ -89,6 +103,43 @@ pub struct PpoConfig {
     pub seed: u64,
     /// Fixed observation standardisation before both networks.
     pub obs_norm: Option<ObsNorm>,
+    /// PPO-Lag's Lagrangian on the episodic cost (module docs); `None` is PPO.
+    pub lagrangian: Option<LagrangeConfig>,
+}
+
+/// PPO-Lag's multiplier and cost value (module docs). The defaults are OmniSafe's PPO-Lag
+/// (limit 25, initial multiplier 0.001, step 0.035).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LagrangeConfig {
+    /// The limit `d` on the mean episodic cost.
+    pub cost_limit: f32,
+    /// The multiplier's initial value (`>= 0`).
+    pub lambda_init: f32,
+    /// The multiplier's gradient-ascent step (the PID form's integral gain).
+    pub lambda_lr: f32,
+    /// Proportional gain of Stooke et al.'s PID Lagrangian (0: plain gradient ascent).
+    pub kp: f32,
+    /// Derivative gain on the rise of the episode cost (0: none).
+    pub kd: f32,
+    /// Cost discount of the cost-GAE.
+    pub cost_gamma: f32,
+    /// Cost GAE lambda.
+    pub cost_lambda: f32,
+}
+
+impl Default for LagrangeConfig {
+    fn default() -> Self {
+        Self {
+            cost_limit: 25.0,
+            lambda_init: 0.001,
+            lambda_lr: 0.035,
+            kp: 0.0,
+            kd: 0.0,
+            cost_gamma: 0.99,
+            cost_lambda: 0.95,
+        }
+    }
 }
 
 impl Default for PpoConfig {
@@ -115,6 +166,7 @@ impl Default for PpoConfig {
             target_kl: None,
             seed: 0,
             obs_norm: None,
+            lagrangian: None,
         }
     }
 }
@@ -160,6 +212,25 @@ impl PpoConfig {
         if let Some(n) = &self.obs_norm {
             n.check(self.obs_dim).map_err(|e| format!("ppo config: `obs_norm` {e}"))?;
         }
+        if let Some(l) = &self.lagrangian {
+            if !l.cost_limit.is_finite() || l.cost_limit < 0.0 {
+                return bad("lagrangian.cost_limit", "must be finite and >= 0");
+            }
+            if !l.lambda_init.is_finite() || l.lambda_init < 0.0 {
+                return bad("lagrangian.lambda_init", "must be finite and >= 0");
+            }
+            if !pos(l.lambda_lr) {
+                return bad("lagrangian.lambda_lr", "must be finite and > 0");
+            }
+            if !(l.kp.is_finite() && l.kp >= 0.0 && l.kd.is_finite() && l.kd >= 0.0) {
+                return bad("lagrangian.kp/kd", "must be finite and >= 0");
+            }
+            for (field, v) in [("lagrangian.cost_gamma", l.cost_gamma), ("lagrangian.cost_lambda", l.cost_lambda)] {
+                if !(0.0..=1.0).contains(&v) {
+                    return bad(field, "must be in [0, 1]");
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -187,11 +258,17 @@ pub struct PpoStats {
     pub minibatch_steps: u32,
     /// Whether `target_kl` stopped the update early.
     pub stopped_early: bool,
+    /// PPO-Lag: the multiplier the epochs used (after this rollout's ascent step).
+    pub lambda: Option<f32>,
+    /// PPO-Lag: mean cost of the episodes that ended in the rollout (`None` if none did).
+    pub episode_cost: Option<f32>,
+    /// PPO-Lag: mean cost-value loss.
+    pub cost_value_loss: Option<f32>,
 }
 
 impl UpdateStats for PpoStats {
     fn scalars(&self) -> Vec<(&'static str, f32)> {
-        vec![
+        let mut v = vec![
             ("policy_gradient_loss", self.policy_gradient_loss),
             ("value_loss", self.value_loss),
             ("entropy_loss", self.entropy_loss),
@@ -202,7 +279,15 @@ impl UpdateStats for PpoStats {
             ("std", self.std),
             ("minibatch_steps", self.minibatch_steps as f32),
             ("stopped_early", self.stopped_early as u8 as f32),
-        ]
+        ];
+        for (name, x) in
+            [("lambda", self.lambda), ("episode_cost", self.episode_cost), ("cost_value_loss", self.cost_value_loss)]
+        {
+            if let Some(x) = x {
+                v.push((name, x));
+            }
+        }
+        v
     }
 }
 
@@ -215,7 +300,22 @@ struct Workspace {
     batch: Batch,
     d_mu: Vec<f32>,
     d_v: Vec<f32>,
+    d_vc: Vec<f32>,
+    cvf_tape: Tape,
     adv: Vec<f32>,
+}
+
+/// PPO-Lag's cost value network, its optimiser and gradient, and the multiplier.
+#[derive(Debug)]
+struct CostHead {
+    net: Mlp,
+    opt: Adam,
+    grad: Mlp,
+    lambda: f32,
+    /// The PID form's integral term (the plain ascent's multiplier).
+    integral: f32,
+    /// The last rollout's mean episode cost (for the derivative term).
+    last_cost: Option<f32>,
 }
 
 /// The PPO agent; see the module docs.
@@ -231,6 +331,7 @@ pub struct Ppo {
     pi_grad: Mlp,
     vf_grad: Mlp,
     std_grad: Vec<f32>,
+    cost: Option<CostHead>,
     rng: TrainRng,
     updates: u64,
     ws: Workspace,
@@ -244,6 +345,7 @@ const PPO_FORMAT: &str = "rail-ppo-1";
 struct MinibatchLosses {
     pg: f32,
     value: f32,
+    cost_value: f32,
     entropy: f32,
     kl: f32,
     clip_frac: f32,
@@ -262,20 +364,26 @@ impl Ppo {
             s
         };
         let (ps, vs) = (sizes(&cfg.pi_hidden, cfg.act_dim), sizes(&cfg.vf_hidden, 1));
-        let (pi, vf) = if cfg.ortho_init {
-            let g = 2f32.sqrt();
-            (
-                Mlp::orthogonal(&ps, cfg.activation, g, 0.01, &mut init),
-                Mlp::orthogonal(&vs, cfg.activation, g, 1.0, &mut init),
-            )
-        } else {
-            let mut pi = Mlp::new(&ps, &mut init);
-            let mut vf = Mlp::new(&vs, &mut init);
-            pi.activation = cfg.activation;
-            vf.activation = cfg.activation;
-            (pi, vf)
+        let mut build = |sizes: &[usize], out_gain: f32| {
+            if cfg.ortho_init {
+                Mlp::orthogonal(sizes, cfg.activation, 2f32.sqrt(), out_gain, &mut init)
+            } else {
+                Mlp { activation: cfg.activation, ..Mlp::new(sizes, &mut init) }
+            }
         };
+        let (pi, vf) = (build(&ps, 0.01), build(&vs, 1.0));
         let adam = |net: &Mlp| Adam { eps: 1e-5, ..Adam::new(net, cfg.lr) };
+        let cost = cfg.lagrangian.as_ref().map(|l| {
+            let net = build(&vs, 1.0);
+            CostHead {
+                opt: adam(&net),
+                grad: net.zeros_like(),
+                net,
+                lambda: l.lambda_init,
+                integral: l.lambda_init,
+                last_cost: None,
+            }
+        });
         let log_std = vec![cfg.log_std_init; cfg.act_dim];
         Ok(Self {
             pi_opt: adam(&pi),
@@ -284,6 +392,7 @@ impl Ppo {
             pi_grad: pi.zeros_like(),
             vf_grad: vf.zeros_like(),
             std_grad: vec![0.0; cfg.act_dim],
+            cost,
             rng: rng_for(cfg.seed, STREAM_SHUFFLE),
             updates: 0,
             ws: Workspace::default(),
@@ -315,6 +424,11 @@ impl Ppo {
         self.updates
     }
 
+    /// PPO-Lag's multiplier (`None` for PPO).
+    pub fn lambda(&self) -> Option<f32> {
+        self.cost.as_ref().map(|c| c.lambda)
+    }
+
     fn mean_into(&mut self, obs: &[f32], out: &mut [f32]) {
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         let o = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
@@ -338,14 +452,26 @@ impl Ppo {
             explained_variance: explained_variance(r.values(), &r.returns[..r.len()]),
             ..Default::default()
         };
+        if let (Some(c), Some(l)) = (self.cost.as_mut(), self.cfg.lagrangian.as_ref()) {
+            if !r.finished.is_empty() {
+                let jc = (r.finished.iter().map(|&(_, c)| c as f64).sum::<f64>() / r.finished.len() as f64) as f32;
+                let e = jc - l.cost_limit;
+                c.integral = (c.integral + l.lambda_lr * e).max(0.0);
+                let rise = c.last_cost.map_or(0.0, |p| (jc - p).max(0.0));
+                c.lambda = (l.kp * e + c.integral + l.kd * rise).max(0.0);
+                c.last_cost = Some(jc);
+                stats.episode_cost = Some(jc);
+            }
+            stats.lambda = Some(c.lambda);
+        }
         let mut batch = core::mem::take(&mut self.ws.batch);
-        let mut sums = [0.0f64; 5];
+        let mut sums = [0.0f64; 6];
         'epochs: for _ in 0..self.cfg.n_epochs {
             for mb in r.minibatch_indices(self.cfg.batch_size, &mut self.rng) {
                 r.fill(&mb, &mut batch);
                 match self.minibatch_step(&batch, true) {
                     Some(l) => {
-                        for (s, v) in sums.iter_mut().zip([l.pg, l.value, l.entropy, l.kl, l.clip_frac]) {
+                        for (s, v) in sums.iter_mut().zip([l.pg, l.value, l.entropy, l.kl, l.clip_frac, l.cost_value]) {
                             *s += v as f64;
                         }
                         stats.loss = l.total;
@@ -365,6 +491,9 @@ impl Ppo {
         stats.entropy_loss = (sums[2] / n) as f32;
         stats.approx_kl = (sums[3] / n) as f32;
         stats.clip_fraction = (sums[4] / n) as f32;
+        if self.cost.is_some() {
+            stats.cost_value_loss = Some((sums[5] / n) as f32);
+        }
         stats.std = self.log_std.iter().map(|l| l.exp()).sum::<f32>() / self.cfg.act_dim as f32;
         self.updates += 1;
         stats
@@ -389,6 +518,14 @@ impl Ppo {
             let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (b - 1) as f64;
             let (mean, sd) = (mean as f32, var.sqrt() as f32);
             adv.iter_mut().for_each(|a| *a = (*a - mean) / (sd + 1e-8));
+        }
+        if let Some(c) = &self.cost {
+            let ca = &on.cost_advantages[..b];
+            let mean = (ca.iter().map(|&a| a as f64).sum::<f64>() / b as f64) as f32;
+            let l = c.lambda;
+            for (a, &ac) in adv.iter_mut().zip(ca) {
+                *a = (*a - l * (ac - mean)) / (1.0 + l);
+            }
         }
         let inv_std: Vec<f32> = self.log_std.iter().map(|l| (-l).exp()).collect();
         let (eps, inv_b) = (cfg.clip_range, 1.0 / b as f32);
@@ -433,23 +570,39 @@ impl Ppo {
         if cfg.target_kl.is_some_and(|t| kl > 1.5 * t) {
             return None;
         }
+        // PPO-Lag's cost value: the same loss on the cost returns, unclipped.
+        let mut cvloss = 0.0f64;
+        if let Some(c) = &self.cost {
+            let vc = c.net.forward(o, b, &mut self.ws.cvf_tape, Par::Seq);
+            self.ws.d_vc.resize(b, 0.0);
+            for ((d, &v), &ret) in self.ws.d_vc.iter_mut().zip(vc).zip(&on.cost_returns[..b]) {
+                let err = ret - v;
+                cvloss += (err * err) as f64;
+                *d = cfg.vf_coef * -2.0 * err * inv_b;
+            }
+        }
+        let cvloss = (cvloss / b as f64) as f32;
         // Entropy: H = sum_k (0.5 + 0.5 ln 2 pi + log_std_k) on every row.
         let entropy: f32 = self.log_std.iter().map(|l| 0.5 + HALF_LN_2PI + l).sum();
         for g in &mut self.std_grad {
             *g -= cfg.ent_coef;
         }
         let (pg, vloss) = ((pg / b as f64) as f32, (vloss / b as f64) as f32);
-        let total = pg - cfg.ent_coef * entropy + cfg.vf_coef * vloss;
-        let losses =
-            MinibatchLosses { pg, value: vloss, entropy: -entropy, kl, clip_frac: clipped as f32 / b as f32, total };
+        let total = pg - cfg.ent_coef * entropy + cfg.vf_coef * (vloss + cvloss);
+        let clip_frac = clipped as f32 / b as f32;
+        let losses = MinibatchLosses { pg, value: vloss, cost_value: cvloss, entropy: -entropy, kl, clip_frac, total };
         let o = standardised(&cfg.obs_norm, &batch.obs[..b * od], &mut self.ws.norm_obs);
         self.pi.backward(o, b, &mut self.ws.pi_tape, &self.ws.d_mu, Some(&mut self.pi_grad), None, Par::Seq);
         self.vf.backward(o, b, &mut self.ws.vf_tape, &self.ws.d_v, Some(&mut self.vf_grad), None, Par::Seq);
+        if let Some(c) = &mut self.cost {
+            c.net.backward(o, b, &mut self.ws.cvf_tape, &self.ws.d_vc, Some(&mut c.grad), None, Par::Seq);
+        }
         if step {
             let norm = self
                 .pi_grad
                 .params()
                 .chain(self.vf_grad.params())
+                .chain(self.cost.iter().flat_map(|c| c.grad.params()))
                 .chain(core::iter::once(self.std_grad.as_slice()))
                 .flat_map(|p| p.iter())
                 .map(|&g| (g as f64) * (g as f64))
@@ -458,7 +611,8 @@ impl Ppo {
             // PyTorch's clip_grad_norm_: scale by max_norm / (norm + 1e-6) when below 1.
             let coef = self.cfg.max_grad_norm / (norm + 1e-6);
             if coef < 1.0 {
-                for p in self.pi_grad.params_mut().chain(self.vf_grad.params_mut()) {
+                let cost_grads = self.cost.iter_mut().flat_map(|c| c.grad.params_mut());
+                for p in self.pi_grad.params_mut().chain(self.vf_grad.params_mut()).chain(cost_grads) {
                     p.iter_mut().for_each(|g| *g *= coef);
                 }
                 self.std_grad.iter_mut().for_each(|g| *g *= coef);
@@ -466,6 +620,9 @@ impl Ppo {
             self.pi_opt.step(&mut self.pi, &self.pi_grad);
             self.vf_opt.step(&mut self.vf, &self.vf_grad);
             self.std_opt.step(&mut self.log_std, &self.std_grad);
+            if let Some(c) = &mut self.cost {
+                c.opt.step(&mut c.net, &c.grad);
+            }
         }
         Some(losses)
     }
@@ -488,6 +645,13 @@ impl Ppo {
         f.put_f32("log_std.adam_m", &[self.cfg.act_dim], &self.std_opt.m);
         f.put_f32("log_std.adam_v", &[self.cfg.act_dim], &self.std_opt.v);
         f.set_meta_json("log_std.adam_t", &self.std_opt.t);
+        if let Some(c) = &self.cost {
+            f.put_mlp("cvf", &c.net);
+            f.put_mlp("cvf.adam_m", &c.opt.m);
+            f.put_mlp("cvf.adam_v", &c.opt.v);
+            f.set_meta_json("cvf.adam_t", &c.opt.t);
+            f.set_meta_json("lambda", &(c.lambda, c.integral, c.last_cost));
+        }
         f.write(path).map_err(|e| format!("{}: {}", e.path, e.why).into())
     }
 
@@ -514,12 +678,20 @@ impl Ppo {
             p.std_opt.m = f.f32("log_std.adam_m", ad)?;
             p.std_opt.v = f.f32("log_std.adam_v", ad)?;
             p.std_opt.t = f.meta_json("log_std.adam_t")?;
+            if let Some(c) = &mut p.cost {
+                f.get_mlp("cvf", &mut c.net)?;
+                f.get_mlp("cvf.adam_m", &mut c.opt.m)?;
+                f.get_mlp("cvf.adam_v", &mut c.opt.v)?;
+                c.opt.t = f.meta_json("cvf.adam_t")?;
+                (c.lambda, c.integral, c.last_cost) = f.meta_json("lambda")?;
+            }
             p.updates = f.meta_json("updates")?;
             p.rng = f.meta_json::<RngState>("rng")?.restore();
             Ok(())
         })()
         .map_err(err)?;
-        if !(p.pi.is_finite() && p.vf.is_finite() && p.log_std.iter().all(|v| v.is_finite())) {
+        let cost_ok = p.cost.as_ref().is_none_or(|c| c.net.is_finite() && c.lambda.is_finite());
+        if !(p.pi.is_finite() && p.vf.is_finite() && p.log_std.iter().all(|v| v.is_finite()) && cost_ok) {
             return Err(err("non-finite parameters".into()));
         }
         Ok(p)
@@ -630,11 +802,18 @@ impl OnPolicy for Ppo {
     fn values(&mut self, obs: &[f32]) -> (f32, f32) {
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         let o = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
-        (self.vf.forward(o, 1, &mut self.ws.vf_tape, Par::Seq)[0], 0.0)
+        let v = self.vf.forward(o, 1, &mut self.ws.vf_tape, Par::Seq)[0];
+        let vc = self.cost.as_ref().map_or(0.0, |c| c.net.forward(o, 1, &mut self.ws.cvf_tape, Par::Seq)[0]);
+        (v, vc)
     }
 
     fn gae(&self) -> GaeConfig {
-        GaeConfig { gamma: self.cfg.gamma, lambda: self.cfg.gae_lambda, ..GaeConfig::default() }
+        let (cost_gamma, cost_lambda) = self
+            .cfg
+            .lagrangian
+            .as_ref()
+            .map_or((self.cfg.gamma, self.cfg.gae_lambda), |l| (l.cost_gamma, l.cost_lambda));
+        GaeConfig { gamma: self.cfg.gamma, lambda: self.cfg.gae_lambda, cost_gamma, cost_lambda }
     }
 
     /// The raw Gaussian sample `mean + std * N(0, 1)`.
@@ -667,28 +846,34 @@ mod tests {
             let obs: Vec<f32> = (0..3).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut a = [0.0f32; 2];
             let log_prob = p.explore(&obs, &mut rng, &mut a);
-            let (value, _) = p.values(&obs);
+            let (value, cost_value) = p.values(&obs);
             r.push(&RolloutStep {
                 obs: &obs,
                 action: &a,
                 // Away from the current policy, so ratios spread over the clip range.
                 log_prob: log_prob + rng.random_range(-0.4..0.4),
                 reward: rng.random_range(-1.0..1.0),
-                cost: 0.0,
+                cost: rng.random_range(0.0..1.0),
                 value,
-                cost_value: 0.0,
+                cost_value,
                 terminated: t % 7 == 6,
                 truncated: false,
                 bootstrap: (0.0, 0.0),
             })
             .unwrap();
         }
-        r.finish(&p.gae(), &[(0.3, 0.0)]);
+        r.finish(&p.gae(), &[(0.3, 0.2)]);
+        r.end_episode(1.0, 30.0);
         r
     }
 
     fn small(clip_range_vf: Option<f32>, ent_coef: f32) -> Ppo {
+        small_lag(clip_range_vf, ent_coef, None)
+    }
+
+    fn small_lag(clip_range_vf: Option<f32>, ent_coef: f32, lagrangian: Option<LagrangeConfig>) -> Ppo {
         Ppo::new(PpoConfig {
+            lagrangian,
             obs_dim: 3,
             act_dim: 2,
             pi_hidden: vec![8],
@@ -707,8 +892,12 @@ mod tests {
     /// The minibatch loss, recomputed from scratch in f64 for a finite difference.
     fn loss_of(p: &mut Ppo, batch: &Batch) -> f64 {
         let g = (p.pi_grad.clone(), p.vf_grad.clone(), p.std_grad.clone());
+        let gc = p.cost.as_ref().map(|c| c.grad.clone());
         let l = p.minibatch_step(batch, false).unwrap().total as f64;
         (p.pi_grad, p.vf_grad, p.std_grad) = g;
+        if let (Some(c), Some(g)) = (p.cost.as_mut(), gc) {
+            c.grad = g;
+        }
         l
     }
 
@@ -718,29 +907,38 @@ mod tests {
         match which {
             0 => &mut p.pi.params_mut().nth(t).unwrap()[j],
             1 => &mut p.vf.params_mut().nth(t).unwrap()[j],
+            3 => &mut p.cost.as_mut().unwrap().net.params_mut().nth(t).unwrap()[j],
             _ => &mut p.log_std[j],
         }
     }
 
     #[test]
     fn the_gradient_matches_finite_differences_of_the_loss() {
-        for (vf_clip, ent) in [(None, 0.0), (Some(0.05), 0.01)] {
-            let mut p = small(vf_clip, ent);
+        let lag = LagrangeConfig { lambda_init: 0.7, ..LagrangeConfig::default() };
+        for (vf_clip, ent, lag) in [(None, 0.0, None), (Some(0.05), 0.01, None), (None, 0.0, Some(lag))] {
+            let mut p = small_lag(vf_clip, ent, lag);
             let r = rollout(&mut p, 24, 1);
             let mut batch = Batch::default();
             r.fill(&(0..24).collect::<Vec<_>>(), &mut batch);
             let l = p.minibatch_step(&batch, false).unwrap();
             assert!(l.clip_frac > 0.1 && l.clip_frac < 0.9, "ratios on both sides of the clip: {}", l.clip_frac);
             let grads = (p.pi_grad.clone(), p.vf_grad.clone(), p.std_grad.clone());
+            let cgrad = p.cost.as_ref().map(|c| c.grad.clone());
+            let cost_net = p.cost.as_ref().map(|c| c.net.clone());
             let h = 1e-3f32;
             let mut checked = 0;
-            // A few entries of every tensor, and every log-std.
-            for which in 0..3 {
-                let tensors = [p.pi.params().count(), p.vf.params().count(), 1][which];
+            // A few entries of every tensor, every log-std, and the cost value's.
+            let nets = if p.cost.is_some() { 4 } else { 3 };
+            for which in 0..nets {
+                let net = match which {
+                    0 => Some(p.pi.clone()),
+                    1 => Some(p.vf.clone()),
+                    3 => cost_net.clone(),
+                    _ => None,
+                };
+                let tensors = net.as_ref().map_or(1, |n| n.params().count());
                 for t in 0..tensors {
-                    let len =
-                        [p.pi.params().nth(t).map_or(0, <[f32]>::len), p.vf.params().nth(t).map_or(0, <[f32]>::len), 2]
-                            [which];
+                    let len = net.as_ref().map_or(2, |n| n.params().nth(t).unwrap().len());
                     for j in (0..len).step_by(len.div_ceil(3).max(1)) {
                         let x0 = *param(&mut p, which, t, j);
                         *param(&mut p, which, t, j) = x0 + h;
@@ -752,11 +950,13 @@ mod tests {
                         let ours = match which {
                             0 => grads.0.params().nth(t).unwrap()[j],
                             1 => grads.1.params().nth(t).unwrap()[j],
+                            3 => cgrad.as_ref().unwrap().params().nth(t).unwrap()[j],
                             _ => grads.2[j],
                         };
                         assert!(
                             (fd - ours).abs() <= 2e-3 + 2e-2 * fd.abs(),
-                            "clip_vf {vf_clip:?}: net {which} tensor {t} entry {j}: {ours} vs fd {fd}"
+                            "clip_vf {vf_clip:?}, lag {}: net {which} tensor {t} entry {j}: {ours} vs fd {fd}",
+                            p.cost.is_some()
                         );
                         checked += 1;
                     }
@@ -853,5 +1053,80 @@ mod tests {
         let bad = PpoConfig { clip_range: 0.0, ..PpoConfig::default() };
         assert!(Ppo::new(bad).unwrap_err().to_string().contains("clip_range"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Twenty steps per episode; reward `a`, cost `(a + 1) / 2` (`a` clipped to [-1, 1]).
+    /// Unconstrained, the best is `a = 1`: episode cost 20. With a limit of 10 on the
+    /// episode cost the constrained optimum is `a = 0`, cost exactly the limit.
+    struct Budget {
+        t: u32,
+    }
+
+    impl rail_sim::Env for Budget {
+        type Info = ();
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn act_dim(&self) -> usize {
+            1
+        }
+        fn reset(&mut self, _: u64, obs: &mut [f32]) {
+            self.t = 0;
+            obs[0] = 1.0;
+        }
+        fn step(&mut self, a: &[f32], obs: &mut [f32]) -> rail_sim::StepOutcome<()> {
+            self.t += 1;
+            obs[0] = 1.0;
+            let a = a[0].clamp(-1.0, 1.0);
+            rail_sim::StepOutcome {
+                reward: a,
+                cost: (a + 1.0) / 2.0,
+                terminated: false,
+                truncated: self.t == 20,
+                info: (),
+            }
+        }
+    }
+
+    /// PPO (or PPO-Lag with `limit`) on [`Budget`]: the mean episode cost of the last
+    /// 40 episodes, the final multiplier.
+    fn budget(limit: Option<f32>, kp: f32) -> (f32, Option<f32>) {
+        let lagrangian = limit.map(|cost_limit| LagrangeConfig {
+            cost_limit,
+            lambda_lr: 0.05,
+            kp,
+            cost_gamma: 1.0,
+            cost_lambda: 0.95,
+            ..LagrangeConfig::default()
+        });
+        let cfg = PpoConfig {
+            obs_dim: 1,
+            act_dim: 1,
+            lr: 3e-3,
+            gamma: 1.0,
+            log_std_init: -1.0,
+            seed: 2,
+            lagrangian,
+            ..PpoConfig::default()
+        };
+        let mut p = Ppo::new(cfg).unwrap();
+        let mut envs: Vec<Budget> = (0..4).map(|_| Budget { t: 0 }).collect();
+        let rc = OnPolicyConfig { total_steps: 40_000, rollout_steps: 100, n_envs: 4, seed: 1 };
+        let rep = train_vec(&mut envs, &mut p, &rc, |_, _| {});
+        let c = &rep.episode_costs[rep.episode_costs.len() - 40..];
+        (c.iter().sum::<f32>() / 40.0, p.lambda())
+    }
+
+    #[test]
+    fn ppo_lag_holds_the_episode_cost_at_its_limit_where_ppo_breaks_it() {
+        // With Stooke et al.'s proportional term: plain ascent (kp = 0) circles the limit
+        // (episode costs from 6 to 14 over 100 rollouts of this task) before it settles.
+        let (free, _) = budget(None, 0.0);
+        assert!(free > 17.0, "unconstrained PPO goes for the reward: episode cost {free}");
+        let (held, lambda) = budget(Some(10.0), 0.5);
+        assert!((held - 10.0).abs() < 1.0, "PPO-Lag's episode cost {held}, limit 10");
+        // At the optimum the multiplier balances reward slope 1 against cost slope 1/2.
+        let l = lambda.unwrap();
+        assert!(l > 1.0 && l < 3.5, "multiplier {l}");
     }
 }

@@ -99,6 +99,10 @@ pub struct RolloutBuffer {
     pub cost_advantages: Vec<f32>,
     /// Cost returns `A_c + V_c`, valid after [`RolloutBuffer::finish`].
     pub cost_returns: Vec<f32>,
+    /// `(return, cost)` of each episode that ended during this rollout, as the runner
+    /// reports them ([`RolloutBuffer::end_episode`]): what a Lagrangian learner compares
+    /// with its cost limit.
+    pub finished: Vec<(f32, f32)>,
 }
 
 /// A rollout step of the wrong shape, or a push into a full buffer.
@@ -154,6 +158,7 @@ impl RolloutBuffer {
             returns: z(1),
             cost_advantages: z(1),
             cost_returns: z(1),
+            finished: Vec::new(),
         }
     }
 
@@ -180,6 +185,12 @@ impl RolloutBuffer {
     /// Forget the rollout (storage is kept).
     pub fn clear(&mut self) {
         self.len = 0;
+        self.finished.clear();
+    }
+
+    /// Record an episode that ended during this rollout with its return and cost.
+    pub fn end_episode(&mut self, ret: f32, cost: f32) {
+        self.finished.push((ret, cost));
     }
 
     /// Append one step.

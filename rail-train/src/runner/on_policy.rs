@@ -152,6 +152,7 @@ where
             if out.done() {
                 report.episode_returns.push(ep_return[e]);
                 report.episode_costs.push(ep_cost[e]);
+                buf.end_episode(ep_return[e], ep_cost[e]);
                 (ep_return[e], ep_cost[e]) = (0.0, 0.0);
                 episodes[e] += 1;
                 envs[e].reset(episode_seed(cfg.seed, episodes[e] * k as u64 + e as u64), o);
