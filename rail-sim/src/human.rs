@@ -73,7 +73,7 @@
 //!   by an exponential average ([`MotionConfig::yaw_rate_smoothing`]) so exploration
 //!   noise, which is white, averages out while a bias or a fault, which persists, does
 //!   not.
-//! - **acceleration error** (off unless [`MotionConfig::accel_error`] is set): the ego's
+//! - **acceleration error** ([`MotionConfig::accel_error`], 2 m/s^2): the ego's
 //!   longitudinal acceleration over the last tick against what the plan's pedal would
 //!   have achieved from the same speed (within standstill and the speed cap), smoothed
 //!   the same way ([`MotionConfig::accel_smoothing`]). Only *faster than the plan*
@@ -192,7 +192,11 @@ pub struct MotionConfig {
     /// Speed below which heading and yaw rate are not judged, m/s (`>= 0`).
     pub min_speed: f32,
     /// Smoothed longitudinal acceleration above the plan's beyond which the human takes
-    /// over, m/s^2 (`> 0`); `None` (the default) does not judge it.
+    /// over, m/s^2 (`> 0`; 2.0, half the full brake, by default); `None` does not judge
+    /// it. A serialised motion block without this key (every run config written before
+    /// the channel existed) reads as `None`, so those runs keep the human they were
+    /// trained with; a config without a motion block gets the default.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub accel_error: Option<f32>,
     /// Weight of the newest tick in the acceleration error's exponential average, in
     /// `(0, 1]`.
@@ -208,7 +212,7 @@ impl Default for MotionConfig {
             yaw_rate_error: 0.25,
             yaw_rate_smoothing: 0.25,
             min_speed: 2.0,
-            accel_error: None,
+            accel_error: Some(2.0),
             accel_smoothing: 0.25,
         }
     }

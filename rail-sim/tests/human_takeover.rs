@@ -593,6 +593,6 @@ fn accel_channel_takes_over_from_a_car_that_does_not_slow_with_the_plan() {
     let (first, errors) = brakes_off_plan(-0.25, 0.01);
     assert_eq!(first, None);
     assert!(errors.iter().all(|&e| e <= 0.0) && errors.iter().any(|&e| e < -0.5), "{errors:?}");
-    // Off by default.
-    assert_eq!(MotionConfig::default().accel_error, None);
+    // On by default at half the full brake.
+    assert_eq!(MotionConfig::default().accel_error, Some(2.0));
 }

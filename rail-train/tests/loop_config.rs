@@ -61,6 +61,13 @@ fn the_human_block_names_its_rule_and_rejects_typos_in_nested_blocks() {
     assert_eq!(c.human.judge, rail_sim::human::JudgedAction::Mean);
     assert_eq!(c.human.motion.lane_offset, 0.8);
     assert_eq!(c.human.motion.heading_error, rail_sim::human::MotionConfig::default().heading_error);
+    // A motion block without the acceleration channel's key (every run config written
+    // before it existed) keeps the human it had: the channel off; without a motion block,
+    // the default human has it on.
+    assert_eq!(c.human.motion.accel_error, None);
+    assert_eq!(LoopConfig::default().human.motion.accel_error, Some(2.0));
+    let c: LoopConfig = serde_json::from_str(r#"{"human": {"motion": {"accel_error": 1.5}}}"#).unwrap();
+    assert_eq!(c.human.motion.accel_error, Some(1.5));
     for typo in [
         r#"{"human": {"motion": {"lane_ofset": 1.0}}}"#,
         r#"{"human": {"expert_policy": {"std": 0.1}}}"#,
