@@ -222,6 +222,9 @@ impl Sac {
             put_adam(&mut f, &format!("cost_critic{j}"), &c.opt);
         }
         f.put_f32("log_alpha", &[1], &[self.log_alpha]);
+        if self.config().lagrangian.is_some() {
+            f.set_meta_json("lambda", &self.lambda);
+        }
         f.write(path).map_err(|e| SacError::Checkpoint { path: e.path, why: e.why })
     }
 
@@ -250,6 +253,9 @@ impl Sac {
                 get_adam(&f, &format!("cost_critic{j}"), &mut c.opt)?;
             }
             sac.log_alpha = f.f32("log_alpha", 1)?[0];
+            if sac.config().lagrangian.is_some() {
+                sac.lambda = f.meta_json("lambda")?;
+            }
             let (lr, t, m, v): (f32, u64, f32, f32) = f.meta_json("alpha_adam")?;
             sac.alpha_opt = ScalarAdam { lr, t, m, v };
             sac.updates = f.meta_json("updates")?;

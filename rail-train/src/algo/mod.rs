@@ -22,7 +22,7 @@ pub mod settings;
 pub use aux::{ActorAuxLoss, BcConfig, BcLoss, BehaviourCloning};
 pub use haco::Haco;
 pub use ppo::{Ppo, PpoConfig, PpoStats};
-pub use sac::{CostSignal, HitlConfig, Proxy, Sac, SacConfig, SacError, SacStats};
+pub use sac::{CostSignal, HitlConfig, Proxy, Sac, SacConfig, SacError, SacLagrange, SacStats};
 
 use crate::buffer::{Batch, RolloutBuffer};
 use crate::policy::{ObsNorm, Policy};

@@ -67,6 +67,8 @@ pub struct TrainReport {
     pub updates: u64,
     /// Returns of the finished training episodes.
     pub episode_returns: Vec<f32>,
+    /// Costs of the finished training episodes.
+    pub episode_costs: Vec<f32>,
     /// Wall time of the loop in seconds.
     pub wall_s: f64,
 }
@@ -91,7 +93,7 @@ pub fn train<E: Env, A: OffPolicy>(
     let mut batch = Batch::with_capacity(cfg.batch_size, od, ad);
     let mut prog = Progress::default();
     let mut report = TrainReport::default();
-    let mut ep_return = 0.0f32;
+    let (mut ep_return, mut ep_cost) = (0.0f32, 0.0f32);
     let t0 = Instant::now();
     env.reset(episode_seed(cfg.seed, 0), &mut obs);
     for step in 0..cfg.total_steps {
@@ -104,6 +106,7 @@ pub fn train<E: Env, A: OffPolicy>(
         }
         let out = env.step(&action, &mut next_obs);
         ep_return += out.reward;
+        ep_cost += out.cost;
         replay
             .push(&Transition {
                 obs: &obs,
@@ -119,7 +122,8 @@ pub fn train<E: Env, A: OffPolicy>(
             prog.episodes += 1;
             prog.last_return = Some(ep_return);
             report.episode_returns.push(ep_return);
-            ep_return = 0.0;
+            report.episode_costs.push(ep_cost);
+            (ep_return, ep_cost) = (0.0, 0.0);
             env.reset(episode_seed(cfg.seed, prog.episodes), &mut obs);
         } else {
             core::mem::swap(&mut obs, &mut next_obs);

@@ -47,6 +47,39 @@ pub struct SacConfig {
     /// SB3's SAC.
     #[serde(default)]
     pub critic_layer_norm: bool,
+    /// SAC-Lag: a learned multiplier in place of [`HitlConfig::cost_weight`] (module
+    /// docs of [`super`]); needs a cost critic. `None`: the fixed weight.
+    #[serde(default)]
+    pub lagrangian: Option<SacLagrange>,
+}
+
+/// SAC-Lag's multiplier on the cost critic (module docs of [`super`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacLagrange {
+    /// The limit on `E[min_j Q_c,j(s, a~)]`, the discounted cost to go of the policy's
+    /// action ([`SacLagrange::for_episode_limit`] converts an episodic limit).
+    pub cost_limit: f32,
+    /// The multiplier's initial value (`>= 0`).
+    pub lambda_init: f32,
+    /// Its gradient-ascent step per update.
+    pub lambda_lr: f32,
+}
+
+impl Default for SacLagrange {
+    fn default() -> Self {
+        Self { cost_limit: 1.0, lambda_init: 0.0, lambda_lr: 3e-3 }
+    }
+}
+
+impl SacLagrange {
+    /// The limit on the cost value that an episodic cost limit `d` over episodes of
+    /// `horizon` steps means at discount `gamma`, the cost spread evenly over the
+    /// episode and the time limit bootstrapped (not terminal): a per-step cost of
+    /// `d / horizon`, whose discounted sum is `d / (horizon (1 - gamma))`.
+    pub fn for_episode_limit(d: f32, horizon: u32, gamma: f32) -> Self {
+        Self { cost_limit: d / (horizon as f32 * (1.0 - gamma)), ..Self::default() }
+    }
 }
 
 /// The value term on takeover rows ([`HitlConfig::proxy`]).
@@ -162,6 +195,7 @@ impl Default for SacConfig {
             obs_norm: None,
             hitl: HitlConfig::default(),
             critic_layer_norm: false,
+            lagrangian: None,
         }
     }
 }
@@ -252,6 +286,19 @@ impl SacConfig {
         }
         if !(1..=64).contains(&self.threads) {
             return bad("threads", self.threads, "must be in 1..=64");
+        }
+        if let Some(l) = &self.lagrangian {
+            if h.cost_critic.is_none() {
+                return bad("lagrangian", "set", "needs a cost critic (hitl.cost_critic)");
+            }
+            for (f, v) in [("lagrangian.cost_limit", l.cost_limit), ("lagrangian.lambda_init", l.lambda_init)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return bad(f, v, "must be finite and >= 0");
+                }
+            }
+            if !(l.lambda_lr.is_finite() && l.lambda_lr > 0.0) {
+                return bad("lagrangian.lambda_lr", l.lambda_lr, "must be finite and positive");
+            }
         }
         Ok(())
     }

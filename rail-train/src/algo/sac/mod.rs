@@ -38,6 +38,12 @@
 //!   or the environment's cost, [`CostSignal`]), and `+ cost_weight min_j Q_c,j(s, a~)`
 //!   in the actor loss: the takeover is charged to the action that caused it, not to
 //!   the human's correction;
+//! - SAC-Lag ([`SacConfig::lagrangian`], [`SacLagrange`]): the cost term's weight is a
+//!   learned multiplier `lambda >= 0` instead of `cost_weight`, updated after each actor
+//!   step by projected gradient ascent on `lambda (E[min_j Q_c,j(s, a~)] - d_Q)`,
+//!   `lambda <- max(0, lambda + lambda_lr (mean Q_c - d_Q))` (Ha et al. 2020's
+//!   constrained SAC; the limit `d_Q` on the discounted cost to go); with the
+//!   environment's cost ([`CostSignal::Environment`]) this is safe RL's SAC-Lag;
 //! - `human_fraction`, which the runner reads ([`crate::algo::OffPolicy::human_fraction`])
 //!   to sample balanced batches.
 //!
@@ -78,7 +84,7 @@ mod critic;
 pub(crate) mod tests;
 mod traits;
 
-pub use config::{CostSignal, HitlConfig, Proxy, SacConfig, SacError};
+pub use config::{CostSignal, HitlConfig, Proxy, SacConfig, SacError, SacLagrange};
 use critic::{CriticSlot, ProxyRows, Twin};
 
 /// What one [`Sac::update`] did.
@@ -105,6 +111,8 @@ pub struct SacStats {
     /// `mean(min_j Q_c,j(s, a~))` under the current policy, the cost term of the actor
     /// loss before its weight (`None` without cost critics).
     pub mean_cost_q: Option<f32>,
+    /// SAC-Lag's multiplier after this update (`None` without one).
+    pub lambda: Option<f32>,
     /// Each attached auxiliary actor loss by name, in the order attached (included in
     /// `actor_loss`).
     pub aux: Vec<(&'static str, f32)>,
@@ -125,6 +133,8 @@ pub struct Sac {
     pub(crate) cost: Option<Box<[CriticSlot; 2]>>,
     pub(crate) log_alpha: f32,
     pub(crate) alpha_opt: ScalarAdam,
+    /// SAC-Lag's multiplier (unused without [`SacConfig::lagrangian`]).
+    pub(crate) lambda: f32,
     pub(crate) updates: u64,
     pub(crate) rng: TrainRng,
     pool: Option<rayon::ThreadPool>,
@@ -188,6 +198,7 @@ impl Sac {
             cost,
             log_alpha: cfg.init_alpha.ln(),
             alpha_opt: ScalarAdam::new(cfg.alpha_lr),
+            lambda: cfg.lagrangian.as_ref().map_or(0.0, |l| l.lambda_init),
             updates: 0,
             rng: rng_for(cfg.seed, STREAM_UPDATE),
             actor,
@@ -241,6 +252,11 @@ impl Sac {
     /// Current entropy coefficient.
     pub fn alpha(&self) -> f32 {
         self.log_alpha.exp()
+    }
+
+    /// SAC-Lag's multiplier (`None` without [`SacConfig::lagrangian`]).
+    pub fn lambda(&self) -> Option<f32> {
+        self.cfg.lagrangian.as_ref().map(|_| self.lambda)
     }
 
     /// Gradient updates done so far.
@@ -492,7 +508,7 @@ impl Sac {
         actor_loss *= inv_b;
         let mut mean_cost_q = None;
         if let Some(cc) = self.cost.as_deref_mut() {
-            let wc = self.cfg.hitl.cost_weight;
+            let wc = if self.cfg.lagrangian.is_some() { self.lambda } else { self.cfg.hitl.cost_weight };
             let mut sum = 0.0f32;
             twin.min_term(cc, critic_in, b, wc * inv_b, od, ad, |_, q| sum += q);
             actor_loss += wc * sum * inv_b;
@@ -531,6 +547,15 @@ impl Sac {
 
         (self.ws.norm_obs, self.ws.norm_next) = (norm_obs, norm_next);
 
+        // SAC-Lag: the multiplier's ascent step on the constraint the actor just saw.
+        let lambda = match (&self.cfg.lagrangian, mean_cost_q) {
+            (Some(l), Some(q)) => {
+                self.lambda = (self.lambda + l.lambda_lr * (q - l.cost_limit)).max(0.0);
+                Some(self.lambda)
+            }
+            _ => None,
+        };
+
         // 6. Targets.
         self.updates += 1;
         if self.updates.checked_rem(self.cfg.target_update_interval) == Some(0) {
@@ -551,6 +576,7 @@ impl Sac {
             proxy_loss: has_proxy.then_some(p0 + p1),
             cost_critic_loss,
             mean_cost_q,
+            lambda,
             aux,
             td_abs,
         }

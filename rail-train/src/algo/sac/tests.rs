@@ -295,3 +295,71 @@ fn act_with_stats_is_act_plus_the_mean_and_std_of_the_same_pass() {
     assert_eq!(mean, det, "the mean is the deterministic action");
     assert!(std.iter().all(|&x| x > 0.0 && x.is_finite()), "{std:?}");
 }
+
+/// Twenty steps per episode; reward `a`, cost `(a + 1) / 2` (`a` in [-1, 1]): the best
+/// unconstrained action is 1 (episode cost 20); under an episode limit of 10 it is 0.
+struct Budget {
+    t: u32,
+}
+
+impl rail_sim::Env for Budget {
+    type Info = ();
+    fn obs_dim(&self) -> usize {
+        1
+    }
+    fn act_dim(&self) -> usize {
+        1
+    }
+    fn reset(&mut self, _: u64, obs: &mut [f32]) {
+        self.t = 0;
+        obs[0] = 1.0;
+    }
+    fn step(&mut self, a: &[f32], obs: &mut [f32]) -> rail_sim::StepOutcome<()> {
+        self.t += 1;
+        obs[0] = 1.0;
+        let a = a[0].clamp(-1.0, 1.0);
+        rail_sim::StepOutcome { reward: a, cost: (a + 1.0) / 2.0, terminated: false, truncated: self.t == 20, info: () }
+    }
+}
+
+/// SAC with an environment cost critic, its weight fixed at 0 or learned (SAC-Lag) for
+/// an episode limit of 10: the mean episode cost of the last 30 episodes and the
+/// multiplier.
+fn budget_run(lagrangian: bool) -> (f32, Option<f32>) {
+    let gamma = 0.9;
+    let cfg = SacConfig {
+        obs_dim: 1,
+        act_dim: 1,
+        hidden: vec![32, 32],
+        gamma,
+        seed: 3,
+        hitl: HitlConfig { cost_critic: Some(CostSignal::Environment), cost_weight: 0.0, ..HitlConfig::default() },
+        lagrangian: lagrangian
+            .then(|| SacLagrange { lambda_lr: 0.01, ..SacLagrange::for_episode_limit(10.0, 20, gamma) }),
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(cfg).unwrap();
+    let mut replay = crate::buffer::Replay::new(crate::buffer::ReplayConfig::uniform(10_000, 1, 1)).unwrap();
+    let rc = crate::runner::off_policy::RunnerConfig {
+        total_steps: 4_000,
+        learning_starts: 200,
+        batch_size: 64,
+        seed: 1,
+        ..Default::default()
+    };
+    let rep = crate::runner::off_policy::train(&mut Budget { t: 0 }, &mut sac, &mut replay, &rc, |_| {});
+    let c = &rep.episode_costs[rep.episode_costs.len() - 30..];
+    (c.iter().sum::<f32>() / 30.0, sac.lambda())
+}
+
+#[test]
+fn sac_lag_holds_the_episode_cost_near_its_limit_where_sac_breaks_it() {
+    let (free, none) = budget_run(false);
+    assert!(free > 17.0 && none.is_none(), "SAC without the multiplier goes for the reward: episode cost {free}");
+    let (held, lambda) = budget_run(true);
+    assert!((held - 10.0).abs() < 1.5, "SAC-Lag's episode cost {held}, limit 10");
+    assert!(lambda.unwrap() > 0.0);
+    // The limit needs a cost critic to act on.
+    let e = Sac::new(SacConfig { lagrangian: Some(SacLagrange::default()), ..SacConfig::default() }).unwrap_err();
+    assert!(e.to_string().contains("lagrangian"), "{e}");
+}

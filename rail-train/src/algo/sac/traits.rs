@@ -22,6 +22,7 @@ impl UpdateStats for SacStats {
             ("proxy_loss", self.proxy_loss),
             ("cost_critic_loss", self.cost_critic_loss),
             ("mean_cost_q", self.mean_cost_q),
+            ("lambda", self.lambda),
         ] {
             if let Some(x) = x {
                 v.push((name, x));
