@@ -1055,41 +1055,8 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    /// Twenty steps per episode; reward `a`, cost `(a + 1) / 2` (`a` clipped to [-1, 1]).
-    /// Unconstrained, the best is `a = 1`: episode cost 20. With a limit of 10 on the
-    /// episode cost the constrained optimum is `a = 0`, cost exactly the limit.
-    struct Budget {
-        t: u32,
-    }
-
-    impl rail_sim::Env for Budget {
-        type Info = ();
-        fn obs_dim(&self) -> usize {
-            1
-        }
-        fn act_dim(&self) -> usize {
-            1
-        }
-        fn reset(&mut self, _: u64, obs: &mut [f32]) {
-            self.t = 0;
-            obs[0] = 1.0;
-        }
-        fn step(&mut self, a: &[f32], obs: &mut [f32]) -> rail_sim::StepOutcome<()> {
-            self.t += 1;
-            obs[0] = 1.0;
-            let a = a[0].clamp(-1.0, 1.0);
-            rail_sim::StepOutcome {
-                reward: a,
-                cost: (a + 1.0) / 2.0,
-                terminated: false,
-                truncated: self.t == 20,
-                info: (),
-            }
-        }
-    }
-
-    /// PPO (or PPO-Lag with `limit`) on [`Budget`]: the mean episode cost of the last
-    /// 40 episodes, the final multiplier.
+    /// PPO (or PPO-Lag with `limit`) on [`crate::envs::Budget`] (20 steps): the mean
+    /// episode cost of the last 40 episodes, the final multiplier.
     fn budget(limit: Option<f32>, kp: f32) -> (f32, Option<f32>) {
         let lagrangian = limit.map(|cost_limit| LagrangeConfig {
             cost_limit,
@@ -1110,7 +1077,7 @@ mod tests {
             ..PpoConfig::default()
         };
         let mut p = Ppo::new(cfg).unwrap();
-        let mut envs: Vec<Budget> = (0..4).map(|_| Budget { t: 0 }).collect();
+        let mut envs: Vec<crate::envs::Budget> = (0..4).map(|_| crate::envs::Budget::new(20)).collect();
         let rc = OnPolicyConfig { total_steps: 40_000, rollout_steps: 100, n_envs: 4, seed: 1 };
         let rep = train_vec(&mut envs, &mut p, &rc, |_, _| {});
         let c = &rep.episode_costs[rep.episode_costs.len() - 40..];

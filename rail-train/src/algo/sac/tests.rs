@@ -296,32 +296,6 @@ fn act_with_stats_is_act_plus_the_mean_and_std_of_the_same_pass() {
     assert!(std.iter().all(|&x| x > 0.0 && x.is_finite()), "{std:?}");
 }
 
-/// Twenty steps per episode; reward `a`, cost `(a + 1) / 2` (`a` in [-1, 1]): the best
-/// unconstrained action is 1 (episode cost 20); under an episode limit of 10 it is 0.
-struct Budget {
-    t: u32,
-}
-
-impl rail_sim::Env for Budget {
-    type Info = ();
-    fn obs_dim(&self) -> usize {
-        1
-    }
-    fn act_dim(&self) -> usize {
-        1
-    }
-    fn reset(&mut self, _: u64, obs: &mut [f32]) {
-        self.t = 0;
-        obs[0] = 1.0;
-    }
-    fn step(&mut self, a: &[f32], obs: &mut [f32]) -> rail_sim::StepOutcome<()> {
-        self.t += 1;
-        obs[0] = 1.0;
-        let a = a[0].clamp(-1.0, 1.0);
-        rail_sim::StepOutcome { reward: a, cost: (a + 1.0) / 2.0, terminated: false, truncated: self.t == 20, info: () }
-    }
-}
-
 /// SAC with an environment cost critic, its weight fixed at 0 or learned (SAC-Lag) for
 /// an episode limit of 10: the mean episode cost of the last 30 episodes and the
 /// multiplier.
@@ -347,7 +321,7 @@ fn budget_run(lagrangian: bool) -> (f32, Option<f32>) {
         seed: 1,
         ..Default::default()
     };
-    let rep = crate::runner::off_policy::train(&mut Budget { t: 0 }, &mut sac, &mut replay, &rc, |_| {});
+    let rep = crate::runner::off_policy::train(&mut crate::envs::Budget::new(20), &mut sac, &mut replay, &rc, |_| {});
     let c = &rep.episode_costs[rep.episode_costs.len() - 30..];
     (c.iter().sum::<f32>() / 30.0, sac.lambda())
 }
