@@ -303,6 +303,8 @@ struct Workspace {
     d_vc: Vec<f32>,
     cvf_tape: Tape,
     adv: Vec<f32>,
+    /// The policy's mean for the last single observation acted on.
+    mean: Vec<f32>,
 }
 
 /// PPO-Lag's cost value network, its optimiser and gradient, and the multiplier.
@@ -429,21 +431,13 @@ impl Ppo {
         self.cost.as_ref().map(|c| c.lambda)
     }
 
-    fn mean_into(&mut self, obs: &[f32], out: &mut [f32]) {
+    /// The policy's mean for one observation, into `ws.mean` (no allocation per step).
+    fn forward_mean(&mut self, obs: &[f32]) {
         assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
         let o = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
-        out.copy_from_slice(self.pi.forward(o, 1, &mut self.ws.pi_tape, Par::Seq));
-    }
-
-    fn gaussian_log_prob(&self, mean: &[f32], action: &[f32]) -> f32 {
-        mean.iter()
-            .zip(action)
-            .zip(&self.log_std)
-            .map(|((&m, &a), &ls)| {
-                let z = (a - m) / ls.exp();
-                -0.5 * z * z - ls - HALF_LN_2PI
-            })
-            .sum()
+        let out = self.pi.forward(o, 1, &mut self.ws.pi_tape, Par::Seq);
+        self.ws.mean.clear();
+        self.ws.mean.extend_from_slice(out);
     }
 
     /// One update on a finished rollout (module docs).
@@ -591,7 +585,6 @@ impl Ppo {
         let total = pg - cfg.ent_coef * entropy + cfg.vf_coef * (vloss + cvloss);
         let clip_frac = clipped as f32 / b as f32;
         let losses = MinibatchLosses { pg, value: vloss, cost_value: cvloss, entropy: -entropy, kl, clip_frac, total };
-        let o = standardised(&cfg.obs_norm, &batch.obs[..b * od], &mut self.ws.norm_obs);
         self.pi.backward(o, b, &mut self.ws.pi_tape, &self.ws.d_mu, Some(&mut self.pi_grad), None, Par::Seq);
         self.vf.backward(o, b, &mut self.ws.vf_tape, &self.ws.d_v, Some(&mut self.vf_grad), None, Par::Seq);
         if let Some(c) = &mut self.cost {
@@ -698,6 +691,18 @@ impl Ppo {
     }
 }
 
+/// The diagonal Gaussian's log-density at `action`.
+fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
+    mean.iter()
+        .zip(action)
+        .zip(log_std)
+        .map(|((&m, &a), &ls)| {
+            let z = (a - m) / ls.exp();
+            -0.5 * z * z - ls - HALF_LN_2PI
+        })
+        .sum()
+}
+
 /// `1 - Var(y - y_hat) / Var(y)` (population variances, as SB3's `explained_variance`);
 /// NaN when `y` has no variance.
 fn explained_variance(y_hat: &[f32], y: &[f32]) -> f32 {
@@ -767,7 +772,8 @@ impl Policy for Ppo {
     fn act<R: Rng + ?Sized>(&mut self, obs: &[f32], deterministic: bool, rng: &mut R, action: &mut [f32]) {
         assert_eq!(action.len(), self.cfg.act_dim, "action length");
         if deterministic {
-            self.mean_into(obs, action);
+            self.forward_mean(obs);
+            action.copy_from_slice(&self.ws.mean);
         } else {
             self.explore(obs, rng, action);
         }
@@ -776,9 +782,8 @@ impl Policy for Ppo {
 
     /// The Gaussian's log-density at `action` (unclipped: the density of the raw sample).
     fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
-        let mut mean = vec![0.0f32; self.cfg.act_dim];
-        self.mean_into(obs, &mut mean);
-        self.gaussian_log_prob(&mean, action)
+        self.forward_mean(obs);
+        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
     }
 
     fn act_with_stats<R: Rng + ?Sized>(
@@ -789,8 +794,9 @@ impl Policy for Ppo {
         mean: &mut [f32],
         std: &mut [f32],
     ) -> bool {
+        // One forward pass: the sample's mean is the one reported.
         self.act(obs, false, rng, action);
-        self.mean_into(obs, mean);
+        mean.copy_from_slice(&self.ws.mean);
         for (s, l) in std.iter_mut().zip(&self.log_std) {
             *s = l.exp();
         }
@@ -818,13 +824,12 @@ impl OnPolicy for Ppo {
 
     /// The raw Gaussian sample `mean + std * N(0, 1)`.
     fn explore<R: Rng + ?Sized>(&mut self, obs: &[f32], rng: &mut R, action: &mut [f32]) -> f32 {
-        let mut mean = vec![0.0f32; self.cfg.act_dim];
-        self.mean_into(obs, &mut mean);
-        for ((a, &m), &ls) in action.iter_mut().zip(&mean).zip(&self.log_std) {
+        self.forward_mean(obs);
+        for ((a, &m), &ls) in action.iter_mut().zip(&self.ws.mean).zip(&self.log_std) {
             let e: f32 = rng.sample(StandardNormal);
             *a = m + ls.exp() * e;
         }
-        self.gaussian_log_prob(&mean, action)
+        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
     }
 
     fn update(&mut self, rollout: &RolloutBuffer) -> PpoStats {
