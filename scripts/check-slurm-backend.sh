@@ -19,7 +19,7 @@ trap 'rm -rf "$tmp"' EXIT
 for f in table1/table.json table1/table.md; do
   cmp "$tmp/slurm/quick/$f" "$tmp/local/quick/$f"
 done
-grep -q "#SBATCH --array=0-1" "$tmp/slurm/quick/slurm/table1.sbatch"
+grep -q "#SBATCH --array=0-6" "$tmp/slurm/quick/slurm/table1.sbatch"
 # Resubmitting a finished experiment submits nothing and rebuilds the same table.
 "$rail" experiment table1 --quick --root "$tmp/slurm" --backend slurm --quiet > "$tmp/again.out"
 grep -q "2 jobs (2 done)" "$tmp/again.out"

@@ -27,7 +27,7 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
     let r = root.to_str().unwrap();
 
     let plan = rail(&["experiment", "table1", "--quick", "--root", r, "--plan"]);
-    assert!(plan.contains("2 jobs (0 done)") && plan.contains("rail-seed0") && plan.contains("Fresh"), "{plan}");
+    assert!(plan.contains("7 jobs (0 done)") && plan.contains("rail-seed0") && plan.contains("Fresh"), "{plan}");
     assert!(!root.join("quick/runs").exists(), "--plan runs nothing");
 
     let out = rail(&["experiment", "table1", "--quick", "--root", r, "--jobs", "2", "--quiet"]);
@@ -43,8 +43,12 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
     }
     assert_eq!(row("RAIL (Ours)")["setting"], "agent-alone");
     assert_eq!(row("HACO")["setting"], "policy-alone");
-    assert_eq!(row("CPO")["status"], serde_json::json!({"kind": "not_implemented", "issue": 16}));
-    assert!(row("CPO")["tsr"].is_null(), "a missing method has no numbers");
+    assert_eq!(row("CQL")["status"], serde_json::json!({"kind": "not_implemented", "issue": 17}));
+    assert!(row("CQL")["tsr"].is_null(), "a missing method has no numbers");
+    // The baselines train without the human from their own presets, on-policy ones too.
+    for label in ["SAC-RS", "PPO-RS", "SAC-Lag", "PPO-Lag", "CPO"] {
+        assert_eq!(row(label)["status"]["found"], serde_json::json!([0]), "{label}");
+    }
     let rail_dir = root.join("quick/runs/rail-seed0");
     let first = read(&rail_dir.join("eval-table1.json"));
     assert!(first.contains("\"rule\": \"best-val\""), "Table I evaluates the best validation checkpoint");
@@ -52,7 +56,7 @@ fn the_quick_table1_runs_resumes_and_fills_only_what_exists() {
 
     // Done jobs are skipped.
     let again = rail(&["experiment", "table1", "--quick", "--root", r, "--plan"]);
-    assert!(again.contains("2 jobs (2 done)"), "{again}");
+    assert!(again.contains("7 jobs (7 done)"), "{again}");
 
     // A job killed in training: its latest checkpoint is an earlier one and it has no
     // evaluation yet. It resumes from there and ends where it ended.

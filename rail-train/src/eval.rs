@@ -17,6 +17,7 @@
 use crate::metrics::{EpisodeAccumulator, EvalReport, MetricsConfig, SettingReport, TickRecord, TrainingCounters};
 use crate::nn::gemm::Par;
 use crate::nn::{Mlp, Tape};
+use crate::policy::ObsNorm;
 use crate::rail_loop::{build_loop, build_world, parse_attack, LoopConfig, LoopError};
 use rail_core::{Action, Rail};
 use rail_sim::attack::AttackKind;
@@ -107,23 +108,46 @@ pub fn setting_name(kind: AttackKind) -> &'static str {
     }
 }
 
-/// The deterministic actor: `tanh(mean)` of the actor network.
+/// The deterministic actor of a checkpoint: the mean of its policy network, squashed by
+/// `tanh` (SAC's) or clipped to `[-1, 1]` (PPO's unsquashed Gaussian), after the frozen
+/// running standardisation of an on-policy run when it had one.
 #[derive(Clone, Debug)]
 pub struct GreedyActor {
     net: Mlp,
+    squash: bool,
+    input: Option<(ObsNorm, f32)>,
     tape: Tape,
+    buf: Vec<f32>,
 }
 
 impl GreedyActor {
-    /// From the actor network (`[mean | log_std]` outputs, 2 actions).
+    /// SAC's: `tanh(mean)` of the actor network (`[mean | log_std]` outputs, 2 actions).
     pub fn new(net: Mlp) -> Self {
-        Self { net, tape: Tape::default() }
+        Self { net, squash: true, input: None, tape: Tape::default(), buf: Vec::new() }
+    }
+
+    /// PPO's: the mean of the network clipped to `[-1, 1]`, on observations standardised
+    /// by `input`'s map and clipped to its `±clip` first (SB3's `VecNormalize`).
+    pub fn clipped(net: Mlp, input: Option<(ObsNorm, f32)>) -> Self {
+        Self { net, squash: false, input, tape: Tape::default(), buf: Vec::new() }
     }
 
     /// The action for `obs`.
     pub fn act(&mut self, obs: &[f32]) -> Action {
-        let out = self.net.forward(obs, 1, &mut self.tape, Par::Seq);
-        Action::new(out[0].tanh(), out[1].tanh())
+        let o = match &self.input {
+            Some((n, clip)) => {
+                n.apply(obs, &mut self.buf);
+                self.buf.iter_mut().for_each(|x| *x = x.clamp(-*clip, *clip));
+                &self.buf[..]
+            }
+            None => obs,
+        };
+        let out = self.net.forward(o, 1, &mut self.tape, Par::Seq);
+        if self.squash {
+            Action::new(out[0].tanh(), out[1].tanh())
+        } else {
+            Action::new(out[0].clamp(-1.0, 1.0), out[1].clamp(-1.0, 1.0))
+        }
     }
 }
 
@@ -131,7 +155,7 @@ impl GreedyActor {
 /// `on_episode` is called after each episode (for progress bars).
 pub fn evaluate(
     cfg: &LoopConfig,
-    actor: &Mlp,
+    actor: &GreedyActor,
     rail: &Rail,
     ecfg: &EvalConfig,
     training: TrainingCounters,
@@ -151,7 +175,7 @@ pub fn evaluate(
     let settings: Vec<Result<SettingReport, LoopError>> = runs
         .par_iter()
         .map(|&(kind, human, layer, name)| {
-            let pi = GreedyActor::new(actor.clone());
+            let pi = actor.clone();
             let eps = if layer {
                 let mut world = build_world(cfg, rail.clone(), human, kind, ecfg.seed)?;
                 // The layer acts here whatever it did in training (`layer` decides).

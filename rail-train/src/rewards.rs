@@ -26,6 +26,11 @@
 //! - **Shield-use penalty** proportional to the authority `alpha_t` the shield took, so
 //!   the policy learns to drive such that the safety layer need not intervene rather
 //!   than to lean on it. The ablation "w/o shield penalty" sets `w_shield = 0`.
+//! - **Actuation penalty** on the executed action, quadratic so that full throttle,
+//!   full braking and full lock cost most (MuJoCo's control cost; off in RAIL's reward).
+//!   With the safety-event term it is the reward shaping of the SAC-RS and PPO-RS
+//!   baselines ([`DualRewardConfig::shaped`]): "dense penalties on collisions, off-road
+//!   and excessive actuation added to the task reward".
 //!
 //! All weights are non-negative and validated once by [`DualRewardConfig::validate`];
 //! [`DualReward::reward`] then saturates its inputs (a NaN IRS counts as maximal risk,
@@ -45,6 +50,8 @@ pub struct DualRewardConfig {
     pub low_irs: f32,
     /// `w_shield`: per-step penalty `w_shield * alpha_t` while the shield is active.
     pub shield_use: f32,
+    /// `w_act`: per-step penalty `w_act * |a|^2 / 2` on the executed action.
+    pub actuation: f32,
 }
 
 impl Default for DualRewardConfig {
@@ -52,7 +59,7 @@ impl Default for DualRewardConfig {
     /// shield use 0.2: a takeover costs about two metres of progress, a crash ten,
     /// and the shaping terms stay a tenth of the progress reward.
     fn default() -> Self {
-        Self { takeover: 2.0, safety_event: 5.0, low_irs: 0.1, shield_use: 0.2 }
+        Self { takeover: 2.0, safety_event: 5.0, low_irs: 0.1, shield_use: 0.2, actuation: 0.0 }
     }
 }
 
@@ -75,7 +82,15 @@ impl DualRewardConfig {
 
     /// Plain task reward: every safety term off.
     pub fn env_only() -> Self {
-        Self { takeover: 0.0, safety_event: 0.0, low_irs: 0.0, shield_use: 0.0 }
+        Self { takeover: 0.0, safety_event: 0.0, low_irs: 0.0, shield_use: 0.0, actuation: 0.0 }
+    }
+
+    /// The reward shaping of the RL baselines (SAC-RS, PPO-RS): the task reward, 5 per
+    /// tick with a collision or off-road event (on top of the simulator's terminal -5)
+    /// and an actuation penalty of weight 0.1 (full throttle with full lock costs 0.1
+    /// a tick, a tenth of the progress reward at 10 m/s); no human, no layer terms.
+    pub fn shaped() -> Self {
+        Self { safety_event: 5.0, actuation: 0.1, ..Self::env_only() }
     }
 
     /// Every weight finite and non-negative; the error names the first bad one.
@@ -85,6 +100,7 @@ impl DualRewardConfig {
             ("safety_event", self.safety_event),
             ("low_irs", self.low_irs),
             ("shield_use", self.shield_use),
+            ("actuation", self.actuation),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(RewardConfigError { field, value });
@@ -107,6 +123,8 @@ pub struct RewardInput {
     pub irs: f32,
     /// The shield's authority `alpha_t` of this tick.
     pub alpha: f32,
+    /// The executed action `[steer, accel]`.
+    pub action: [f32; 2],
 }
 
 /// The terms of one dual reward, kept apart for logging.
@@ -122,12 +140,15 @@ pub struct RewardTerms {
     pub low_irs: f32,
     /// `-w_shield * alpha`.
     pub shield_use: f32,
+    /// `-w_act * |a|^2 / 2`.
+    #[serde(default)]
+    pub actuation: f32,
 }
 
 impl RewardTerms {
     /// The dual reward: the sum of the terms.
     pub fn total(&self) -> f32 {
-        self.env + self.takeover + self.safety_event + self.low_irs + self.shield_use
+        self.env + self.takeover + self.safety_event + self.low_irs + self.shield_use + self.actuation
     }
 }
 
@@ -170,6 +191,10 @@ impl DualReward {
             low_irs: c.low_irs * (1.0 - irs),
             // alpha > 0 is exactly "shield active" in rail-core.
             shield_use: -c.shield_use * alpha,
+            // A non-finite action component counts as full actuation.
+            actuation: -c.actuation
+                * 0.5
+                * x.action.iter().map(|&a| if a.is_finite() { a.clamp(-1.0, 1.0).powi(2) } else { 1.0 }).sum::<f32>(),
         }
     }
 

@@ -10,6 +10,7 @@
 //!   checkpoints/
 //!     latest             name of the newest complete checkpoint (e.g. `step-00005012`)
 //!     step-00005012/     learner.safetensors  replay.safetensors  rail_state.json  loop.json
+//!                        (on-policy runs: no replay; normalizer.json with VecNormalize)
 //! ```
 //!
 //! A checkpoint is written into `step-N.tmp/` (every file through
@@ -32,6 +33,7 @@
 use crate::algo::{Algorithm, OffPolicy};
 use crate::buffer::Replay;
 use crate::rail_loop::{LoopConfig, LoopError, LoopState, RailTrainer};
+use crate::runner::vec_normalize::VecNormalize;
 use rail_core::state::RailState;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,6 +49,8 @@ pub const RAIL_STATE_FILE: &str = "rail_state.json";
 pub const LEARNER_FILE: &str = "learner.safetensors";
 /// The checkpoint file holding the replay buffer (only in the two newest checkpoints).
 pub const REPLAY_FILE: &str = "replay.safetensors";
+/// The checkpoint file of an on-policy run's running standardisation.
+pub const NORMALIZER_FILE: &str = "normalizer.json";
 
 /// A run-directory operation that failed: what, on which path, and why.
 #[derive(Debug, thiserror::Error)]
@@ -199,7 +203,53 @@ impl RunDir {
 
     /// Save a checkpoint of `t` (call at an episode boundary).
     pub fn save_checkpoint<A: OffPolicy>(&self, t: &RailTrainer<A>) -> Result<PathBuf, RunDirError> {
-        let state = t.state();
+        self.commit_checkpoint(&t.state(), t.world.rail().state(), |tmp| {
+            t.agent.save(&tmp.join(LEARNER_FILE)).map_err(|e| ferr(tmp, e))?;
+            t.replay.save(&tmp.join(REPLAY_FILE)).map_err(|e| ferr(tmp, e))
+        })
+    }
+
+    /// Save a checkpoint of an on-policy run ([`crate::rail_loop::OnPolicyTrainer`]):
+    /// the learner, the controller's state, the counters in `state`, and the running
+    /// standardisation `normalizer` (`normalizer.json`) that evaluation applies frozen.
+    pub fn save_on_policy_checkpoint<A: Algorithm>(
+        &self,
+        agent: &A,
+        state: &LoopState,
+        rail: &RailState,
+        normalizer: Option<&VecNormalize>,
+    ) -> Result<PathBuf, RunDirError> {
+        self.commit_checkpoint(state, rail, |tmp| {
+            agent.save(&tmp.join(LEARNER_FILE)).map_err(|e| ferr(tmp, e))?;
+            if let Some(n) = normalizer {
+                let p = tmp.join(NORMALIZER_FILE);
+                let js = serde_json::to_string_pretty(n).map_err(|e| ferr(&p, e))?;
+                write_atomic(&p, js.as_bytes())?;
+            }
+            Ok(())
+        })
+    }
+
+    /// The running standardisation of checkpoint `dir`, if its run had one.
+    pub fn load_normalizer(dir: &Path) -> Result<Option<VecNormalize>, RunDirError> {
+        let p = dir.join(NORMALIZER_FILE);
+        match std::fs::read_to_string(&p) {
+            Ok(s) => serde_json::from_str(&s).map(Some).map_err(|e| ferr(&p, format!("parse: {e}"))),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(ferr(&p, format!("read: {e}"))),
+        }
+    }
+
+    /// Write a checkpoint named by `state`'s step count: `write_files` puts the
+    /// learner's files into the temporary directory, then the controller and loop state
+    /// go beside them, and the directory is renamed into place and made `latest`
+    /// (module docs).
+    fn commit_checkpoint(
+        &self,
+        state: &LoopState,
+        rail: &RailState,
+        write_files: impl FnOnce(&Path) -> Result<(), RunDirError>,
+    ) -> Result<PathBuf, RunDirError> {
         let ck = self.root.join("checkpoints");
         let name = format!("step-{:08}", state.counters.env_steps);
         let dir = ck.join(&name);
@@ -208,12 +258,11 @@ impl RunDir {
             std::fs::remove_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("remove stale: {e}")))?;
         }
         std::fs::create_dir_all(&tmp).map_err(|e| ferr(&tmp, format!("create: {e}")))?;
-        t.agent.save(&tmp.join(LEARNER_FILE)).map_err(|e| ferr(&tmp, e))?;
-        t.replay.save(&tmp.join(REPLAY_FILE)).map_err(|e| ferr(&tmp, e))?;
+        write_files(&tmp)?;
         let rs = tmp.join(RAIL_STATE_FILE);
-        let js = serde_json::to_string_pretty(t.world.rail().state()).map_err(|e| ferr(&rs, e))?;
+        let js = serde_json::to_string_pretty(rail).map_err(|e| ferr(&rs, e))?;
         write_atomic(&rs, js.as_bytes())?;
-        let js = serde_json::to_string_pretty(&state).map_err(|e| ferr(&tmp, e))?;
+        let js = serde_json::to_string_pretty(state).map_err(|e| ferr(&tmp, e))?;
         write_atomic(&tmp.join("loop.json"), js.as_bytes())?;
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| ferr(&dir, format!("remove old: {e}")))?;

@@ -319,3 +319,38 @@ fn sac_update_case(bc_weight: f32, obs_norm: Option<ObsNorm>, ln: bool) -> R<()>
     assert!((sac.alpha().ln() - want).abs() < 1e-5, "log alpha {} vs {want}", sac.alpha().ln());
     Ok(())
 }
+
+/// `J v` of the forward-mode pass against candle's reverse mode: for a random output
+/// weighting `u`, `u . (J v)` must equal `(J^T u) . v`, candle's gradient of `u . f`
+/// dotted with the direction.
+#[test]
+fn the_jacobian_vector_product_matches_candle() -> R<()> {
+    for act in [Activation::Tanh, Activation::Relu] {
+        let dev = Device::Cpu;
+        let mut rng = rng_for(17, 0);
+        let net = Mlp { activation: act, ..Mlp::new(&[5, 7, 6, 3], &mut rng) };
+        let mut dir = net.zeros_like();
+        for p in dir.params_mut() {
+            p.iter_mut().for_each(|v| *v = rng.random_range(-1.0..1.0));
+        }
+        let rows = 9;
+        let x: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let u: Vec<f32> = (0..rows * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut tape = Tape::default();
+        net.forward(&x, rows, &mut tape, Par::Seq);
+        let mut jv = Vec::new();
+        net.jvp(&x, rows, &tape, &dir, &mut jv, Par::Seq);
+        let ours: f64 = jv.iter().zip(&u).map(|(&a, &b)| a as f64 * b as f64).sum();
+        let c = CNet::from(&net, &dev)?;
+        let y = c.forward(&Tensor::from_slice(&x, (rows, 5), &dev)?)?;
+        let loss = (y * Tensor::from_slice(&u, (rows, 3), &dev)?)?.sum_all()?;
+        let g = c.grads(&loss.backward()?)?;
+        let theirs: f64 = g
+            .iter()
+            .zip(dir.params())
+            .map(|(gt, dt)| gt.iter().zip(dt).map(|(&a, &b)| a as f64 * b as f64).sum::<f64>())
+            .sum();
+        assert!((ours - theirs).abs() <= 1e-4 * theirs.abs().max(1.0), "{act:?}: u.Jv {ours} vs candle {theirs}");
+    }
+    Ok(())
+}

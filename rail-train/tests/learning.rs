@@ -51,7 +51,15 @@ fn policy_alone<A: OffPolicy>(t: &RailTrainer<A>) -> f64 {
         ..EvalConfig::default()
     };
     let net = t.agent.deterministic_net().expect("an MLP policy");
-    let r = evaluate(t.config(), &net, t.world.rail(), &ecfg, t.counters(), &|| {}).unwrap();
+    let r = evaluate(
+        t.config(),
+        &rail_train::eval::GreedyActor::new(net.clone()),
+        t.world.rail(),
+        &ecfg,
+        t.counters(),
+        &|| {},
+    )
+    .unwrap();
     let s = r.settings.iter().find(|s| s.setting == "policy-alone").expect("the policy-alone setting");
     s.tsr
 }

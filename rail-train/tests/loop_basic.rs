@@ -243,12 +243,28 @@ fn evaluation_uses_the_checkpointed_controller() {
     };
     let from_disk = rail_train::cli::eval::eval_in(&dir, &ecfg, true).unwrap();
     let net = t.agent.policy_net();
-    let live = rail_train::eval::evaluate(&cfg, &net, t.world.rail(), &ecfg, t.counters(), &|| {}).unwrap();
+    let live = rail_train::eval::evaluate(
+        &cfg,
+        &rail_train::eval::GreedyActor::new(net.clone()),
+        t.world.rail(),
+        &ecfg,
+        t.counters(),
+        &|| {},
+    )
+    .unwrap();
     assert_eq!(from_disk, live);
     let rail_cfg =
         rail_train::rail_loop::calibrated_rail_config(&cfg.sim, cfg.ood_calibration_scenes, cfg.seed).unwrap();
     let fresh = rail_core::Rail::new(rail_cfg).unwrap();
-    let untrained = rail_train::eval::evaluate(&cfg, &net, &fresh, &ecfg, t.counters(), &|| {}).unwrap();
+    let untrained = rail_train::eval::evaluate(
+        &cfg,
+        &rail_train::eval::GreedyActor::new(net.clone()),
+        &fresh,
+        &ecfg,
+        t.counters(),
+        &|| {},
+    )
+    .unwrap();
     assert_ne!(from_disk, untrained, "the learnt controller changes the evaluation");
     let _ = std::fs::remove_dir_all(dir.path());
 }

@@ -3,7 +3,7 @@
 use rail_train::rewards::{DualReward, DualRewardConfig, RewardInput};
 
 fn cfg() -> DualRewardConfig {
-    DualRewardConfig { takeover: 2.0, safety_event: 5.0, low_irs: 0.5, shield_use: 0.25 }
+    DualRewardConfig { takeover: 2.0, safety_event: 5.0, low_irs: 0.5, shield_use: 0.25, actuation: 0.0 }
 }
 
 #[test]
@@ -16,7 +16,14 @@ fn calm_step_gets_env_reward_plus_full_low_irs_bonus() {
 #[test]
 fn every_term_against_hand_values() {
     let r = DualReward::new(cfg()).unwrap();
-    let x = RewardInput { env_reward: 1.0, takeover_start: true, safety_event: true, irs: 0.5, alpha: 0.5 };
+    let x = RewardInput {
+        env_reward: 1.0,
+        takeover_start: true,
+        safety_event: true,
+        irs: 0.5,
+        alpha: 0.5,
+        action: [0.0; 2],
+    };
     let t = r.terms(&x);
     assert_eq!(t.env, 1.0);
     assert_eq!(t.takeover, -2.0);
@@ -69,8 +76,33 @@ fn invalid_weights_are_refused_with_their_name() {
 #[test]
 fn env_only_is_the_plain_task_reward() {
     let r = DualReward::new(DualRewardConfig::env_only()).unwrap();
-    let x = RewardInput { env_reward: -5.0, takeover_start: true, safety_event: true, irs: 0.7, alpha: 1.0 };
+    let x = RewardInput {
+        env_reward: -5.0,
+        takeover_start: true,
+        safety_event: true,
+        irs: 0.7,
+        alpha: 1.0,
+        action: [1.0; 2],
+    };
     assert_eq!(r.reward(&x), -5.0);
+}
+
+#[test]
+fn the_baselines_shaping_charges_events_and_actuation_by_hand_computed_amounts() {
+    let r = DualReward::new(DualRewardConfig::shaped()).unwrap();
+    // 1.0 progress, no event, steer 0.6 and accel -0.8: 0.1 * (0.36 + 0.64) / 2 = 0.05.
+    let calm = RewardInput { env_reward: 1.0, irs: 0.9, alpha: 1.0, action: [0.6, -0.8], ..Default::default() };
+    let t = r.terms(&calm);
+    assert!((t.actuation + 0.05).abs() < 1e-7, "{t:?}");
+    assert_eq!((t.takeover, t.low_irs, t.shield_use), (0.0, 0.0, 0.0), "no human or layer terms");
+    assert!((t.total() - 0.95).abs() < 1e-6);
+    // A crash tick: the event's 5 on top; out-of-range and NaN actions count as full.
+    let crash = RewardInput { env_reward: -5.0, safety_event: true, action: [3.0, f32::NAN], ..Default::default() };
+    let t = r.terms(&crash);
+    assert_eq!((t.safety_event, t.actuation), (-5.0, -0.1));
+    assert!((t.total() + 10.1).abs() < 1e-6);
+    let e = DualReward::new(DualRewardConfig { actuation: -0.1, ..DualRewardConfig::shaped() }).unwrap_err();
+    assert_eq!(e.field, "actuation");
 }
 
 #[test]

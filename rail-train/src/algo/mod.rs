@@ -7,19 +7,23 @@
 //! - [`OffPolicy`]: a [`Policy`] updated from replayed [`Batch`]es (SAC, HACO; CQL,
 //!   SAC-Lag to come). Offline learners use the same trait on a dataset's batches.
 //! - [`OnPolicy`]: a [`Policy`] with value heads updated from a whole
-//!   [`RolloutBuffer`] (PPO, PPO-Lag, CPO to come).
+//!   [`RolloutBuffer`] (PPO, PPO-Lag, CPO).
 //!
 //! [`settings`] builds an algorithm's config from the run's shared settings, then lays a
 //! TOML file's and `key=value` overrides over it through serde: no per-setting flag.
-//! [`KNOWN`] lists the names `rail train --algo` accepts.
+//! [`METHODS`] lists the names `rail train --algo` accepts and the learner of each: a
+//! baseline such as `sac-rs` or `ppo-lag` is a learner with the run settings its preset
+//! gives ([`crate::rail_loop::LoopConfig::baseline`]).
 
 pub mod aux;
+pub mod cpo;
 pub mod haco;
 pub mod ppo;
 pub mod sac;
 pub mod settings;
 
 pub use aux::{ActorAuxLoss, BcConfig, BcLoss, BehaviourCloning};
+pub use cpo::{Cpo, CpoConfig, CpoStats};
 pub use haco::Haco;
 pub use ppo::{Ppo, PpoConfig, PpoStats};
 pub use sac::{CostSignal, HitlConfig, Proxy, Sac, SacConfig, SacError, SacLagrange, SacStats};
@@ -138,16 +142,68 @@ pub trait OnPolicy: Algorithm + Policy {
     fn update(&mut self, rollout: &RolloutBuffer) -> Self::Stats;
 }
 
-/// The names `rail train --algo` accepts.
-pub const KNOWN: &[&str] = &[Sac::NAME, Haco::NAME];
+/// A name `rail train --algo` accepts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MethodName {
+    /// The name.
+    pub name: &'static str,
+    /// The learner that trains it ([`Algorithm::NAME`]).
+    pub learner: &'static str,
+    /// Its learner is on-policy ([`OnPolicy`]: trained by
+    /// [`crate::rail_loop::OnPolicyTrainer`], not resumable mid-run).
+    pub on_policy: bool,
+    /// What it is, in a line.
+    pub summary: &'static str,
+}
 
-/// `name` if it is a known algorithm, else an error listing the known ones.
+/// Every name `rail train --algo` accepts, in the order `--help` lists them.
+pub const METHODS: &[MethodName] = &[
+    MethodName {
+        name: "sac",
+        learner: Sac::NAME,
+        on_policy: false,
+        summary: "SAC; with --preset rail (its default) RAIL's learner",
+    },
+    MethodName { name: "haco", learner: Haco::NAME, on_policy: false, summary: "HACO (Li et al. 2022)" },
+    MethodName { name: "ppo", learner: Ppo::NAME, on_policy: true, summary: "PPO on the task reward, no human" },
+    MethodName { name: "sac-rs", learner: Sac::NAME, on_policy: false, summary: "SAC with reward shaping, no human" },
+    MethodName { name: "ppo-rs", learner: Ppo::NAME, on_policy: true, summary: "PPO with reward shaping, no human" },
+    MethodName {
+        name: "sac-lag",
+        learner: Sac::NAME,
+        on_policy: false,
+        summary: "SAC-Lag: SAC with a learned multiplier on the cost",
+    },
+    MethodName {
+        name: "ppo-lag",
+        learner: Ppo::NAME,
+        on_policy: true,
+        summary: "PPO-Lag: PPO with a PID Lagrangian on the cost",
+    },
+    MethodName {
+        name: "cpo",
+        learner: Cpo::NAME,
+        on_policy: true,
+        summary: "CPO: a trust-region step within the cost limit",
+    },
+];
+
+/// The names of [`METHODS`].
+pub fn known() -> Vec<&'static str> {
+    METHODS.iter().map(|m| m.name).collect()
+}
+
+/// `name` if `rail train --algo` knows it, else an error listing the known ones.
 pub fn check_name(name: &str) -> Result<&'static str, String> {
-    KNOWN
+    method(name).map(|m| m.name)
+}
+
+/// The entry of [`METHODS`] named `name`, else an error listing the known ones.
+pub fn method(name: &str) -> Result<&'static MethodName, String> {
+    METHODS
         .iter()
-        .copied()
-        .find(|k| *k == name)
-        .ok_or_else(|| format!("unknown algorithm `{name}`; known: {}", KNOWN.join(", ")))
+        .find(|m| m.name == name)
+        .ok_or_else(|| format!("unknown algorithm `{name}`; known: {}", known().join(", ")))
 }
 
 #[cfg(test)]
@@ -157,7 +213,8 @@ mod tests {
     #[test]
     fn unknown_names_list_the_known_ones() {
         assert_eq!(check_name("sac"), Ok("sac"));
-        let e = check_name("ppo").unwrap_err();
-        assert!(e.contains("`ppo`") && e.contains("known: sac, haco"), "{e}");
+        assert_eq!(method("ppo-lag").unwrap().learner, "ppo");
+        let e = check_name("trpo").unwrap_err();
+        assert!(e.contains("`trpo`") && e.contains("known: sac, haco, ppo, sac-rs"), "{e}");
     }
 }

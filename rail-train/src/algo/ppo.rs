@@ -411,6 +411,16 @@ impl Ppo {
         &self.pi
     }
 
+    /// The policy's mean network on *raw* observations: [`Ppo::policy_mean_net`] with the
+    /// config's observation standardisation (if any) folded into its first layer. What
+    /// evaluation runs (clipped to `[-1, 1]`).
+    pub fn policy_net(&self) -> Mlp {
+        match &self.cfg.obs_norm {
+            Some(n) => self.pi.fold_input_affine(&n.shift, &n.scale),
+            None => self.pi.clone(),
+        }
+    }
+
     /// The value network.
     pub fn value_net(&self) -> &Mlp {
         &self.vf
@@ -692,7 +702,7 @@ impl Ppo {
 }
 
 /// The diagonal Gaussian's log-density at `action`.
-fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
+pub(crate) fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
     mean.iter()
         .zip(action)
         .zip(log_std)
@@ -1028,8 +1038,8 @@ mod tests {
                 PpoConfig { obs_dim: 1, act_dim: 1, lr: 3e-3, log_std_init: -1.0, seed: 4, ..PpoConfig::default() };
             let mut p = Ppo::new(cfg).unwrap();
             let mut envs: Vec<Peak> = (0..4).map(|_| Peak { t: 0 }).collect();
-            let rc = OnPolicyConfig { total_steps: 6_000, rollout_steps: 64, n_envs: 4, seed: 1 };
-            let rep = train_vec(&mut envs, &mut p, &rc, |_, _| {});
+            let rc = OnPolicyConfig { total_steps: 6_000, rollout_steps: 64, n_envs: 4, seed: 1, normalize: None };
+            let rep = train_vec(&mut envs, &mut p, &rc, |_, _, _| {});
             let mut a = [0.0f32];
             p.act(&[1.0], true, &mut rng_for(0, 0), &mut a);
             (a[0], rep.episode_returns)
@@ -1083,8 +1093,8 @@ mod tests {
         };
         let mut p = Ppo::new(cfg).unwrap();
         let mut envs: Vec<crate::envs::Budget> = (0..4).map(|_| crate::envs::Budget::new(20)).collect();
-        let rc = OnPolicyConfig { total_steps: 40_000, rollout_steps: 100, n_envs: 4, seed: 1 };
-        let rep = train_vec(&mut envs, &mut p, &rc, |_, _| {});
+        let rc = OnPolicyConfig { total_steps: 40_000, rollout_steps: 100, n_envs: 4, seed: 1, normalize: None };
+        let rep = train_vec(&mut envs, &mut p, &rc, |_, _, _| {});
         let c = &rep.episode_costs[rep.episode_costs.len() - 40..];
         (c.iter().sum::<f32>() / 40.0, p.lambda())
     }

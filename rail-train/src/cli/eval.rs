@@ -9,7 +9,7 @@
 
 use super::CliError;
 use crate::algo::Sac;
-use crate::eval::{evaluate, EvalConfig, EvalSplit};
+use crate::eval::{evaluate, EvalConfig, EvalSplit, GreedyActor};
 use crate::metrics::{CheckpointScore, CheckpointSelection, EvalReport};
 use crate::run_dir::RunDir;
 use clap::Args;
@@ -167,10 +167,10 @@ pub fn choose_checkpoint(
             let scores: Vec<Result<CheckpointScore, CliError>> = cks
                 .par_iter()
                 .map(|ck| {
-                    let sac = RunDir::load_learner::<Sac>(ck)?;
+                    let actor = greedy_actor(&cfg, ck)?;
                     let state = RunDir::load_state(ck)?;
                     let rail = Rail::new(rail_cfg.clone()).map_err(|e| format!("rail-core config: {e:?}"))?;
-                    let r = evaluate(&cfg, &sac.policy_net(), &rail, &ecfg, state.counters, &|| bar.inc(1))?;
+                    let r = evaluate(&cfg, &actor, &rail, &ecfg, state.counters, &|| bar.inc(1))?;
                     let s = r.setting("policy-alone").ok_or("the validation run has no policy-alone setting")?;
                     let name = ck.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
                     Ok(CheckpointScore {
@@ -192,6 +192,26 @@ pub fn choose_checkpoint(
             };
             Ok((cks[best].clone(), Some(sel)))
         }
+    }
+}
+
+/// The deterministic actor of checkpoint `ck` of a run with config `cfg`, by the run's
+/// learner: SAC's `tanh(mean)` (also HACO's, saved as SAC), PPO's and CPO's clipped mean
+/// after the run's frozen `VecNormalize` statistics.
+pub fn greedy_actor(cfg: &crate::rail_loop::LoopConfig, ck: &std::path::Path) -> Result<GreedyActor, CliError> {
+    use crate::algo::Algorithm as _;
+    match cfg.learner()? {
+        crate::algo::Ppo::NAME => {
+            let ppo = RunDir::load_learner::<crate::algo::Ppo>(ck)?;
+            let input = RunDir::load_normalizer(ck)?.and_then(|n| n.frozen().map(|m| (m, n.cfg.clip_obs)));
+            Ok(GreedyActor::clipped(ppo.policy_net(), input))
+        }
+        crate::algo::Cpo::NAME => {
+            let cpo = RunDir::load_learner::<crate::algo::Cpo>(ck)?;
+            let input = RunDir::load_normalizer(ck)?.and_then(|n| n.frozen().map(|m| (m, n.cfg.clip_obs)));
+            Ok(GreedyActor::clipped(cpo.policy_net(), input))
+        }
+        _ => Ok(GreedyActor::new(RunDir::load_learner::<Sac>(ck)?.policy_net())),
     }
 }
 
@@ -225,7 +245,7 @@ pub fn eval_checkpoint(
     let cfg = dir.read_config()?;
     let rail_cfg = cfg.rail_config()?;
     let (ck, selection) = choose_checkpoint(dir, choice, &rail_cfg, quiet)?;
-    let sac = RunDir::load_learner::<Sac>(&ck)?;
+    let actor = greedy_actor(&cfg, &ck)?;
     let state = RunDir::load_state(&ck)?;
     let saved = RunDir::load_rail_state(&ck)?;
     let mut rail = Rail::new(rail_cfg).map_err(|e| format!("rail-core config: {e:?}"))?;
@@ -239,7 +259,7 @@ pub fn eval_checkpoint(
     bar.set_style(
         ProgressStyle::with_template("eval  {bar:30} {pos}/{len} episodes eta {eta}").map_err(|e| e.to_string())?,
     );
-    let mut report = evaluate(&cfg, &sac.policy_net(), &rail, ecfg, state.counters, &|| bar.inc(1))?;
+    let mut report = evaluate(&cfg, &actor, &rail, ecfg, state.counters, &|| bar.inc(1))?;
     bar.finish_and_clear();
     report.selection = selection;
     dir.write_json(output, &report)?;

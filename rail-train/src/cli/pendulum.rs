@@ -217,11 +217,18 @@ fn run_sac(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(SeedRes
 
 fn run_ppo(args: &PendulumArgs, seed: u64, bar: &ProgressBar) -> Result<(SeedResult, Trained), CliError> {
     let mut ppo = Ppo::new(ppo_config(args, seed))?;
-    let rc = OnPolicyConfig { total_steps: args.steps(), rollout_steps: args.n_steps, n_envs: args.n_envs, seed };
+    // rl-baselines3-zoo's Pendulum-v1 entry does not normalise.
+    let rc = OnPolicyConfig {
+        total_steps: args.steps(),
+        rollout_steps: args.n_steps,
+        n_envs: args.n_envs,
+        seed,
+        normalize: None,
+    };
     let mut envs: Vec<Pendulum> = (0..args.n_envs).map(|_| Pendulum::new()).collect();
     let per_rollout = (args.n_steps * args.n_envs) as u64;
-    let report = on_policy::train_vec(&mut envs, &mut ppo, &rc, |k, s| {
-        bar.set_position((k * per_rollout).min(rc.total_steps));
+    let report = on_policy::train_vec(&mut envs, &mut ppo, &rc, |_, s, done| {
+        bar.set_position((done.rollouts * per_rollout).min(rc.total_steps));
         bar.set_message(format!("explained variance {:5.2}", s.explained_variance));
     });
     let std = ppo.log_std().iter().map(|l| l.exp()).sum::<f32>() / ppo.log_std().len() as f32;

@@ -15,8 +15,8 @@
 //! `--resume`, over the run's config), before the dedicated flags, which win.
 
 use super::CliError;
-use crate::algo::{check_name, settings, Algorithm, Haco, OffPolicy, Sac};
-use crate::rail_loop::{LoopConfig, RailTrainer};
+use crate::algo::{check_name, settings, Algorithm, Cpo, Haco, OffPolicy, OnPolicy, Ppo, Sac};
+use crate::rail_loop::{total_counters, LoopConfig, OnPolicyTrainer, RailTrainer, TrainProgress};
 use crate::run_dir::RunDir;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -26,7 +26,9 @@ use std::path::PathBuf;
 /// RAIL's learner, [`LoopConfig::rail`], or the paper's setup, [`LoopConfig::default`]).
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
-    /// The learner (known: sac, haco). With --resume: the run's unless given.
+    /// The method (sac, haco, ppo, sac-rs, ppo-rs, sac-lag, ppo-lag, cpo): RAIL's and HACO's
+    /// learners, or a baseline without the human, which starts from its own preset. With
+    /// --resume: the run's unless given.
     #[arg(long)]
     pub algo: Option<String>,
     /// TOML file of learner settings (keys of the learner's config; tables for nested
@@ -84,6 +86,10 @@ pub struct TrainArgs {
     /// Gradient updates per environment step.
     #[arg(long)]
     pub updates_per_step: Option<usize>,
+    /// Off-policy updates on every this many environment steps (update-to-data ratio
+    /// updates-per-step / train-every).
+    #[arg(long)]
+    pub train_every: Option<u64>,
     /// Checkpoint at the first episode end after every this many steps.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -140,7 +146,18 @@ pub struct TrainArgs {
 impl TrainArgs {
     /// The config a new run starts from ([`TrainArgs::preset`]), before the other options.
     pub fn base(&self) -> Result<LoopConfig, CliError> {
-        let sac = self.algo.as_deref().is_none_or(|a| a == Sac::NAME);
+        let name = crate::algo::method(self.algo.as_deref().unwrap_or(Sac::NAME))?.name;
+        let sac = name == Sac::NAME;
+        if name != Sac::NAME && name != Haco::NAME {
+            return match &self.preset {
+                None => Ok(LoopConfig::baseline(name)?),
+                Some(p) => Err(format!(
+                    "--preset {p}: the baseline `{name}` starts from its own preset (LoopConfig::baseline); \
+                     --preset is for sac and haco"
+                )
+                .into()),
+            };
+        }
         match self.preset.as_deref() {
             None if sac => Ok(LoopConfig::rail()),
             None | Some("paper") => Ok(LoopConfig::default()),
@@ -216,6 +233,9 @@ impl TrainArgs {
         if let Some(v) = self.updates_per_step {
             c.updates_per_step = v;
         }
+        if let Some(v) = self.train_every {
+            c.train_every = v;
+        }
         if let Some(v) = self.checkpoint_every {
             c.checkpoint_every = v;
         }
@@ -270,9 +290,11 @@ pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
         settings::overlay(&A::base_config(&c.learner_context(None)), &c.algo_settings, A::NAME)?;
         Ok(())
     }
-    match check_name(&c.algo)? {
+    match c.learner()? {
         Sac::NAME => check::<Sac>(c),
         Haco::NAME => check::<Haco>(c),
+        Ppo::NAME => check::<Ppo>(c),
+        Cpo::NAME => check::<Cpo>(c),
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
@@ -376,11 +398,112 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
             (dir, cfg, false)
         }
     };
-    match check_name(&cfg.algo)? {
+    match cfg.learner()? {
         Sac::NAME => run_with::<Sac>(&dir, cfg, resume, args.quiet, t0),
         Haco::NAME => run_with::<Haco>(&dir, cfg, resume, args.quiet, t0),
+        Ppo::NAME => run_on_policy::<Ppo>(&dir, cfg, resume, args.quiet, t0),
+        Cpo::NAME => run_on_policy::<Cpo>(&dir, cfg, resume, args.quiet, t0),
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
+}
+
+/// Train the on-policy run in `dir` with the learner `A` (a fresh run: on-policy runs
+/// are not resumed, [`OnPolicyTrainer`]): one progress line per finished episode (its
+/// counters those at the end of the rollout it ended in), a checkpoint after the update
+/// of each rollout that passes a multiple of `checkpoint_every` steps, and one at the end.
+fn run_on_policy<A: OnPolicy>(
+    dir: &RunDir,
+    cfg: LoopConfig,
+    resume: bool,
+    quiet: bool,
+    t0: std::time::Instant,
+) -> Result<(), CliError> {
+    if resume {
+        return Err(format!(
+            "{}: `{}` is on-policy, and an on-policy run is not resumed (its environments' \
+             mid-episode state is not saved); train a new run with the larger --steps",
+            dir.path().display(),
+            cfg.algo
+        )
+        .into());
+    }
+    let mut t = OnPolicyTrainer::<A>::build(cfg.clone())?;
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
+    bar.set_style(
+        ProgressStyle::with_template("train {bar:30} {pos}/{len} steps {per_sec} eta {eta} {msg}")
+            .map_err(|e| e.to_string())?,
+    );
+    let every = cfg.checkpoint_every;
+    let mut next_ck = if every == 0 { u64::MAX } else { every };
+    let mut written = vec![0usize; cfg.n_envs];
+    let mut err: Option<CliError> = None;
+    fn save<A: OnPolicy>(
+        dir: &RunDir,
+        cfg: &LoopConfig,
+        agent: &A,
+        envs: &[crate::rail_loop::DrivingTask],
+        rollouts: u64,
+        norm: Option<&crate::runner::vec_normalize::VecNormalize>,
+    ) -> Result<(), CliError> {
+        let state = OnPolicyTrainer::<A>::loop_state(cfg, total_counters(envs, rollouts));
+        dir.save_on_policy_checkpoint(agent, &state, envs[0].rail_state(), norm)?;
+        Ok(())
+    }
+    let report = t.run(|agent, stats, done| {
+        let counters = total_counters(done.envs, done.rollouts);
+        let learner: std::collections::BTreeMap<String, f32> =
+            crate::algo::UpdateStats::scalars(stats).into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        let mut last = None;
+        for (env, seen) in done.envs.iter().zip(written.iter_mut()) {
+            for (s, shaped) in &env.finished()[*seen..] {
+                let p = TrainProgress {
+                    counters,
+                    episode_return: s.env_return,
+                    episode_dual_return: *shaped,
+                    episode_steps: s.steps,
+                    episode_success: s.safe_success(),
+                    episode_takeover_ticks: 0,
+                    episode_airs: if s.steps > 0 { s.irs_sum / f64::from(s.steps) } else { 0.0 },
+                    learner: learner.clone(),
+                };
+                if let Err(e) = dir.append_progress(&p) {
+                    err.get_or_insert(e.into());
+                }
+                last = Some(p);
+            }
+            *seen = env.finished().len();
+        }
+        if done.steps >= next_ck {
+            if let Err(e) = save(dir, &cfg, agent, done.envs, done.rollouts, done.normalizer) {
+                err.get_or_insert(e);
+            }
+            next_ck = (done.steps / every + 1) * every;
+        }
+        bar.set_position(done.steps);
+        if let Some(p) = last {
+            bar.set_message(format!(
+                "ep {} ret {:.1} viol {}",
+                counters.episodes, p.episode_return, counters.safety_violations
+            ));
+        }
+    });
+    if let Some(e) = err {
+        return Err(e);
+    }
+    save(dir, &cfg, &t.agent, &t.envs, report.rollouts, report.normalizer.as_ref())?;
+    bar.finish_and_clear();
+    let c = total_counters(&t.envs, report.rollouts);
+    println!(
+        "trained {} steps with {} ({} episodes, {} updates) in {:.1} s: {} safety violations; run directory {}",
+        c.env_steps,
+        cfg.algo,
+        c.episodes,
+        c.updates,
+        t0.elapsed().as_secs_f64(),
+        c.safety_violations,
+        dir.path().display()
+    );
+    Ok(())
 }
 
 /// Train the run in `dir` with the learner `A`: from its last checkpoint when `resume`
@@ -567,8 +690,8 @@ mod tests {
 
     #[test]
     fn unknown_learners_and_settings_are_refused_by_name() {
-        let e = args(&["--algo", "ppo"]).apply(LoopConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("unknown algorithm `ppo`") && e.contains("known: sac, haco"), "{e}");
+        let e = args(&["--algo", "trpo"]).apply(LoopConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown algorithm `trpo`") && e.contains("known: sac, haco, ppo"), "{e}");
         let c = args(&["--algo", "haco", "--set", "hitl.proxy=pvp", "--bc-loss", "nll"])
             .apply(LoopConfig::default())
             .unwrap();

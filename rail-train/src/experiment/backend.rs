@@ -217,7 +217,10 @@ mod tests {
         let s = slurm_script(Path::new("/opt/rail/bin/rail"), Experiment::Table1, &opts, &refs, 2);
         assert!(s.starts_with("#!/bin/bash\n#SBATCH --job-name=rail-table1\n"), "{s}");
         assert!(s.contains(&format!("#SBATCH --array=0-{}%2\n", refs.len() - 1)), "{s}");
-        assert!(s.contains("ids=( haco-seed0 rail-seed0 )"), "{s}");
+        assert!(
+            s.contains("ids=( sac-rs-seed0 ppo-rs-seed0 sac-lag-seed0 ppo-lag-seed0 cpo-seed0 haco-seed0 rail-seed0 )"),
+            "{s}"
+        );
         assert!(s.contains("'/tmp/exp root/quick/logs/table1-rail-seed0.log'"), "{s}");
         assert!(
             s.contains("exec /opt/rail/bin/rail experiment table1 --root '/tmp/exp root' --seeds 0 --scenes 2 --val-scenes 2 --quick --job \"$id\" >> \"$log\" 2>&1"),

@@ -4,8 +4,6 @@
 //! A method whose learner `rail train` does not have yet is still listed (its row shows
 //! as missing, with the issue that brings it), so a table always has the paper's layout.
 
-use crate::algo::KNOWN;
-
 /// A mean and, where the paper gives one, a standard deviation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Figure {
@@ -84,9 +82,16 @@ pub struct Method {
 impl Method {
     /// `rail train` has its learner.
     pub fn available(&self) -> bool {
-        KNOWN.contains(&self.algo)
+        crate::algo::method(self.algo).is_ok()
     }
 }
+
+/// SAC-RS's and SAC-Lag's measured step time at their budget (one update every 4 steps;
+/// see [`Method::step_seconds`]).
+const SAC_BASELINE_STEP_SECONDS: f64 = 0.0065;
+
+/// PPO-RS's, PPO-Lag's and CPO's measured step time (8 environments, 64x64 networks).
+const ON_POLICY_STEP_SECONDS: f64 = 0.0003;
 
 /// HACO's measured step time (see [`Method::step_seconds`]).
 // 3,037 s for 30,000 steps (beside another run and, for its last third, a CI build).
@@ -100,8 +105,8 @@ pub const TABLE1: &[Method] = &[
         category: "RL",
         algo: "sac-rs",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
-        steps: 1_000_000,
-        step_seconds: 0.0,
+        steps: 200_000,
+        step_seconds: SAC_BASELINE_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(2780.0, 970.0),
@@ -121,7 +126,7 @@ pub const TABLE1: &[Method] = &[
         algo: "ppo-rs",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
-        step_seconds: 0.0,
+        step_seconds: ON_POLICY_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(27510.0, 3860.0),
@@ -140,8 +145,8 @@ pub const TABLE1: &[Method] = &[
         category: "Safe RL",
         algo: "sac-lag",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
-        steps: 1_000_000,
-        step_seconds: 0.0,
+        steps: 200_000,
+        step_seconds: SAC_BASELINE_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(1980.0, 750.0),
@@ -161,7 +166,7 @@ pub const TABLE1: &[Method] = &[
         algo: "ppo-lag",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
-        step_seconds: 0.0,
+        step_seconds: ON_POLICY_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(15460.0, 5130.0),
@@ -181,7 +186,7 @@ pub const TABLE1: &[Method] = &[
         algo: "cpo",
         train_args: &["--no-human", "--config-set", "layer_acts=false"],
         steps: 1_000_000,
-        step_seconds: 0.0,
+        step_seconds: ON_POLICY_STEP_SECONDS,
         layer: false,
         paper: PaperTable1 {
             tsv_train: f(4360.0, 2220.0),
@@ -450,7 +455,8 @@ mod tests {
         assert_eq!(unique.len(), keys.len(), "one row per key");
         assert_eq!(table3().map(|m| m.key).collect::<Vec<_>>(), ["ppo-rs", "haco", "haim-drl", "rail"]);
         assert!(method("rail").unwrap().available() && method("haco").unwrap().available());
-        assert!(!method("cpo").unwrap().available(), "no CPO trainer yet");
+        assert!(method("cpo").unwrap().available() && method("sac-lag").unwrap().available());
+        assert!(!method("cql").unwrap().available(), "no CQL trainer yet");
         assert!(
             TABLE1.iter().all(|m| (m.step_seconds > 0.0) == m.available()),
             "a measured step time for each learner"

@@ -188,6 +188,12 @@ impl Job {
                 }
                 run_cli("train", &self.train_args)?;
             }
+            JobState::Training { .. } if crate::algo::method(self.method.algo)?.on_policy => {
+                // An on-policy run is not resumed (its environments' mid-episode state is
+                // not saved): the job starts it over, to the same result.
+                std::fs::remove_dir_all(&self.dir).map_err(|e| format!("{}: remove: {e}", self.dir.display()))?;
+                run_cli("train", &self.train_args)?;
+            }
             JobState::Training { .. } => {
                 let dir = self.dir.display().to_string();
                 run_cli("train", &["--resume".into(), dir, "--quiet".into()])?;

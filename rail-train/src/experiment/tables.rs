@@ -641,7 +641,8 @@ mod tests {
         assert_eq!(rows.len(), super::super::TABLE1.len() + 1, "RAIL has two rows");
         assert!(rows.iter().all(|r| r.tsr.is_none() && r.tsv_train.is_none()));
         let md = table1_markdown(&rows, &opts);
-        assert!(md.contains("| RL | SAC-RS | missing: no learner yet (issue 16) | - (2780.00 ± 970.00)"), "{md}");
+        assert!(md.contains("| RL | SAC-RS | missing: 1 seeds not run | - (2780.00 ± 970.00)"), "{md}");
+        assert!(md.contains("| Offline RL | CQL | missing: no learner yet (issue 17) |"), "{md}");
         assert!(md.contains("| Risk-Aware HITL | RAIL (Ours) | missing: 1 seeds not run | - (29.07 ± 11.36)"), "{md}");
         let r = robustness(&opts).unwrap();
         assert!(robustness_markdown(&r, &opts)

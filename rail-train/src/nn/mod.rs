@@ -371,6 +371,50 @@ impl Mlp {
     }
 }
 
+impl Mlp {
+    /// Forward-mode derivative: the change of the output of the last [`Mlp::forward`] on
+    /// `tape` (same input `x`, `rows` rows) along the parameter direction `dir` (a
+    /// network of the same shape read as a tangent), `J dir`, into `out` (row-major
+    /// `[rows x out]`). With [`Mlp::backward`] it gives Fisher-vector products without
+    /// forming a Jacobian (CPO's). Each layer's tangent is `dh W + h dW + db`, through
+    /// the activation's derivative at the kept output. Networks with layer normalisation
+    /// are refused.
+    ///
+    /// # Panics
+    /// If a layer is normalised, or `dir` differs in shape.
+    pub fn jvp(&self, x: &[f32], rows: usize, tape: &Tape, dir: &Mlp, out: &mut Vec<f32>, par: Par) {
+        assert!(!self.has_norm(), "jvp through layer normalisation is not implemented");
+        assert_eq!(self.sizes(), dir.sizes(), "tangent of another shape");
+        assert!(rows <= tape.rows, "jvp over {rows} rows after a forward of {}", tape.rows);
+        let last = self.layers.len() - 1;
+        let mut dh: Vec<f32> = Vec::new();
+        let mut dz: Vec<f32> = Vec::new();
+        for (i, (layer, d)) in self.layers.iter().zip(&dir.layers).enumerate() {
+            let (din, dout) = (layer.in_dim, layer.out_dim);
+            let input = if i == 0 { &x[..rows * din] } else { &tape.acts[i - 1][..rows * din] };
+            dz.clear();
+            dz.resize(rows * dout, 0.0);
+            matmul(&mut dz, MatRef::row_major(input, rows, din), MatRef::row_major(&d.w, din, dout), false, par);
+            if i > 0 {
+                matmul(&mut dz, MatRef::row_major(&dh, rows, din), MatRef::row_major(&layer.w, din, dout), true, par);
+            }
+            for row in dz.chunks_exact_mut(dout) {
+                row.iter_mut().zip(&d.b).for_each(|(z, &b)| *z += b);
+            }
+            if i != last {
+                let a = &tape.acts[i][..rows * dout];
+                match self.activation {
+                    Activation::Relu => dz.iter_mut().zip(a).for_each(|(g, &a)| *g = if a > 0.0 { *g } else { 0.0 }),
+                    Activation::Tanh => dz.iter_mut().zip(a).for_each(|(g, &a)| *g *= 1.0 - a * a),
+                }
+            }
+            core::mem::swap(&mut dh, &mut dz);
+        }
+        out.clear();
+        out.extend_from_slice(&dh);
+    }
+}
+
 /// A `[rows x cols]` row-major matrix with orthonormal rows (`rows <= cols`) or columns
 /// (`rows >= cols`), as `torch.nn.init.orthogonal_`: the Q of a QR factorisation of a
 /// standard normal matrix with R's diagonal made positive (modified Gram-Schmidt gives

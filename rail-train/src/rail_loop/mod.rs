@@ -32,9 +32,11 @@ use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS};
 use serde::{Deserialize, Serialize};
 
 mod attacks;
+mod on_policy;
 mod trainer;
 mod world;
 pub use attacks::{make_attack, parse_attack};
+pub use on_policy::{total_counters, DrivingTask, OnPolicyTrainer};
 pub use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
 pub use trainer::{LoopState, RailTrainer, TrainProgress};
 pub use world::{build_loop, build_world, RunLayer, Tick, World};
@@ -106,6 +108,17 @@ pub struct LoopConfig {
     pub tau: f32,
     /// Gradient updates per environment step.
     pub updates_per_step: usize,
+    /// Off-policy updates happen on every this many environment steps (SB3's
+    /// `train_freq`; 1: every step): with `updates_per_step` it sets the update-to-data
+    /// ratio, `updates_per_step / train_every`.
+    pub train_every: u64,
+    /// On-policy learners: steps of each environment per rollout (SB3's `n_steps`).
+    pub rollout_steps: usize,
+    /// On-policy learners: environments stepped together, in parallel (SB3's `n_envs`).
+    pub n_envs: usize,
+    /// On-policy learners: running standardisation of observations and rewards (SB3's
+    /// `VecNormalize`; [`crate::runner::vec_normalize`]); `None`: off.
+    pub vec_normalize: Option<crate::runner::vec_normalize::VecNormalizeConfig>,
     /// Replay capacity, transitions.
     pub replay_capacity: usize,
     /// Risk-prioritized replay (`None`: uniform).
@@ -166,7 +179,7 @@ pub struct LoopConfig {
     /// controller then only observes ([`RunLayer`]). Evaluation decides for
     /// itself ([`crate::eval::EvalConfig::layer`]).
     pub layer_acts: bool,
-    /// The learner, by [`crate::algo::KNOWN`] name.
+    /// The method, by its [`crate::algo::METHODS`] name (which names its learner).
     pub algo: String,
     /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
     /// laid over what the shared settings above give.
@@ -187,6 +200,10 @@ impl Default for LoopConfig {
             gamma: 0.99,
             tau: 0.005,
             updates_per_step: 1,
+            train_every: 1,
+            rollout_steps: 2048,
+            n_envs: 1,
+            vec_normalize: None,
             replay_capacity: 100_000,
             priority: Some(PriorityConfig::default()),
             balanced_priority: false,
@@ -260,6 +277,113 @@ impl LoopConfig {
     }
 }
 
+/// The episodic cost limit of the safe-RL baselines: at most one episode in five ends in
+/// a collision or off road (a violation ends the episode in this world, so an episode's
+/// cost is 0 or 1).
+pub const BASELINE_EPISODE_COST_LIMIT: f32 = 0.2;
+
+impl LoopConfig {
+    /// What the RL and safe-RL baseline `method` (`ppo`, `sac-rs`, `ppo-rs`, `sac-lag`,
+    /// `ppo-lag`, `cpo`) starts from: RAIL's world and observation ([`LoopConfig::rail`]: v2 with
+    /// the lane command, the expert-drive standardisation for SAC) without the human and
+    /// with RAIL's layer only observing, the task reward (with
+    /// [`DualRewardConfig::shaped`] for the `-rs` methods), the environment's safety cost
+    /// (1 on a tick with a collision or off road) for the `-lag` methods, and a budget that
+    /// fits 20 minutes of this 2-core machine (the paper trains them for 1M steps):
+    ///
+    /// - SAC (256x256, batch 256): 200,000 steps, one update every 4 steps (50,000
+    ///   updates, update-to-data 1/4);
+    /// - PPO (SB3's defaults, 64x64 tanh networks, 10 epochs, minibatch 256 instead of 64
+    ///   for throughput) and CPO (OmniSafe's, the same networks): the paper's 1,000,000
+    ///   steps, 8 environments of 1,024-step rollouts, `VecNormalize` on observations and
+    ///   rewards.
+    ///
+    /// SAC-Lag's limit is on the cost critic, `E[Q_c] <= d / (horizon (1 - gamma))` for the
+    /// episodic limit `d` ([`crate::algo::SacLagrange::for_episode_limit`]); PPO-Lag's on
+    /// the mean episode cost, with Stooke et al.'s PID multiplier (`kp` 0.5, `ki` 0.035),
+    /// and CPO's on the mean episode cost. All three use `d` =
+    /// [`BASELINE_EPISODE_COST_LIMIT`].
+    pub fn baseline(method: &str) -> Result<Self, LoopError> {
+        let m = crate::algo::method(method).map_err(|e| LoopError::Algo(e.into()))?;
+        let rail = Self::rail();
+        let mut c = Self {
+            algo: m.name.to_string(),
+            algo_settings: Overrides::new(),
+            human_in_training: false,
+            layer_acts: false,
+            reward: DualRewardConfig::env_only(),
+            ..rail
+        };
+        use crate::algo::Algorithm as _;
+        let (sac, ppo, cpo) = (crate::algo::Sac::NAME, crate::algo::Ppo::NAME, crate::algo::Cpo::NAME);
+        let set = |c: &mut Self, k: &str, v: serde_json::Value| c.algo_settings.insert(k.to_string(), v);
+        match (m.learner, m.name) {
+            (l, name) if l == sac && matches!(name, "sac-rs" | "sac-lag") => {
+                c.steps = 200_000;
+                c.train_every = 4;
+                c.checkpoint_every = 20_000;
+                if name == "sac-lag" {
+                    let lag = crate::algo::SacLagrange::for_episode_limit(
+                        BASELINE_EPISODE_COST_LIMIT,
+                        c.sim.horizon,
+                        c.gamma,
+                    );
+                    set(&mut c, "hitl.cost_critic", serde_json::Value::from("environment"));
+                    set(&mut c, "lagrangian", serde_json::to_value(lag).expect("a plain struct"));
+                }
+            }
+            (l, name) if l == ppo || l == cpo => {
+                c.steps = 1_000_000;
+                c.hidden = vec![64, 64];
+                c.obs_norm = false;
+                c.n_envs = 8;
+                c.rollout_steps = 1024;
+                c.checkpoint_every = 100_000;
+                c.vec_normalize =
+                    Some(crate::runner::vec_normalize::VecNormalizeConfig { gamma: c.gamma, ..Default::default() });
+                if l == ppo {
+                    set(&mut c, "batch_size", serde_json::Value::from(256));
+                } else {
+                    set(&mut c, "cost_limit", serde_json::Value::from(BASELINE_EPISODE_COST_LIMIT));
+                }
+                if name == "ppo-lag" {
+                    let lag = crate::algo::ppo::LagrangeConfig {
+                        cost_limit: BASELINE_EPISODE_COST_LIMIT,
+                        kp: 0.5,
+                        ..Default::default()
+                    };
+                    set(&mut c, "lagrangian", serde_json::to_value(lag).expect("a plain struct"));
+                }
+            }
+            _ => {
+                return Err(LoopError::Algo(
+                    format!("`{method}` is not a baseline; its run starts from --preset rail or paper").into(),
+                ))
+            }
+        }
+        if m.name.ends_with("-rs") {
+            c.reward = DualRewardConfig::shaped();
+        }
+        Ok(c)
+    }
+
+    /// The method's learner ([`crate::algo::MethodName::learner`]).
+    pub fn learner(&self) -> Result<&'static str, LoopError> {
+        crate::algo::method(&self.algo).map(|m| m.learner).map_err(|e| LoopError::Algo(e.into()))
+    }
+
+    /// The on-policy runner's settings for this run.
+    pub fn on_policy_config(&self) -> crate::runner::on_policy::OnPolicyConfig {
+        crate::runner::on_policy::OnPolicyConfig {
+            total_steps: self.steps,
+            rollout_steps: self.rollout_steps,
+            n_envs: self.n_envs,
+            seed: self.seed,
+            normalize: self.vec_normalize.clone(),
+        }
+    }
+}
+
 fn bad(field: &'static str, value: impl std::fmt::Debug, why: &'static str) -> LoopError {
     LoopError::Config { field, value: format!("{value:?}"), why }
 }
@@ -285,6 +409,15 @@ impl LoopConfig {
         self.replay_config().validate()?;
         if self.window_steps == 0 {
             return Err(bad("window_steps", self.window_steps, "must be >= 1"));
+        }
+        if self.train_every == 0 {
+            return Err(bad("train_every", self.train_every, "must be >= 1"));
+        }
+        if self.rollout_steps == 0 || self.n_envs == 0 {
+            return Err(bad("rollout_steps/n_envs", (self.rollout_steps, self.n_envs), "must be >= 1"));
+        }
+        if let Some(v) = &self.vec_normalize {
+            v.validate().map_err(|e| LoopError::Algo(e.into()))?;
         }
         if self.ood_calibration_scenes < 2 {
             return Err(bad(

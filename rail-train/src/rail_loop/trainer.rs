@@ -101,9 +101,15 @@ impl<A: OffPolicy> RailTrainer<A> {
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let world =
             build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
-        if cfg.algo != A::NAME {
+        if cfg.learner()? != A::NAME {
             return Err(LoopError::Algo(
-                format!("the run asks for `{}`, this trainer is `{}`", cfg.algo, A::NAME).into(),
+                format!(
+                    "the run asks for `{}` (learner `{}`), this trainer is `{}`",
+                    cfg.algo,
+                    cfg.learner()?,
+                    A::NAME
+                )
+                .into(),
             ));
         }
         let norm = if cfg.obs_norm { Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?) } else { None };
@@ -218,6 +224,7 @@ impl<A: OffPolicy> RailTrainer<A> {
             safety_event: event,
             irs: tick.audit.irs,
             alpha: tick.audit.alpha,
+            action: [tick.executed.steer, tick.executed.accel],
         });
         self.store(&a, &tick, &terms)?;
         let c = &mut self.counters;
@@ -237,7 +244,8 @@ impl<A: OffPolicy> RailTrainer<A> {
             policy_stats,
         );
         self.ep_dual += f64::from(terms.total());
-        if c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
+        let due = c.env_steps.is_multiple_of(self.cfg.train_every);
+        if due && c.env_steps > self.cfg.learning_starts && !self.replay.is_empty() {
             for _ in 0..self.cfg.updates_per_step {
                 let size = self.cfg.batch.min(self.replay.len());
                 let balanced = self.agent.human_fraction();

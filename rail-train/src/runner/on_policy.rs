@@ -8,6 +8,11 @@
 //! ([`RolloutBuffer::finish`]) and hands the rollout to the learner's update; a shorter
 //! last rollout ends the run (Stable-Baselines3's `collect_rollouts` and `learn`).
 //!
+//! With [`OnPolicyConfig::normalize`] the observations and rewards go through
+//! [`VecNormalize`] (SB3's wrapper of the same name) between the environments and
+//! everything else: the learner acts on, and the rollout stores, standardised
+//! observations and scaled rewards; the episode returns reported stay the environment's.
+//!
 //! A time-limit cut stores the values of the state it cut off (the rollout buffer
 //! bootstraps from them); a terminal state bootstraps from nothing. Environment `e`'s
 //! `k`-th episode has seed [`super::episodes::episode_seed`]`(seed, k n_envs + e)`: one
@@ -15,6 +20,7 @@
 //! the thread count.
 
 use super::episodes::episode_seed;
+use super::vec_normalize::{VecNormalize, VecNormalizeConfig};
 use crate::algo::{OnPolicy, UpdateStats};
 use crate::buffer::{RolloutBuffer, RolloutStep};
 use crate::rng::rng_for;
@@ -35,12 +41,28 @@ pub struct OnPolicyConfig {
     pub n_envs: usize,
     /// Seed of env resets and of the action noise.
     pub seed: u64,
+    /// Running standardisation of observations and rewards (SB3's `VecNormalize`);
+    /// `None` passes them through.
+    pub normalize: Option<VecNormalizeConfig>,
 }
 
 impl Default for OnPolicyConfig {
     fn default() -> Self {
-        Self { total_steps: 100_000, rollout_steps: 2048, n_envs: 1, seed: 0 }
+        Self { total_steps: 100_000, rollout_steps: 2048, n_envs: 1, seed: 0, normalize: None }
     }
+}
+
+/// Where a run stands when a rollout's update is done (what [`train_vec`]'s callback
+/// sees).
+pub struct RolloutDone<'a, E> {
+    /// Rollouts updated on so far.
+    pub rollouts: u64,
+    /// Environment steps so far, all environments together.
+    pub steps: u64,
+    /// The environments.
+    pub envs: &'a [E],
+    /// The running statistics, when the run standardises.
+    pub normalizer: Option<&'a VecNormalize>,
 }
 
 /// What an on-policy run did.
@@ -59,16 +81,19 @@ pub struct OnPolicyReport {
     pub last_update: Vec<(String, f32)>,
     /// Wall time of the loop in seconds.
     pub wall_s: f64,
+    /// The running statistics at the end, when the run standardises.
+    pub normalizer: Option<VecNormalize>,
 }
 
 const STREAM_ACT: u64 = 21;
 
-/// Train `algo` on `env`; `on_update` sees each finished rollout's statistics.
+/// Train `algo` on `env`; `on_update` sees the learner, each finished rollout's
+/// statistics and where the run stands.
 pub fn train<E: Env + Send, A: OnPolicy>(
     env: &mut E,
     algo: &mut A,
     cfg: &OnPolicyConfig,
-    on_update: impl FnMut(u64, &A::Stats),
+    on_update: impl FnMut(&A, &A::Stats, &RolloutDone<'_, E>),
 ) -> OnPolicyReport
 where
     E::Info: Send,
@@ -85,7 +110,7 @@ pub fn train_vec<E: Env + Send, A: OnPolicy>(
     envs: &mut [E],
     algo: &mut A,
     cfg: &OnPolicyConfig,
-    mut on_update: impl FnMut(u64, &A::Stats),
+    mut on_update: impl FnMut(&A, &A::Stats, &RolloutDone<'_, E>),
 ) -> OnPolicyReport
 where
     E::Info: Send,
@@ -95,11 +120,14 @@ where
     let (od, ad) = (envs[0].obs_dim(), envs[0].act_dim());
     assert!(envs.iter().all(|e| e.obs_dim() == od && e.act_dim() == ad), "environments of different shapes");
     let mut rng = rng_for(cfg.seed, STREAM_ACT);
+    let mut norm = cfg.normalize.clone().map(|c| VecNormalize::new(c, k, od));
     let mut buf = RolloutBuffer::with_envs(cfg.rollout_steps.max(1), k, od, ad);
     let (mut obs, mut next_obs) = (vec![0.0f32; k * od], vec![0.0f32; k * od]);
+    let mut cut_obs = vec![0.0f32; od];
     let (mut raw, mut clipped) = (vec![0.0f32; k * ad], vec![0.0f32; k * ad]);
     let mut log_probs = vec![0.0f32; k];
     let mut values = vec![(0.0f32, 0.0f32); k];
+    let (mut rewards, mut dones) = (vec![0.0f32; k], vec![false; k]);
     let mut report = OnPolicyReport::default();
     // Per environment: episodes begun, running return and cost.
     let mut episodes = vec![0u64; k];
@@ -107,6 +135,9 @@ where
     let t0 = Instant::now();
     for (e, env) in envs.iter_mut().enumerate() {
         env.reset(episode_seed(cfg.seed, e as u64), &mut obs[e * od..(e + 1) * od]);
+    }
+    if let Some(n) = &mut norm {
+        n.observe(&mut obs);
     }
     let mut steps = 0u64;
     while steps < cfg.total_steps {
@@ -128,14 +159,30 @@ where
                 .collect()
         };
         for (e, out) in outs.iter().enumerate() {
-            let next = &next_obs[e * od..(e + 1) * od];
+            rewards[e] = out.reward;
+            dones[e] = out.done();
+            ep_return[e] += out.reward;
+            ep_cost[e] += out.cost;
+        }
+        if let Some(n) = &mut norm {
+            n.scale_rewards(&mut rewards, &dones);
+        }
+        for (e, out) in outs.iter().enumerate() {
             let truncated = out.truncated && !out.terminated;
-            let bootstrap = if truncated { algo.values(next) } else { (0.0, 0.0) };
+            let bootstrap = if truncated {
+                cut_obs.copy_from_slice(&next_obs[e * od..(e + 1) * od]);
+                if let Some(n) = &norm {
+                    n.standardise(&mut cut_obs);
+                }
+                algo.values(&cut_obs)
+            } else {
+                (0.0, 0.0)
+            };
             buf.push(&RolloutStep {
                 obs: &obs[e * od..(e + 1) * od],
                 action: &raw[e * ad..(e + 1) * ad],
                 log_prob: log_probs[e],
-                reward: out.reward,
+                reward: rewards[e],
                 cost: out.cost,
                 value: values[e].0,
                 cost_value: values[e].1,
@@ -144,21 +191,21 @@ where
                 bootstrap,
             })
             .expect("the buffer is emptied whenever it fills, and env dimensions are its own");
-            ep_return[e] += out.reward;
-            ep_cost[e] += out.cost;
         }
-        for (e, out) in outs.iter().enumerate() {
-            let o = &mut obs[e * od..(e + 1) * od];
-            if out.done() {
+        for e in 0..k {
+            if dones[e] {
                 report.episode_returns.push(ep_return[e]);
                 report.episode_costs.push(ep_cost[e]);
                 buf.end_episode(ep_return[e], ep_cost[e]);
                 (ep_return[e], ep_cost[e]) = (0.0, 0.0);
                 episodes[e] += 1;
-                envs[e].reset(episode_seed(cfg.seed, episodes[e] * k as u64 + e as u64), o);
-            } else {
-                o.copy_from_slice(&next_obs[e * od..(e + 1) * od]);
+                let seed = episode_seed(cfg.seed, episodes[e] * k as u64 + e as u64);
+                envs[e].reset(seed, &mut next_obs[e * od..(e + 1) * od]);
             }
+        }
+        core::mem::swap(&mut obs, &mut next_obs);
+        if let Some(n) = &mut norm {
+            n.observe(&mut obs);
         }
         steps += k as u64;
         if buf.is_full() || steps >= cfg.total_steps {
@@ -170,11 +217,13 @@ where
             buf.finish(&algo.gae(), &values);
             let stats = algo.update(&buf);
             report.rollouts += 1;
-            on_update(report.rollouts, &stats);
+            let done = RolloutDone { rollouts: report.rollouts, steps, envs, normalizer: norm.as_ref() };
+            on_update(algo, &stats, &done);
             report.last_update = stats.scalars().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
             buf.clear();
         }
     }
+    report.normalizer = norm;
     report.steps = steps;
     report.wall_s = t0.elapsed().as_secs_f64();
     report
@@ -307,9 +356,9 @@ mod tests {
     fn the_runner_drives_a_test_learner_to_the_optimum() {
         let mut algo = Reinforce::build(()).unwrap();
         let mut env = Peak { t: 0 };
-        let cfg = OnPolicyConfig { total_steps: 3_010, rollout_steps: 100, n_envs: 1, seed: 3 };
+        let cfg = OnPolicyConfig { total_steps: 3_010, rollout_steps: 100, n_envs: 1, seed: 3, normalize: None };
         let mut means = Vec::new();
-        let rep = train(&mut env, &mut algo, &cfg, |k, s| means.push((k, s.0)));
+        let rep = train(&mut env, &mut algo, &cfg, |_, s, done| means.push((done.rollouts, s.0)));
         // 30 full rollouts and the 10-step remainder.
         assert_eq!(rep.rollouts, 31);
         assert_eq!(algo.rollouts_seen.len(), 31);
@@ -325,7 +374,7 @@ mod tests {
         assert_eq!(rep.last_update, vec![("mean".to_string(), algo.mean)]);
         // Same seed, same run.
         let mut again = Reinforce::build(()).unwrap();
-        let rep2 = train(&mut Peak { t: 0 }, &mut again, &cfg, |_, _| {});
+        let rep2 = train(&mut Peak { t: 0 }, &mut again, &cfg, |_, _, _| {});
         assert_eq!(rep2.episode_returns, rep.episode_returns);
         assert_eq!(again.mean, algo.mean);
     }
