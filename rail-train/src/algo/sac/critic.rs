@@ -99,6 +99,23 @@ impl Twin {
         dq: f32,
         obs_dim: usize,
         act_dim: usize,
+        each: impl FnMut(usize, f32),
+    ) {
+        self.select_term(pair, input, rows, dq, obs_dim, act_dim, false, each)
+    }
+
+    /// [`Twin::min_term`] with the larger of the two (the first on ties) when `max`: a
+    /// pessimistic estimate of a cost.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn select_term(
+        self,
+        pair: &mut [CriticSlot; 2],
+        input: &[f32],
+        rows: usize,
+        dq: f32,
+        obs_dim: usize,
+        act_dim: usize,
+        max: bool,
         mut each: impl FnMut(usize, f32),
     ) {
         self.both(pair, |c, par| c.pi_q(input, rows, par));
@@ -106,7 +123,8 @@ impl Twin {
         c0.sel.clear();
         c1.sel.clear();
         for i in 0..rows {
-            let m = if c0.q[i] <= c1.q[i] {
+            let first = if max { c0.q[i] >= c1.q[i] } else { c0.q[i] <= c1.q[i] };
+            let m = if first {
                 c0.sel.push(i);
                 c0.q[i]
             } else {
