@@ -14,13 +14,16 @@
 //!   Actor-Critic over the fused hand-written MLP ([`nn`]), matching Stable-Baselines3's
 //!   update, with optional human-in-the-loop terms (proxy value term on takeover rows,
 //!   cost critic on the agent's action, no reward, balanced sampling); [`algo::haco`] is
-//!   HACO built from them; [`algo::aux`] holds auxiliary actor losses any actor-critic
+//!   HACO built from them; [`algo::ppo`] and [`algo::cpo`] the on-policy learners (PPO,
+//!   PPO-Lag, CPO); [`algo::METHODS`] the names `rail train --algo` takes, the RL and
+//!   safe-RL baselines among them; [`algo::aux`] holds auxiliary actor losses any actor-critic
 //!   can take (behaviour cloning on human rows, squared error or likelihood); [`algo::settings`] lays TOML and `key=value`
 //!   overrides over an algorithm's config through serde.
 //! - [`runner`]: loops generic over the algorithm: off-policy on any [`rail_sim::Env`],
-//!   on-policy, offline, and the human-in-the-loop RAIL trainer ([`rail_loop`]).
-//! - [`envs`]: a Pendulum-v1 environment (gymnasium's dynamics) to check a learner on a
-//!   standard task.
+//!   on-policy (with SB3's `VecNormalize`), offline, and the human-in-the-loop RAIL
+//!   trainer ([`rail_loop`], which also drives on-policy learners on the driving world).
+//! - [`envs`]: a Pendulum-v1 environment (gymnasium's dynamics) and a constrained task
+//!   with a known answer, to check learners on standard tasks.
 //! - [`checkpoint`]: safetensors checkpoints of the agent and the replay buffer, enough
 //!   for a killed run to resume where it stopped.
 //! - [`export`]: a trained actor as rail-core's allocation-free actor, for the ECU.

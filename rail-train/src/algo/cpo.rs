@@ -31,17 +31,16 @@
 //! `mean(r A_c)` with `-c` directly (the paper's `1 / (1 - gamma)` factor is dropped).
 //! Learning-rate schedules and the value networks' L2 penalty are not implemented.
 
-use super::ppo::gaussian_log_prob;
 use super::{AlgoError, Algorithm, LearnerContext, OnPolicy, UpdateStats};
 use crate::buffer::{Batch, GaeConfig, RolloutBuffer};
 use crate::checkpoint::TensorFile;
 use crate::nn::gemm::Par;
 use crate::nn::{Activation, Adam, Mlp, Tape};
+use crate::policy::diag_gaussian::{folded, log_prob as gaussian_log_prob, network, GaussianScratch};
 use crate::policy::obs_norm::standardised;
 use crate::policy::{ObsNorm, Policy};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rand::Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -257,7 +256,7 @@ struct Workspace {
     batch: Batch,
     norm_obs: Vec<f32>,
     obs: Vec<f32>,
-    mean: Vec<f32>,
+    single: GaussianScratch,
     pi_tape: Tape,
     probe_tape: Tape,
     vf_tape: Tape,
@@ -296,22 +295,12 @@ impl Cpo {
     pub fn new(cfg: CpoConfig) -> Result<Self, AlgoError> {
         cfg.validate()?;
         let mut init = rng_for(cfg.seed, STREAM_INIT);
-        let sizes = |hidden: &[usize], out: usize| {
-            let mut s = vec![cfg.obs_dim];
-            s.extend_from_slice(hidden);
-            s.push(out);
-            s
+        let mut build = |hidden: &[usize], out: usize, out_gain: f32| {
+            network(cfg.obs_dim, hidden, out, cfg.activation, cfg.ortho_init, out_gain, &mut init)
         };
-        let mut build = |sizes: &[usize], out_gain: f32| {
-            if cfg.ortho_init {
-                Mlp::orthogonal(sizes, cfg.activation, 2f32.sqrt(), out_gain, &mut init)
-            } else {
-                Mlp { activation: cfg.activation, ..Mlp::new(sizes, &mut init) }
-            }
-        };
-        let pi = build(&sizes(&cfg.pi_hidden, cfg.act_dim), 0.01);
-        let vf = build(&sizes(&cfg.vf_hidden, 1), 1.0);
-        let cvf = build(&sizes(&cfg.vf_hidden, 1), 1.0);
+        let pi = build(&cfg.pi_hidden, cfg.act_dim, 0.01);
+        let vf = build(&cfg.vf_hidden, 1, 1.0);
+        let cvf = build(&cfg.vf_hidden, 1, 1.0);
         Ok(Self {
             vf_opt: Adam { eps: 1e-5, ..Adam::new(&vf, cfg.vf_lr) },
             cvf_opt: Adam { eps: 1e-5, ..Adam::new(&cvf, cfg.vf_lr) },
@@ -331,10 +320,7 @@ impl Cpo {
     /// The policy's mean network on *raw* observations (the config's standardisation
     /// folded in): what evaluation runs, clipped to `[-1, 1]`.
     pub fn policy_net(&self) -> Mlp {
-        match &self.cfg.obs_norm {
-            Some(n) => self.pi.fold_input_affine(&n.shift, &n.scale),
-            None => self.pi.clone(),
-        }
+        folded(&self.pi, &self.cfg.obs_norm)
     }
 
     /// The state-independent log-std per action channel.
@@ -345,14 +331,6 @@ impl Cpo {
     /// Updates (rollouts) done so far.
     pub fn updates(&self) -> u64 {
         self.updates
-    }
-
-    fn forward_mean(&mut self, obs: &[f32]) {
-        assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
-        let o = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
-        let out = self.pi.forward(o, 1, &mut self.ws.probe_tape, Par::Seq);
-        self.ws.mean.clear();
-        self.ws.mean.extend_from_slice(out);
     }
 
     /// The policy parameters as one vector: the mean network's tensors, then the log-std.
@@ -766,19 +744,11 @@ impl Policy for Cpo {
 
     /// The mean (or a sample), clipped to `[-1, 1]` as the environment receives it.
     fn act<R: Rng + ?Sized>(&mut self, obs: &[f32], deterministic: bool, rng: &mut R, action: &mut [f32]) {
-        assert_eq!(action.len(), self.cfg.act_dim, "action length");
-        if deterministic {
-            self.forward_mean(obs);
-            action.copy_from_slice(&self.ws.mean);
-        } else {
-            self.explore(obs, rng, action);
-        }
-        action.iter_mut().for_each(|a| *a = a.clamp(-1.0, 1.0));
+        self.ws.single.act(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, deterministic, rng, action);
     }
 
     fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
-        self.forward_mean(obs);
-        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
+        self.ws.single.log_prob(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, action)
     }
 }
 
@@ -798,12 +768,7 @@ impl OnPolicy for Cpo {
 
     /// The raw Gaussian sample `mean + std * N(0, 1)`.
     fn explore<R: Rng + ?Sized>(&mut self, obs: &[f32], rng: &mut R, action: &mut [f32]) -> f32 {
-        self.forward_mean(obs);
-        for ((a, &m), &ls) in action.iter_mut().zip(&self.ws.mean).zip(&self.log_std) {
-            let e: f32 = rng.sample(StandardNormal);
-            *a = m + ls.exp() * e;
-        }
-        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
+        self.ws.single.sample(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, rng, action)
     }
 
     fn update(&mut self, rollout: &RolloutBuffer) -> CpoStats {

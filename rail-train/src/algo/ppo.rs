@@ -43,16 +43,13 @@ use crate::buffer::{Batch, GaeConfig, RolloutBuffer};
 use crate::checkpoint::TensorFile;
 use crate::nn::gemm::Par;
 use crate::nn::{Activation, Adam, Mlp, Tape, VecAdam};
+use crate::policy::diag_gaussian::{folded, network, GaussianScratch, HALF_LN_2PI};
 use crate::policy::obs_norm::standardised;
 use crate::policy::{ObsNorm, Policy};
 use crate::rng::{rng_for, RngState, TrainRng};
 use rand::Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// `0.5 ln(2 pi)`.
-const HALF_LN_2PI: f32 = 0.918_938_5;
 
 /// Hyperparameters of [`Ppo`]; the defaults are Stable-Baselines3's. The rollout's length
 /// and the number of environments belong to the runner
@@ -303,8 +300,8 @@ struct Workspace {
     d_vc: Vec<f32>,
     cvf_tape: Tape,
     adv: Vec<f32>,
-    /// The policy's mean for the last single observation acted on.
-    mean: Vec<f32>,
+    /// The single-observation passes of acting.
+    single: GaussianScratch,
 }
 
 /// PPO-Lag's cost value network, its optimiser and gradient, and the multiplier.
@@ -359,24 +356,13 @@ impl Ppo {
     pub fn new(cfg: PpoConfig) -> Result<Self, AlgoError> {
         cfg.validate()?;
         let mut init = rng_for(cfg.seed, STREAM_INIT);
-        let sizes = |hidden: &[usize], out: usize| {
-            let mut s = vec![cfg.obs_dim];
-            s.extend_from_slice(hidden);
-            s.push(out);
-            s
+        let mut build = |hidden: &[usize], out: usize, out_gain: f32| {
+            network(cfg.obs_dim, hidden, out, cfg.activation, cfg.ortho_init, out_gain, &mut init)
         };
-        let (ps, vs) = (sizes(&cfg.pi_hidden, cfg.act_dim), sizes(&cfg.vf_hidden, 1));
-        let mut build = |sizes: &[usize], out_gain: f32| {
-            if cfg.ortho_init {
-                Mlp::orthogonal(sizes, cfg.activation, 2f32.sqrt(), out_gain, &mut init)
-            } else {
-                Mlp { activation: cfg.activation, ..Mlp::new(sizes, &mut init) }
-            }
-        };
-        let (pi, vf) = (build(&ps, 0.01), build(&vs, 1.0));
+        let (pi, vf) = (build(&cfg.pi_hidden, cfg.act_dim, 0.01), build(&cfg.vf_hidden, 1, 1.0));
         let adam = |net: &Mlp| Adam { eps: 1e-5, ..Adam::new(net, cfg.lr) };
         let cost = cfg.lagrangian.as_ref().map(|l| {
-            let net = build(&vs, 1.0);
+            let net = build(&cfg.vf_hidden, 1, 1.0);
             CostHead {
                 opt: adam(&net),
                 grad: net.zeros_like(),
@@ -415,10 +401,7 @@ impl Ppo {
     /// config's observation standardisation (if any) folded into its first layer. What
     /// evaluation runs (clipped to `[-1, 1]`).
     pub fn policy_net(&self) -> Mlp {
-        match &self.cfg.obs_norm {
-            Some(n) => self.pi.fold_input_affine(&n.shift, &n.scale),
-            None => self.pi.clone(),
-        }
+        folded(&self.pi, &self.cfg.obs_norm)
     }
 
     /// The value network.
@@ -439,15 +422,6 @@ impl Ppo {
     /// PPO-Lag's multiplier (`None` for PPO).
     pub fn lambda(&self) -> Option<f32> {
         self.cost.as_ref().map(|c| c.lambda)
-    }
-
-    /// The policy's mean for one observation, into `ws.mean` (no allocation per step).
-    fn forward_mean(&mut self, obs: &[f32]) {
-        assert_eq!(obs.len(), self.cfg.obs_dim, "observation length");
-        let o = standardised(&self.cfg.obs_norm, obs, &mut self.ws.norm_obs);
-        let out = self.pi.forward(o, 1, &mut self.ws.pi_tape, Par::Seq);
-        self.ws.mean.clear();
-        self.ws.mean.extend_from_slice(out);
     }
 
     /// One update on a finished rollout (module docs).
@@ -701,18 +675,6 @@ impl Ppo {
     }
 }
 
-/// The diagonal Gaussian's log-density at `action`.
-pub(crate) fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
-    mean.iter()
-        .zip(action)
-        .zip(log_std)
-        .map(|((&m, &a), &ls)| {
-            let z = (a - m) / ls.exp();
-            -0.5 * z * z - ls - HALF_LN_2PI
-        })
-        .sum()
-}
-
 /// `1 - Var(y - y_hat) / Var(y)` (population variances, as SB3's `explained_variance`);
 /// NaN when `y` has no variance.
 fn explained_variance(y_hat: &[f32], y: &[f32]) -> f32 {
@@ -780,20 +742,12 @@ impl Policy for Ppo {
 
     /// The mean (or a sample), clipped to `[-1, 1]` as the environment receives it.
     fn act<R: Rng + ?Sized>(&mut self, obs: &[f32], deterministic: bool, rng: &mut R, action: &mut [f32]) {
-        assert_eq!(action.len(), self.cfg.act_dim, "action length");
-        if deterministic {
-            self.forward_mean(obs);
-            action.copy_from_slice(&self.ws.mean);
-        } else {
-            self.explore(obs, rng, action);
-        }
-        action.iter_mut().for_each(|a| *a = a.clamp(-1.0, 1.0));
+        self.ws.single.act(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, deterministic, rng, action);
     }
 
     /// The Gaussian's log-density at `action` (unclipped: the density of the raw sample).
     fn log_prob(&mut self, obs: &[f32], action: &[f32]) -> f32 {
-        self.forward_mean(obs);
-        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
+        self.ws.single.log_prob(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, action)
     }
 
     fn act_with_stats<R: Rng + ?Sized>(
@@ -806,7 +760,7 @@ impl Policy for Ppo {
     ) -> bool {
         // One forward pass: the sample's mean is the one reported.
         self.act(obs, false, rng, action);
-        mean.copy_from_slice(&self.ws.mean);
+        mean.copy_from_slice(self.ws.single.last_mean());
         for (s, l) in std.iter_mut().zip(&self.log_std) {
             *s = l.exp();
         }
@@ -834,12 +788,7 @@ impl OnPolicy for Ppo {
 
     /// The raw Gaussian sample `mean + std * N(0, 1)`.
     fn explore<R: Rng + ?Sized>(&mut self, obs: &[f32], rng: &mut R, action: &mut [f32]) -> f32 {
-        self.forward_mean(obs);
-        for ((a, &m), &ls) in action.iter_mut().zip(&self.ws.mean).zip(&self.log_std) {
-            let e: f32 = rng.sample(StandardNormal);
-            *a = m + ls.exp() * e;
-        }
-        gaussian_log_prob(&self.ws.mean, &self.log_std, action)
+        self.ws.single.sample(&self.pi, &self.log_std, &self.cfg.obs_norm, obs, rng, action)
     }
 
     fn update(&mut self, rollout: &RolloutBuffer) -> PpoStats {

@@ -10,6 +10,7 @@
 //! - [`obs_norm`]: a fixed observation standardisation a learner can put in front of its
 //!   networks.
 
+pub mod diag_gaussian;
 pub mod obs_norm;
 pub mod squashed_gaussian;
 

@@ -372,6 +372,28 @@ impl LoopConfig {
         crate::algo::method(&self.algo).map(|m| m.learner).map_err(|e| LoopError::Algo(e.into()))
     }
 
+    /// A fresh learner `A` for this run: its base config for the run's shared settings
+    /// (with the expert drive's observation standardisation when
+    /// [`LoopConfig::obs_norm`]) under the run's [`LoopConfig::algo_settings`].
+    pub fn build_learner<A: crate::algo::Algorithm>(&self) -> Result<A, LoopError> {
+        let norm = if self.obs_norm { Some(observation_norm(&self.sim, self.ood_calibration_scenes)?) } else { None };
+        let algo_cfg =
+            crate::algo::settings::overlay(&A::base_config(&self.learner_context(norm)), &self.algo_settings, A::NAME)
+                .map_err(|e| LoopError::Algo(e.into()))?;
+        A::build(algo_cfg).map_err(LoopError::Algo)
+    }
+
+    /// Refuse a trainer of the learner `name` for a run whose method has another.
+    pub fn expect_learner(&self, name: &str) -> Result<(), LoopError> {
+        let learner = self.learner()?;
+        if learner != name {
+            return Err(LoopError::Algo(
+                format!("the run asks for `{}` (learner `{learner}`), this trainer is `{name}`", self.algo).into(),
+            ));
+        }
+        Ok(())
+    }
+
     /// The on-policy runner's settings for this run.
     pub fn on_policy_config(&self) -> crate::runner::on_policy::OnPolicyConfig {
         crate::runner::on_policy::OnPolicyConfig {

@@ -17,7 +17,7 @@
 
 use super::world::{build_world, World};
 use super::{parse_attack, train_scene, LoopConfig, LoopError, LoopState, STREAM_ATTACK, STREAM_POLICY, STREAM_REPLAY};
-use crate::algo::{settings, OnPolicy};
+use crate::algo::OnPolicy;
 use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
 use crate::rewards::{DualReward, RewardInput};
 use crate::rng::{rng_for, RngState};
@@ -153,26 +153,12 @@ impl<A: OnPolicy> OnPolicyTrainer<A> {
     /// and the environments; `A` must be the learner `cfg.algo` names.
     pub fn build(cfg: LoopConfig) -> Result<Self, LoopError> {
         cfg.validate()?;
-        if cfg.learner()? != A::NAME {
-            return Err(LoopError::Algo(
-                format!(
-                    "the run asks for `{}` (learner `{}`), this trainer is `{}`",
-                    cfg.algo,
-                    cfg.learner()?,
-                    A::NAME
-                )
-                .into(),
-            ));
-        }
+        cfg.expect_learner(A::NAME)?;
         let rail = Rail::new(cfg.rail_config()?).map_err(LoopError::Core)?;
         let envs = (0..cfg.n_envs as u64)
             .map(|e| DrivingTask::new(&cfg, rail.clone(), (cfg.seed ^ STREAM_ATTACK).wrapping_add(e)))
             .collect::<Result<Vec<_>, _>>()?;
-        let norm =
-            if cfg.obs_norm { Some(super::observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?) } else { None };
-        let algo_cfg = settings::overlay(&A::base_config(&cfg.learner_context(norm)), &cfg.algo_settings, A::NAME)
-            .map_err(|e| LoopError::Algo(e.into()))?;
-        let agent = A::build(algo_cfg).map_err(LoopError::Algo)?;
+        let agent = cfg.build_learner()?;
         Ok(Self { cfg, agent, envs })
     }
 

@@ -8,10 +8,8 @@
 //! resumed learner gets it again.
 
 use super::world::{build_world, Tick, World};
-use super::{
-    observation_norm, parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK, STREAM_POLICY, STREAM_REPLAY,
-};
-use crate::algo::{settings, Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
+use super::{parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK, STREAM_POLICY, STREAM_REPLAY};
+use crate::algo::{Algorithm, BehaviourCloning, OffPolicy, Sac, UpdateStats};
 use crate::buffer::{Batch, RailAnnotation, Replay, Transition, TransitionFlags};
 use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainWindow, TrainingCounters, WindowReport};
 use crate::rewards::{DualReward, RewardInput, RewardTerms};
@@ -101,21 +99,8 @@ impl<A: OffPolicy> RailTrainer<A> {
         let rail = Rail::new(rail_cfg).map_err(LoopError::Core)?;
         let world =
             build_world(&cfg, rail, cfg.human_in_training, parse_attack(&cfg.attack)?, cfg.seed ^ STREAM_ATTACK)?;
-        if cfg.learner()? != A::NAME {
-            return Err(LoopError::Algo(
-                format!(
-                    "the run asks for `{}` (learner `{}`), this trainer is `{}`",
-                    cfg.algo,
-                    cfg.learner()?,
-                    A::NAME
-                )
-                .into(),
-            ));
-        }
-        let norm = if cfg.obs_norm { Some(observation_norm(&cfg.sim, cfg.ood_calibration_scenes)?) } else { None };
-        let algo_cfg = settings::overlay(&A::base_config(&cfg.learner_context(norm)), &cfg.algo_settings, A::NAME)
-            .map_err(|e| LoopError::Algo(e.into()))?;
-        let mut agent = A::build(algo_cfg).map_err(LoopError::Algo)?;
+        cfg.expect_learner(A::NAME)?;
+        let mut agent: A = cfg.build_learner()?;
         attach_run_losses(&cfg, &mut agent)?;
         let replay = Replay::new(cfg.replay_config())?;
         let reward = DualReward::new(cfg.reward.clone())?;

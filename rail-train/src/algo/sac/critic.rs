@@ -90,22 +90,8 @@ impl Twin {
     /// (`rows` rows of `(s, a~)`), route each row to the smaller critic (the first on
     /// ties), back-propagate `dq` through the selected rows into each critic's `da`.
     /// `each(row, minimum)` sees every row's minimum, in order.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn min_term(
-        self,
-        pair: &mut [CriticSlot; 2],
-        input: &[f32],
-        rows: usize,
-        dq: f32,
-        obs_dim: usize,
-        act_dim: usize,
-        each: impl FnMut(usize, f32),
-    ) {
-        self.select_term(pair, input, rows, dq, obs_dim, act_dim, false, each)
-    }
-
-    /// [`Twin::min_term`] with the larger of the two (the first on ties) when `max`: a
-    /// pessimistic estimate of a cost.
+    /// With `max`, the larger of the two instead (the first on ties): a pessimistic
+    /// estimate of a cost.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn select_term(
         self,

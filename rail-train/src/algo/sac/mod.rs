@@ -512,7 +512,9 @@ impl Sac {
         let critic_in = &ws.critic_in[..b * cd];
         let mut actor_loss = 0.0f32;
         let logp = &ws.logp;
-        twin.min_term(&mut self.critics, critic_in, b, -inv_b, od, ad, |i, q| actor_loss += alpha * logp[i] - q);
+        twin.select_term(&mut self.critics, critic_in, b, -inv_b, od, ad, false, |i, q| {
+            actor_loss += alpha * logp[i] - q
+        });
         actor_loss *= inv_b;
         let mut mean_cost_q = None;
         if let Some(cc) = self.cost.as_deref_mut() {
