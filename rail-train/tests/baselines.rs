@@ -130,8 +130,11 @@ fn the_presets_are_what_the_baselines_document() {
         assert_eq!(c.algo, m);
         c.validate().unwrap();
     }
-    let sac = LoopConfig::baseline("sac-lag").unwrap();
+    let sac = LoopConfig::baseline("sac-rs").unwrap();
     assert_eq!((sac.steps, sac.train_every, sac.batch), (200_000, 4, 256));
+    let lag = LoopConfig::baseline("sac-lag").unwrap();
+    assert_eq!((lag.steps, lag.train_every, lag.batch), (200_000, 6, 256));
+    assert_eq!(lag.algo_settings["hitl.cost_critic"], "environment");
     let ppo = LoopConfig::baseline("ppo-lag").unwrap();
     assert_eq!((ppo.steps, ppo.n_envs, ppo.rollout_steps), (1_000_000, 8, 1024));
     assert!(ppo.vec_normalize.is_some() && ppo.algo_settings.contains_key("lagrangian"));

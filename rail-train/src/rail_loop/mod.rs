@@ -291,8 +291,9 @@ impl LoopConfig {
     /// (1 on a tick with a collision or off road) for the `-lag` methods, and a budget that
     /// fits 20 minutes of this 2-core machine (the paper trains them for 1M steps):
     ///
-    /// - SAC (256x256, batch 256): 200,000 steps, one update every 4 steps (50,000
-    ///   updates, update-to-data 1/4);
+    /// - SAC (256x256, batch 256): 200,000 steps, one update every 4 steps for SAC-RS
+    ///   (50,000 updates, update-to-data 1/4) and every 6 for SAC-Lag, whose two cost
+    ///   critics make an update about 1.5x SAC's (33,333 updates);
     /// - PPO (SB3's defaults, 64x64 tanh networks, 10 epochs, minibatch 256 instead of 64
     ///   for throughput) and CPO (OmniSafe's, the same networks): the paper's 1,000,000
     ///   steps, 8 environments of 1,024-step rollouts, `VecNormalize` on observations and
@@ -320,7 +321,8 @@ impl LoopConfig {
         match (m.learner, m.name) {
             (l, name) if l == sac && matches!(name, "sac-rs" | "sac-lag") => {
                 c.steps = 200_000;
-                c.train_every = 4;
+                // SAC-Lag's twin cost critics make its update about 1.5x SAC's.
+                c.train_every = if name == "sac-lag" { 6 } else { 4 };
                 c.checkpoint_every = 20_000;
                 if name == "sac-lag" {
                     let lag = crate::algo::SacLagrange::for_episode_limit(
