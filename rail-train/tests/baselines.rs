@@ -142,3 +142,41 @@ fn the_presets_are_what_the_baselines_document() {
     assert!(e.contains("not a baseline"), "{e}");
     assert_eq!(Cpo::NAME, LoopConfig::baseline("cpo").unwrap().learner().unwrap());
 }
+
+/// `rail dataset record`, `rail train --algo bc --dataset` and `rail eval` end to end on a
+/// short recording; a missing or mismatched dataset is refused with the reason.
+#[test]
+fn bc_trains_from_a_recorded_dataset_through_the_cli() {
+    use clap::Parser;
+    use rail_train::cli::{run, Cli};
+    let dir = std::env::temp_dir().join(format!("rail-bc-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = dir.join("expert.safetensors");
+    let cli = |args: &[&str]| run(Cli::try_parse_from(["rail"].iter().chain(args)).unwrap());
+    let d = data.to_str().unwrap();
+    cli(&["dataset", "record", "--out", d, "--steps", "300", "--config-set", "sim.horizon=120"]).unwrap();
+    let out = dir.join("bc");
+    let o = out.to_str().unwrap();
+    let small =
+        ["--steps", "40", "--hidden", "16,16", "--batch", "32", "--quiet", "--config-set", "ood_calibration_scenes=2"];
+    let e = cli(&[&["train", "--algo", "bc", "--out", o][..], &small].concat()).unwrap_err().to_string();
+    assert!(e.contains("--dataset FILE") && e.contains("rail dataset record"), "{e}");
+    cli(&[&["train", "--algo", "bc", "--dataset", d, "--out", o][..], &small].concat()).unwrap();
+    // The refused run wrote nothing: the trained one has the name.
+    let run_dir = out.clone();
+    assert!(run_dir.join("checkpoints/latest").is_file());
+    let r = run_dir.to_str().unwrap();
+    cli(&["eval", "--run", r, "--scenes", "2", "--attacks", "none", "--no-human", "--no-layer", "--quiet"]).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(report["training_data_usage"], 300);
+    // A dataset of another world's observation is refused before training.
+    let v1 = dir.join("v1.safetensors");
+    let v1s = v1.to_str().unwrap();
+    cli(&["dataset", "record", "--out", v1s, "--steps", "50", "--config-set", "sim.observation=\"v1\""]).unwrap();
+    let e =
+        cli(&[&["train", "--algo", "bc", "--dataset", v1s, "--out", o][..], &small].concat()).unwrap_err().to_string();
+    assert!(e.contains("the run's world observes 526"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -16,6 +16,7 @@
 //! gives ([`crate::rail_loop::LoopConfig::baseline`]).
 
 pub mod aux;
+pub mod bc;
 pub mod cpo;
 pub mod haco;
 pub mod ppo;
@@ -23,6 +24,7 @@ pub mod sac;
 pub mod settings;
 
 pub use aux::{ActorAuxLoss, BcConfig, BcLoss, BehaviourCloning};
+pub use bc::{Bc, BcLearnerConfig, BcStats};
 pub use cpo::{Cpo, CpoConfig, CpoStats};
 pub use haco::Haco;
 pub use ppo::{Ppo, PpoConfig, PpoStats};
@@ -149,11 +151,23 @@ pub struct MethodName {
     pub name: &'static str,
     /// The learner that trains it ([`Algorithm::NAME`]).
     pub learner: &'static str,
-    /// Its learner is on-policy ([`OnPolicy`]: trained by
-    /// [`crate::rail_loop::OnPolicyTrainer`], not resumable mid-run).
-    pub on_policy: bool,
+    /// How its learner trains.
+    pub kind: LearnerKind,
     /// What it is, in a line.
     pub summary: &'static str,
+}
+
+/// How a method's learner trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LearnerKind {
+    /// In the loop, from a replay buffer ([`OffPolicy`], [`crate::rail_loop::RailTrainer`]).
+    OffPolicy,
+    /// Rollout by rollout ([`OnPolicy`], [`crate::rail_loop::OnPolicyTrainer`]); not
+    /// resumable mid-run.
+    OnPolicy,
+    /// From a recorded dataset only ([`OffPolicy`] on [`crate::runner::offline`]; no
+    /// environment steps).
+    Offline,
 }
 
 /// Every name `rail train --algo` accepts, in the order `--help` lists them.
@@ -161,29 +175,50 @@ pub const METHODS: &[MethodName] = &[
     MethodName {
         name: "sac",
         learner: Sac::NAME,
-        on_policy: false,
+        kind: LearnerKind::OffPolicy,
         summary: "SAC; with --preset rail (its default) RAIL's learner",
     },
-    MethodName { name: "haco", learner: Haco::NAME, on_policy: false, summary: "HACO (Li et al. 2022)" },
-    MethodName { name: "ppo", learner: Ppo::NAME, on_policy: true, summary: "PPO on the task reward, no human" },
-    MethodName { name: "sac-rs", learner: Sac::NAME, on_policy: false, summary: "SAC with reward shaping, no human" },
-    MethodName { name: "ppo-rs", learner: Ppo::NAME, on_policy: true, summary: "PPO with reward shaping, no human" },
+    MethodName { name: "haco", learner: Haco::NAME, kind: LearnerKind::OffPolicy, summary: "HACO (Li et al. 2022)" },
+    MethodName {
+        name: "ppo",
+        learner: Ppo::NAME,
+        kind: LearnerKind::OnPolicy,
+        summary: "PPO on the task reward, no human",
+    },
+    MethodName {
+        name: "sac-rs",
+        learner: Sac::NAME,
+        kind: LearnerKind::OffPolicy,
+        summary: "SAC with reward shaping, no human",
+    },
+    MethodName {
+        name: "ppo-rs",
+        learner: Ppo::NAME,
+        kind: LearnerKind::OnPolicy,
+        summary: "PPO with reward shaping, no human",
+    },
     MethodName {
         name: "sac-lag",
         learner: Sac::NAME,
-        on_policy: false,
+        kind: LearnerKind::OffPolicy,
         summary: "SAC-Lag: SAC with a learned multiplier on the cost",
     },
     MethodName {
         name: "ppo-lag",
         learner: Ppo::NAME,
-        on_policy: true,
+        kind: LearnerKind::OnPolicy,
         summary: "PPO-Lag: PPO with a PID Lagrangian on the cost",
+    },
+    MethodName {
+        name: "bc",
+        learner: Bc::NAME,
+        kind: LearnerKind::Offline,
+        summary: "behaviour cloning of a recorded expert dataset (--dataset)",
     },
     MethodName {
         name: "cpo",
         learner: Cpo::NAME,
-        on_policy: true,
+        kind: LearnerKind::OnPolicy,
         summary: "CPO: a trust-region step within the cost limit",
     },
 ];

@@ -1,7 +1,19 @@
-//! An offline dataset of transitions (for offline RL and imitation), saved as JSON lines
-//! and sampled in [`Batch`]es.
+//! An offline dataset of transitions (for offline RL and imitation), saved in a
+//! safetensors container (or, for small hand-made ones, as JSON lines) and sampled in
+//! [`Batch`]es.
 //!
-//! # File format, version 1
+//! # File format, version 2 (what [`Dataset::save`] writes)
+//! A safetensors file whose metadata holds `format` = `rail-dataset`, `version` = 2,
+//! `obs_dim`, `act_dim` and `rows` (JSON numbers), and whose tensors are, for `N` rows:
+//! `obs` and `next_obs` `f32 [N, obs_dim]`, `action` and `agent_action` `f32 [N,
+//! act_dim]`, `reward` and `cost` `f32 [N]`, and the `u8 [N]` flags `has_agent_action`,
+//! `terminated`, `truncated` (a time-limit or recording cut: the episode boundary that is
+//! not terminal) and `takeover` (the action was a human's or the expert's
+//! demonstration). Episodes are the runs of rows between boundaries. A truncated or
+//! corrupt file, a missing tensor or one of the wrong size is refused with the file and
+//! the reason.
+//!
+//! # File format, version 1 ([`Dataset::save_jsonl`])
 //! Line 1 is a header, `{"format":"rail-dataset","version":1,"obs_dim":D,"act_dim":A,
 //! "rows":N}`; each of the next `N` lines is one [`DatasetRow`] as a JSON object. Floats
 //! are written so that they read back bit for bit. A missing row (a truncated file), a
@@ -16,6 +28,7 @@ use std::path::Path;
 
 const FORMAT: &str = "rail-dataset";
 const VERSION: u32 = 1;
+const BINARY_VERSION: u32 = 2;
 
 /// One stored transition.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -155,8 +168,90 @@ impl Dataset {
         Ok(())
     }
 
-    /// Write the dataset to `path` (atomically).
+    /// Write the dataset to `path` (atomically) in the binary format (version 2).
     pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
+        let (n, od, ad) = (self.rows.len(), self.obs_dim, self.act_dim);
+        let mut f = crate::checkpoint::TensorFile::default();
+        f.meta.insert("format".into(), FORMAT.into());
+        f.set_meta_json("version", &BINARY_VERSION);
+        f.set_meta_json("obs_dim", &od);
+        f.set_meta_json("act_dim", &ad);
+        f.set_meta_json("rows", &n);
+        let cat = |g: &dyn Fn(&DatasetRow) -> &[f32]| {
+            self.rows.iter().flat_map(|r| g(r).iter().copied()).collect::<Vec<f32>>()
+        };
+        f.put_f32("obs", &[n, od], &cat(&|r| &r.obs));
+        f.put_f32("next_obs", &[n, od], &cat(&|r| &r.next_obs));
+        f.put_f32("action", &[n, ad], &cat(&|r| &r.action));
+        f.put_f32("agent_action", &[n, ad], &cat(&|r| r.agent_action.as_deref().unwrap_or(&r.action)));
+        f.put_f32("reward", &[n], &self.rows.iter().map(|r| r.reward).collect::<Vec<_>>());
+        f.put_f32("cost", &[n], &self.rows.iter().map(|r| r.cost).collect::<Vec<_>>());
+        let flag = |g: &dyn Fn(&DatasetRow) -> bool| self.rows.iter().map(|r| u8::from(g(r))).collect::<Vec<u8>>();
+        f.put_u8("has_agent_action", &[n], &flag(&|r| r.agent_action.is_some()));
+        f.put_u8("terminated", &[n], &flag(&|r| r.terminated));
+        f.put_u8("truncated", &[n], &flag(&|r| r.truncated));
+        f.put_u8("takeover", &[n], &flag(&|r| r.takeover));
+        f.write(path).map_err(|e| DatasetError::Io { path: e.path, why: e.why })
+    }
+
+    /// Read a dataset in either format (version 2 from [`Dataset::save`], version 1 from
+    /// [`Dataset::save_jsonl`]; a JSON-lines file starts with `{`).
+    pub fn load(path: &Path) -> Result<Self, DatasetError> {
+        let p = path.display().to_string();
+        let mut first = [0u8; 1];
+        let io = |e: std::io::Error| DatasetError::Io { path: p.clone(), why: e.to_string() };
+        let n = std::io::Read::read(&mut std::fs::File::open(path).map_err(io)?, &mut first).map_err(io)?;
+        if n == 1 && first[0] == b'{' {
+            Self::load_jsonl(path)
+        } else {
+            Self::load_binary(path)
+        }
+    }
+
+    fn load_binary(path: &Path) -> Result<Self, DatasetError> {
+        let p = path.display().to_string();
+        let bad = |why: String| DatasetError::Io { path: p.clone(), why };
+        let f = crate::checkpoint::TensorFile::read(path).map_err(|e| bad(e.why))?;
+        if f.meta.get("format").map(String::as_str) != Some(FORMAT) {
+            return Err(bad(format!("format {:?}, expected {FORMAT:?}", f.meta.get("format"))));
+        }
+        let version: u32 = f.meta_json("version").map_err(&bad)?;
+        if version != BINARY_VERSION {
+            return Err(bad(format!("version {version}, expected {BINARY_VERSION}")));
+        }
+        let (od, ad, n): (usize, usize, usize) = (
+            f.meta_json("obs_dim").map_err(&bad)?,
+            f.meta_json("act_dim").map_err(&bad)?,
+            f.meta_json("rows").map_err(&bad)?,
+        );
+        let (obs, next_obs) = (f.f32("obs", n * od).map_err(&bad)?, f.f32("next_obs", n * od).map_err(&bad)?);
+        let (action, agent) = (f.f32("action", n * ad).map_err(&bad)?, f.f32("agent_action", n * ad).map_err(&bad)?);
+        let (reward, cost) = (f.f32("reward", n).map_err(&bad)?, f.f32("cost", n).map_err(&bad)?);
+        let flags = |name: &str| f.u8(name, n).map_err(&bad);
+        let (has_agent, term, trunc, take) =
+            (flags("has_agent_action")?, flags("terminated")?, flags("truncated")?, flags("takeover")?);
+        let mut d = Self::new(od, ad);
+        d.rows.reserve(n);
+        for i in 0..n {
+            let row = DatasetRow {
+                obs: obs[i * od..(i + 1) * od].to_vec(),
+                action: action[i * ad..(i + 1) * ad].to_vec(),
+                agent_action: (has_agent[i] != 0).then(|| agent[i * ad..(i + 1) * ad].to_vec()),
+                reward: reward[i],
+                cost: cost[i],
+                next_obs: next_obs[i * od..(i + 1) * od].to_vec(),
+                terminated: term[i] != 0,
+                truncated: trunc[i] != 0,
+                takeover: take[i] != 0,
+            };
+            d.rows.push(row);
+        }
+        Ok(d)
+    }
+
+    /// Write the dataset to `path` (atomically) as JSON lines (version 1: readable,
+    /// large; for small hand-made datasets).
+    pub fn save_jsonl(&self, path: &Path) -> Result<(), DatasetError> {
         let io = |e: String| DatasetError::Io { path: path.display().to_string(), why: e };
         let header = Header {
             format: FORMAT.into(),
@@ -173,8 +268,7 @@ impl Dataset {
         rail_std::fsutil::write_atomic(path, &out).map_err(|e| io(e.to_string()))
     }
 
-    /// Read a dataset written by [`Dataset::save`].
-    pub fn load(path: &Path) -> Result<Self, DatasetError> {
+    fn load_jsonl(path: &Path) -> Result<Self, DatasetError> {
         let p = path.display().to_string();
         let fmt = |line: usize, why: String| DatasetError::Format { path: p.clone(), line, why };
         let f = std::fs::File::open(path).map_err(|e| DatasetError::Io { path: p.clone(), why: e.to_string() })?;
@@ -284,14 +378,34 @@ mod tests {
     fn save_load_round_trips_bit_for_bit() {
         let dir = std::env::temp_dir().join(format!("rail-dataset-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("d.jsonl");
         let d = five();
-        d.save(&p).unwrap();
-        let back = Dataset::load(&p).unwrap();
-        assert_eq!(back, d);
-        for (a, b) in back.rows().iter().zip(d.rows()) {
-            assert_eq!(a.reward.to_bits(), b.reward.to_bits());
+        for (name, binary) in [("d.jsonl", false), ("d.safetensors", true)] {
+            let p = dir.join(name);
+            if binary {
+                d.save(&p).unwrap();
+            } else {
+                d.save_jsonl(&p).unwrap();
+            }
+            let back = Dataset::load(&p).unwrap();
+            assert_eq!(back, d, "{name}");
+            for (a, b) in back.rows().iter().zip(d.rows()) {
+                assert_eq!(a.reward.to_bits(), b.reward.to_bits());
+            }
         }
+        // A binary file cut short, or one with a tensor of the wrong size, is refused.
+        let p = dir.join("d.safetensors");
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 7]).unwrap();
+        let e = Dataset::load(&p).unwrap_err().to_string();
+        assert!(e.contains("d.safetensors") && e.contains("not a safetensors file"), "{e}");
+        let mut f = crate::checkpoint::TensorFile::read(&dir.join("d.safetensors").with_extension("x")).err();
+        assert!(f.take().is_some(), "a missing file is an error");
+        std::fs::write(&p, &bytes).unwrap();
+        let mut t = crate::checkpoint::TensorFile::read(&p).unwrap();
+        t.put_f32("reward", &[4], &[0.0; 4]);
+        t.write(&p).unwrap();
+        let e = Dataset::load(&p).unwrap_err().to_string();
+        assert!(e.contains("tensor reward has 4 elements") && e.contains("expected 5"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -300,7 +414,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rail-dataset-bad-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("d.jsonl");
-        five().save(&p).unwrap();
+        five().save_jsonl(&p).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         // Truncated after three rows.

@@ -211,6 +211,7 @@ pub fn greedy_actor(cfg: &crate::rail_loop::LoopConfig, ck: &std::path::Path) ->
             let input = RunDir::load_normalizer(ck)?.and_then(|n| n.frozen().map(|m| (m, n.cfg.clip_obs)));
             Ok(GreedyActor::clipped(cpo.policy_net(), input))
         }
+        crate::algo::Bc::NAME => Ok(GreedyActor::new(RunDir::load_learner::<crate::algo::Bc>(ck)?.policy_net())),
         _ => Ok(GreedyActor::new(RunDir::load_learner::<Sac>(ck)?.policy_net())),
     }
 }

@@ -4,6 +4,7 @@
 //! Every subcommand that trains writes a run directory: its config, its metrics as JSON
 //! and its checkpoints.
 
+pub mod dataset;
 pub mod demo;
 pub mod eval;
 pub mod experiment;
@@ -47,6 +48,8 @@ pub enum Command {
     /// Run one of the paper's experiments (table1, robustness, curves) as a resumable
     /// job list, locally or on Slurm, and build its tables from the run directories.
     Experiment(Box<experiment::ExperimentArgs>),
+    /// Record offline datasets (the expert driving the training scenes).
+    Dataset(dataset::DatasetArgs),
 }
 
 /// Run a parsed command line.
@@ -58,6 +61,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Demo(args) => demo::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Experiment(args) => experiment::run(&args),
+        Command::Dataset(args) => dataset::run(&args),
     }
 }
 

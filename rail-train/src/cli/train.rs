@@ -15,7 +15,7 @@
 //! `--resume`, over the run's config), before the dedicated flags, which win.
 
 use super::CliError;
-use crate::algo::{check_name, settings, Algorithm, Cpo, Haco, OffPolicy, OnPolicy, Ppo, Sac};
+use crate::algo::{check_name, settings, Algorithm, Bc, Cpo, Haco, OffPolicy, OnPolicy, Ppo, Sac};
 use crate::rail_loop::{total_counters, LoopConfig, OnPolicyTrainer, RailTrainer, TrainProgress};
 use crate::run_dir::RunDir;
 use clap::Args;
@@ -138,6 +138,9 @@ pub struct TrainArgs {
     /// Standardise SAC's observations with the expert drive's statistics.
     #[arg(long)]
     pub obs_norm: bool,
+    /// The recorded dataset an offline learner (bc) learns from (`rail dataset record`).
+    #[arg(long, value_name = "FILE")]
+    pub dataset: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -277,6 +280,9 @@ impl TrainArgs {
         if let Some(v) = self.threads {
             c.threads = v;
         }
+        if let Some(p) = &self.dataset {
+            c.dataset = Some(p.display().to_string());
+        }
         check_learner_settings(&c)?;
         c.validate()?;
         Ok(c)
@@ -290,11 +296,19 @@ pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
         settings::overlay(&A::base_config(&c.learner_context(None)), &c.algo_settings, A::NAME)?;
         Ok(())
     }
+    if crate::algo::method(&c.algo)?.kind == crate::algo::LearnerKind::Offline && c.dataset.is_none() {
+        return Err(format!(
+            "`{}` learns from a recorded dataset: give --dataset FILE (`rail dataset record` writes one)",
+            c.algo
+        )
+        .into());
+    }
     match c.learner()? {
         Sac::NAME => check::<Sac>(c),
         Haco::NAME => check::<Haco>(c),
         Ppo::NAME => check::<Ppo>(c),
         Cpo::NAME => check::<Cpo>(c),
+        Bc::NAME => check::<Bc>(c),
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
@@ -403,6 +417,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         Haco::NAME => run_with::<Haco>(&dir, cfg, resume, args.quiet, t0),
         Ppo::NAME => run_on_policy::<Ppo>(&dir, cfg, resume, args.quiet, t0),
         Cpo::NAME => run_on_policy::<Cpo>(&dir, cfg, resume, args.quiet, t0),
+        Bc::NAME => run_offline::<Bc>(&dir, cfg, resume, args.quiet, t0),
         other => Err(format!("`{other}` has no trainer in `rail train` yet").into()),
     }
 }
@@ -501,6 +516,68 @@ fn run_on_policy<A: OnPolicy>(
         c.updates,
         t0.elapsed().as_secs_f64(),
         c.safety_violations,
+        dir.path().display()
+    );
+    Ok(())
+}
+
+/// Train the offline run in `dir` with the learner `A` on the run's dataset: `steps`
+/// gradient updates, then one checkpoint whose counters say what the data cost (data
+/// usage: the dataset's rows; training safety violations: its rows with a safety cost).
+fn run_offline<A: OffPolicy>(
+    dir: &RunDir,
+    cfg: LoopConfig,
+    resume: bool,
+    quiet: bool,
+    t0: std::time::Instant,
+) -> Result<(), CliError> {
+    if resume {
+        return Err(format!("{}: an offline run is not resumed; train a new one", dir.path().display()).into());
+    }
+    let path = cfg.dataset.as_deref().ok_or_else(|| {
+        format!("`{}` learns from a recorded dataset: give --dataset FILE (`rail dataset record` writes one)", cfg.algo)
+    })?;
+    let data = crate::buffer::Dataset::load(std::path::Path::new(path))?;
+    if data.obs_dim() != cfg.sim.obs_dim() || data.act_dim() != 2 {
+        return Err(format!(
+            "{path}: rows of {} observation and {} action values; the run's world observes {} ({}) with 2 actions",
+            data.obs_dim(),
+            data.act_dim(),
+            cfg.sim.obs_dim(),
+            describe_observation(&cfg.sim)
+        )
+        .into());
+    }
+    let mut agent: A = cfg.build_learner()?;
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
+    bar.set_style(
+        ProgressStyle::with_template("train {bar:30} {pos}/{len} updates {per_sec} eta {eta}")
+            .map_err(|e| e.to_string())?,
+    );
+    let oc = crate::runner::offline::OfflineConfig { updates: cfg.steps, batch_size: cfg.batch, seed: cfg.seed };
+    crate::runner::offline::train(&mut agent, &data, &oc, |k, _| {
+        if k % 100 == 0 {
+            bar.set_position(k);
+        }
+    })?;
+    bar.finish_and_clear();
+    let rows = data.rows();
+    let counters = crate::metrics::TrainingCounters {
+        env_steps: rows.len() as u64,
+        episodes: rows.iter().filter(|r| r.terminated || r.truncated).count() as u64,
+        safety_violations: rows.iter().filter(|r| r.cost > 0.0).count() as u64,
+        updates: cfg.steps,
+        ..Default::default()
+    };
+    let rail = rail_core::Rail::new(cfg.rail_config()?).map_err(|e| format!("rail-core config: {e:?}"))?;
+    let state = OnPolicyTrainer::<Ppo>::loop_state(&cfg, counters);
+    dir.save_on_policy_checkpoint(&agent, &state, rail.state(), None)?;
+    println!(
+        "trained {} with {} updates on {} rows of {path} in {:.1} s; run directory {}",
+        cfg.algo,
+        cfg.steps,
+        rows.len(),
+        t0.elapsed().as_secs_f64(),
         dir.path().display()
     );
     Ok(())

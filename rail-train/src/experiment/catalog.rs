@@ -80,9 +80,10 @@ pub struct Method {
 }
 
 impl Method {
-    /// `rail train` has its learner.
+    /// `rail train` has its learner, and the harness can run it (offline learners wait
+    /// for the harness to record their datasets).
     pub fn available(&self) -> bool {
-        crate::algo::method(self.algo).is_ok()
+        crate::algo::method(self.algo).is_ok_and(|m| m.kind != crate::algo::LearnerKind::Offline)
     }
 }
 

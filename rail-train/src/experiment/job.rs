@@ -188,7 +188,9 @@ impl Job {
                 }
                 run_cli("train", &self.train_args)?;
             }
-            JobState::Training { .. } if crate::algo::method(self.method.algo)?.on_policy => {
+            JobState::Training { .. }
+                if crate::algo::method(self.method.algo)?.kind != crate::algo::LearnerKind::OffPolicy =>
+            {
                 // An on-policy run is not resumed (its environments' mid-episode state is
                 // not saved): the job starts it over, to the same result.
                 std::fs::remove_dir_all(&self.dir).map_err(|e| format!("{}: remove: {e}", self.dir.display()))?;

@@ -32,10 +32,12 @@ use rail_sim::{DrivingEnv, Env, Scenes, SimConfig, LIDAR_BEAMS};
 use serde::{Deserialize, Serialize};
 
 mod attacks;
+mod expert_data;
 mod on_policy;
 mod trainer;
 mod world;
 pub use attacks::{make_attack, parse_attack};
+pub use expert_data::{record_expert, RecordStats};
 pub use on_policy::{total_counters, DrivingTask, OnPolicyTrainer};
 pub use rail_sim::attack::{AttackKind, AttackModel, InjectionPoint};
 pub use trainer::{LoopState, RailTrainer, TrainProgress};
@@ -184,6 +186,9 @@ pub struct LoopConfig {
     /// Overrides of the learner's config (dotted keys, see [`crate::algo::settings`]),
     /// laid over what the shared settings above give.
     pub algo_settings: Overrides,
+    /// Offline learners: the recorded dataset they learn from (`rail dataset record`);
+    /// their `steps` count gradient updates, no environment step is taken.
+    pub dataset: Option<String>,
 }
 
 impl Default for LoopConfig {
@@ -226,6 +231,7 @@ impl Default for LoopConfig {
             layer_acts: true,
             algo: <crate::algo::Sac as crate::algo::Algorithm>::NAME.to_string(),
             algo_settings: Overrides::new(),
+            dataset: None,
         }
     }
 }
@@ -303,7 +309,8 @@ impl LoopConfig {
     /// episodic limit `d` ([`crate::algo::SacLagrange::for_episode_limit`]); PPO-Lag's on
     /// the mean episode cost, with Stooke et al.'s PID multiplier (`kp` 0.5, `ki` 0.035),
     /// and CPO's on the mean episode cost. All three use `d` =
-    /// [`BASELINE_EPISODE_COST_LIMIT`].
+    /// [`BASELINE_EPISODE_COST_LIMIT`]. `bc` learns from a dataset of the expert driving
+    /// this world (`rail dataset record`) for 20,000 updates of batch 256.
     pub fn baseline(method: &str) -> Result<Self, LoopError> {
         let m = crate::algo::method(method).map_err(|e| LoopError::Algo(e.into()))?;
         let rail = Self::rail();
@@ -317,6 +324,7 @@ impl LoopConfig {
         };
         use crate::algo::Algorithm as _;
         let (sac, ppo, cpo) = (crate::algo::Sac::NAME, crate::algo::Ppo::NAME, crate::algo::Cpo::NAME);
+        let bc = crate::algo::Bc::NAME;
         let set = |c: &mut Self, k: &str, v: serde_json::Value| c.algo_settings.insert(k.to_string(), v);
         match (m.learner, m.name) {
             (l, name) if l == sac && matches!(name, "sac-rs" | "sac-lag") => {
@@ -356,6 +364,11 @@ impl LoopConfig {
                     };
                     set(&mut c, "lagrangian", serde_json::to_value(lag).expect("a plain struct"));
                 }
+            }
+            (l, _) if l == bc => {
+                // Gradient updates on the recorded dataset (the paper's offline budget is
+                // its 49K steps of data).
+                c.steps = 20_000;
             }
             _ => {
                 return Err(LoopError::Algo(
