@@ -192,8 +192,10 @@ fn learner_settings_reach_the_agent_and_bad_ones_are_named() {
     cfg.algo_settings.insert("actor_lrr".into(), serde_json::json!(1));
     let e = RailTrainer::new(cfg).unwrap_err().to_string();
     assert!(e.contains("unknown sac setting `actor_lrr`") && e.contains("actor_lr, alpha_lr"), "{e}");
+    let e = RailTrainer::new(LoopConfig { algo: "trpo".into(), ..tiny(0) }).unwrap_err().to_string();
+    assert!(e.contains("unknown algorithm `trpo`") && e.contains("known: sac"), "{e}");
     let e = RailTrainer::new(LoopConfig { algo: "ppo".into(), ..tiny(0) }).unwrap_err().to_string();
-    assert!(e.contains("unknown algorithm `ppo`") && e.contains("known: sac"), "{e}");
+    assert!(e.contains("learner `ppo`") && e.contains("this trainer is `sac`"), "{e}");
 }
 
 /// Replay rows of the human-in-the-loop run keep the agent's proposal beside the
