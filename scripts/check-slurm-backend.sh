@@ -22,6 +22,6 @@ done
 grep -q "#SBATCH --array=0-6" "$tmp/slurm/quick/slurm/table1.sbatch"
 # Resubmitting a finished experiment submits nothing and rebuilds the same table.
 "$rail" experiment table1 --quick --root "$tmp/slurm" --backend slurm --quiet > "$tmp/again.out"
-grep -q "2 jobs (2 done)" "$tmp/again.out"
+grep -q "7 jobs (7 done)" "$tmp/again.out"
 cmp "$tmp/slurm/quick/table1/table.json" "$tmp/local/quick/table1/table.json"
 echo "slurm backend: the quick Table I through a Slurm array equals the local run"
