@@ -209,10 +209,11 @@ impl RunDir {
         })
     }
 
-    /// Save a checkpoint of an on-policy run ([`crate::rail_loop::OnPolicyTrainer`]):
-    /// the learner, the controller's state, the counters in `state`, and the running
-    /// standardisation `normalizer` (`normalizer.json`) that evaluation applies frozen.
-    pub fn save_on_policy_checkpoint<A: Algorithm>(
+    /// Save a checkpoint of a run without a replay buffer (on-policy,
+    /// [`crate::rail_loop::OnPolicyTrainer`], or offline): the learner, the controller's
+    /// state, the counters in `state`, and the running standardisation `normalizer`
+    /// (`normalizer.json`) that evaluation applies frozen.
+    pub fn save_learner_checkpoint<A: Algorithm>(
         &self,
         agent: &A,
         state: &LoopState,

@@ -16,7 +16,7 @@
 
 use super::CliError;
 use crate::algo::{check_name, settings, Algorithm, Bc, Cpo, Haco, OffPolicy, OnPolicy, Ppo, Sac};
-use crate::rail_loop::{total_counters, LoopConfig, OnPolicyTrainer, RailTrainer, TrainProgress};
+use crate::rail_loop::{total_counters, LoopConfig, LoopState, OnPolicyTrainer, RailTrainer, TrainProgress};
 use crate::run_dir::RunDir;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -313,17 +313,21 @@ pub fn check_learner_settings(c: &LoopConfig) -> Result<(), CliError> {
     }
 }
 
+/// The training progress bar over `total` `unit`s (hidden when `quiet`).
+fn train_bar(total: u64, quiet: bool, unit: &str) -> Result<ProgressBar, CliError> {
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+    let template = format!("train {{bar:30}} {{pos}}/{{len}} {unit} {{per_sec}} eta {{eta}} {{msg}}");
+    bar.set_style(ProgressStyle::with_template(&template).map_err(|e| e.to_string())?);
+    Ok(bar)
+}
+
 /// Train `t` in `dir` up to its config's `steps`: progress lines into `metrics.jsonl`,
 /// a checkpoint at the first episode end after every `checkpoint_every` steps and one at
 /// the end.
 pub fn train_in<A: OffPolicy>(dir: &RunDir, mut t: RailTrainer<A>, quiet: bool) -> Result<RailTrainer<A>, CliError> {
     let total = t.config().steps;
     let every = t.config().checkpoint_every;
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
-    bar.set_style(
-        ProgressStyle::with_template("train {bar:30} {pos}/{len} steps {per_sec} eta {eta} {msg}")
-            .map_err(|e| e.to_string())?,
-    );
+    let bar = train_bar(total, quiet, "steps")?;
     bar.set_position(t.counters().env_steps);
     let next_after = |steps: u64| steps.checked_div(every).map_or(u64::MAX, |q| (q + 1) * every);
     let mut next_ck = next_after(t.counters().env_steps);
@@ -443,11 +447,7 @@ fn run_on_policy<A: OnPolicy>(
         .into());
     }
     let mut t = OnPolicyTrainer::<A>::build(cfg.clone())?;
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
-    bar.set_style(
-        ProgressStyle::with_template("train {bar:30} {pos}/{len} steps {per_sec} eta {eta} {msg}")
-            .map_err(|e| e.to_string())?,
-    );
+    let bar = train_bar(cfg.steps, quiet, "steps")?;
     let every = cfg.checkpoint_every;
     let mut next_ck = if every == 0 { u64::MAX } else { every };
     let mut written = vec![0usize; cfg.n_envs];
@@ -460,8 +460,8 @@ fn run_on_policy<A: OnPolicy>(
         rollouts: u64,
         norm: Option<&crate::runner::vec_normalize::VecNormalize>,
     ) -> Result<(), CliError> {
-        let state = OnPolicyTrainer::<A>::loop_state(cfg, total_counters(envs, rollouts));
-        dir.save_on_policy_checkpoint(agent, &state, envs[0].rail_state(), norm)?;
+        let state = LoopState::fresh(cfg, total_counters(envs, rollouts));
+        dir.save_learner_checkpoint(agent, &state, envs[0].rail_state(), norm)?;
         Ok(())
     }
     let report = t.run(|agent, stats, done| {
@@ -549,11 +549,7 @@ fn run_offline<A: OffPolicy>(
         .into());
     }
     let mut agent: A = cfg.build_learner()?;
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
-    bar.set_style(
-        ProgressStyle::with_template("train {bar:30} {pos}/{len} updates {per_sec} eta {eta}")
-            .map_err(|e| e.to_string())?,
-    );
+    let bar = train_bar(cfg.steps, quiet, "updates")?;
     let oc = crate::runner::offline::OfflineConfig { updates: cfg.steps, batch_size: cfg.batch, seed: cfg.seed };
     crate::runner::offline::train(&mut agent, &data, &oc, |k, _| {
         if k % 100 == 0 {
@@ -570,8 +566,8 @@ fn run_offline<A: OffPolicy>(
         ..Default::default()
     };
     let rail = rail_core::Rail::new(cfg.rail_config()?).map_err(|e| format!("rail-core config: {e:?}"))?;
-    let state = OnPolicyTrainer::<Ppo>::loop_state(&cfg, counters);
-    dir.save_on_policy_checkpoint(&agent, &state, rail.state(), None)?;
+    let state = LoopState::fresh(&cfg, counters);
+    dir.save_learner_checkpoint(&agent, &state, rail.state(), None)?;
     println!(
         "trained {} with {} updates on {} rows of {path} in {:.1} s; run directory {}",
         cfg.algo,

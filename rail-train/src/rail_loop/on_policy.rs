@@ -13,14 +13,13 @@
 //! Checkpoints are written after the update of every rollout that passes a multiple of
 //! [`LoopConfig::checkpoint_every`] steps, and at the end; an on-policy run is not
 //! resumed (the environments' mid-episode state is not saved), so its `loop.json` holds
-//! the counters and the streams' starting positions.
+//! the counters and the streams' starting positions ([`super::LoopState::fresh`]).
 
 use super::world::{build_world, World};
-use super::{parse_attack, train_scene, LoopConfig, LoopError, LoopState, STREAM_ATTACK, STREAM_POLICY, STREAM_REPLAY};
+use super::{parse_attack, train_scene, LoopConfig, LoopError, STREAM_ATTACK};
 use crate::algo::OnPolicy;
 use crate::metrics::{EpisodeAccumulator, EpisodeStats, TickRecord, TrainingCounters};
 use crate::rewards::{DualReward, RewardInput};
-use crate::rng::{rng_for, RngState};
 use crate::runner::on_policy::{train_vec, OnPolicyReport, RolloutDone};
 use rail_core::state::RailState;
 use rail_core::{Action, Rail};
@@ -171,15 +170,5 @@ impl<A: OnPolicy> OnPolicyTrainer<A> {
     /// statistics and where the run stands.
     pub fn run(&mut self, on_rollout: impl FnMut(&A, &A::Stats, &RolloutDone<'_, DrivingTask>)) -> OnPolicyReport {
         train_vec(&mut self.envs, &mut self.agent, &self.cfg.on_policy_config(), on_rollout)
-    }
-
-    /// The loop state a checkpoint stores for `counters` (module docs).
-    pub fn loop_state(cfg: &LoopConfig, counters: TrainingCounters) -> LoopState {
-        LoopState {
-            counters,
-            policy_rng: RngState::of(&rng_for(cfg.seed, STREAM_POLICY)),
-            replay_rng: RngState::of(&rng_for(cfg.seed, STREAM_REPLAY)),
-            window: Default::default(),
-        }
     }
 }

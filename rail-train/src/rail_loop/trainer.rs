@@ -56,6 +56,19 @@ pub struct LoopState {
     pub window: TrainWindow,
 }
 
+impl LoopState {
+    /// The state a checkpoint of a run that is not resumed stores (on-policy and offline
+    /// runs): `counters`, and the run's streams at their starting positions.
+    pub fn fresh(cfg: &LoopConfig, counters: TrainingCounters) -> Self {
+        Self {
+            counters,
+            policy_rng: RngState::of(&rng_for(cfg.seed, STREAM_POLICY)),
+            replay_rng: RngState::of(&rng_for(cfg.seed, STREAM_REPLAY)),
+            window: TrainWindow::default(),
+        }
+    }
+}
+
 /// The RAIL trainer: a [`World`] plus an off-policy learner `A`, replay and the dual
 /// reward.
 #[derive(Debug)]
